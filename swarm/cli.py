@@ -1,0 +1,50 @@
+"""The `swarm` console script: one verb per process or tool (design.md section 6).
+
+Each verb's module is imported only when the verb runs, so a robot process
+never loads the world, scipy or matplotlib.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import sys
+
+from swarm.config import ConfigError
+
+# verb -> module with add_arguments(parser) and run(args) -> int
+VERBS = {
+    "sim": ("world.sim_cli", "in-process run of a scenario"),
+    "bench": ("tools.bench", "benchmarks quoted in docs/benchmarks.md"),
+}
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(prog="swarm", description=__doc__.splitlines()[0])
+    verbs = parser.add_subparsers(dest="verb", required=True, metavar="VERB")
+    modules = {}
+    for verb, (module_name, help_text) in VERBS.items():
+        sub = verbs.add_parser(verb, help=help_text, description=help_text)
+        module = importlib.import_module(module_name) if _wanted(verb, argv) else None
+        if module is not None:
+            module.add_arguments(sub)
+            modules[verb] = module
+    args = parser.parse_args(argv)
+    try:
+        return int(modules[args.verb].run(args) or 0)
+    except ConfigError as e:
+        print(f"swarm {args.verb}: error: {e}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        return 130
+
+
+def _wanted(verb: str, argv: list[str] | None) -> bool:
+    """Import a verb's module only if it is the verb being run (or for --help)."""
+    args = sys.argv[1:] if argv is None else argv
+    first = next((a for a in args if not a.startswith("-")), None)
+    return first == verb
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,140 @@
+"""Reading TOML tables into frozen dataclasses with errors that name the key.
+
+Shared by the world's scenario loader and by a robot process, which reads
+only the [controller] table of the same scenario file.
+"""
+
+from __future__ import annotations
+
+import math
+import tomllib
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from swarm.law import LAWS, LawParams
+
+
+class ConfigError(ValueError):
+    """A bad configuration file; the message is one line naming file and key."""
+
+
+_TYPE_NAMES = {float: "a number", int: "an integer", str: "a string", bool: "true or false",
+               list: "an array", dict: "a table"}
+
+
+class Table:
+    """One TOML table being read: typed access, and unknown keys are an error."""
+
+    def __init__(self, data: Any, where: str, file: str) -> None:
+        if not isinstance(data, dict):
+            raise ConfigError(f"{file}: [{where}] must be a table")
+        self.data = data
+        self.where = where
+        self.file = file
+        self.used: set[str] = set()
+
+    def error(self, key: str, message: str) -> ConfigError:
+        name = f"{self.where}.{key}" if self.where else key
+        return ConfigError(f"{self.file}: {name}: {message}")
+
+    def get(self, key: str, kind: type, default: Any = ..., *, minimum: float | None = None,
+            positive: bool = False, choices: tuple[str, ...] | None = None) -> Any:
+        self.used.add(key)
+        if key not in self.data:
+            if default is ...:
+                raise self.error(key, "missing")
+            return default
+        value = self.data[key]
+        if kind is float and isinstance(value, int) and not isinstance(value, bool):
+            value = float(value)
+        if not isinstance(value, kind) or (kind is not bool and isinstance(value, bool)):
+            raise self.error(key, f"expected {_TYPE_NAMES[kind]}, got {value!r}")
+        if kind is float and not math.isfinite(value):
+            raise self.error(key, f"must be finite, got {value!r}")
+        if positive and not value > 0:
+            raise self.error(key, f"must be positive, got {value!r}")
+        if minimum is not None and value < minimum:
+            raise self.error(key, f"must be at least {minimum}, got {value!r}")
+        if choices is not None and value not in choices:
+            raise self.error(key, f"must be one of {', '.join(choices)}; got {value!r}")
+        return value
+
+    def point(self, key: str, default: Any = ...) -> tuple[float, float]:
+        value = self.get(key, list, default)
+        if value is default:
+            return value
+        return as_point(value, lambda message: self.error(key, message))
+
+    def points(self, key: str, default: Any = ...) -> tuple[tuple[float, float], ...]:
+        value = self.get(key, list, default)
+        if value is default:
+            return value
+        return tuple(as_point(v, lambda message, i=i: self.error(f"{key}[{i}]", message))
+                     for i, v in enumerate(value))
+
+    def table(self, key: str) -> "Table":
+        self.used.add(key)
+        return Table(self.data.get(key, {}), key if self.where == "" else f"{self.where}.{key}",
+                     self.file)
+
+    def done(self) -> None:
+        unknown = sorted(set(self.data) - self.used)
+        if unknown:
+            raise self.error(unknown[0], "unknown key")
+
+
+def as_point(value: Any, error) -> tuple[float, float]:
+    if (not isinstance(value, list) or len(value) != 2
+            or not all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in value)):
+        raise error(f"expected [x, y], got {value!r}")
+    x, y = float(value[0]), float(value[1])
+    if not (math.isfinite(x) and math.isfinite(y)):
+        raise error(f"must be finite, got {value!r}")
+    return x, y
+
+
+def read_toml(path: str | Path) -> dict:
+    path = Path(path)
+    try:
+        with path.open("rb") as f:
+            return tomllib.load(f)
+    except FileNotFoundError:
+        raise ConfigError(f"{path}: no such file") from None
+    except tomllib.TOMLDecodeError as e:
+        raise ConfigError(f"{path}: not valid TOML: {e}") from None
+    except OSError as e:
+        raise ConfigError(f"{path}: {e.strerror}") from None
+
+
+@dataclass(frozen=True)
+class ControllerParams:
+    law: str
+    gains: LawParams
+
+
+def controller_from_table(t: Table) -> ControllerParams:
+    law = t.get("law", str, "sakai", choices=LAWS)
+    eps0 = t.get("eps0", float, 0.001, positive=True)
+    eps1 = t.get("eps1", float, 0.1, positive=True)
+    eps2 = t.get("eps2", float, 0.01, positive=True)
+    h = t.get("h", float, 0.2, positive=True)
+    if not h < 1.0:
+        raise t.error("h", f"must be in (0, 1), got {h!r}")
+    r = t.get("r", float, 1.0, positive=True)
+    d = t.get("d", float, 0.8, positive=True)
+    if not d < r:
+        raise t.error("d", f"must be smaller than r = {r}, got {d!r}")
+    c1_beta = t.get("c1_beta", float, 2.5, positive=True)
+    c1_gamma = t.get("c1_gamma", float, 0.2, positive=True)
+    c2_beta = t.get("c2_beta", float, 2.0 * math.sqrt(c1_beta), positive=True)
+    c2_gamma = t.get("c2_gamma", float, math.sqrt(c1_gamma), positive=True)
+    t.done()
+    return ControllerParams(law, LawParams(eps0=eps0, eps1=eps1, eps2=eps2, h=h, d=d, r=r,
+                                           c1_beta=c1_beta, c2_beta=c2_beta,
+                                           c1_gamma=c1_gamma, c2_gamma=c2_gamma))
+
+
+def load_controller(path: str | Path) -> ControllerParams:
+    """The [controller] table of a scenario file, as a robot process needs it."""
+    return controller_from_table(Table(read_toml(path), "", str(path)).table("controller"))

@@ -1,0 +1,86 @@
+"""The in-process engine (`swarm sim`): every robot's law in one process, vectorised.
+
+It is the oracle for the distributed runtime and the engine for experiments.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Callable
+
+import numpy as np
+
+from swarm import law
+from swarm.gamma import leader_state
+from swarm.hamiltonian import hamiltonian
+from world.model import WorldModel
+from world.scenario import Scenario
+from world.sensing import Detections
+
+
+@dataclass
+class RunResult:
+    """Arrays of design.md section 6 (row 0 = initial state) and the metrics."""
+
+    t: np.ndarray
+    q: np.ndarray
+    p: np.ndarray
+    q_gamma: np.ndarray
+    p_gamma: np.ndarray
+    metrics: dict
+    hamiltonian: np.ndarray | None = None
+
+    def save(self, path: str) -> None:
+        np.savez_compressed(path, t=self.t, q=self.q, p=self.p, q_gamma=self.q_gamma,
+                            p_gamma=self.p_gamma)
+
+
+def control(scenario: Scenario, q: np.ndarray, p: np.ndarray, q_gamma: np.ndarray,
+            p_gamma: np.ndarray, det: Detections) -> np.ndarray:
+    """u (N, 2) of every robot under the scenario's law."""
+    name, gains = scenario.controller.law, scenario.controller.gains
+    if name == "olfati-saber":
+        n = len(q)
+        robot = det.obj < n
+        return law.olfati_saber(q, p, q_gamma, p_gamma, det.owner[robot], det.obj[robot],
+                                det.owner[~robot], det.points[~robot], gains)
+    return law.sakai(q, p, q_gamma, p_gamma, det.owner, det.points, gains,
+                     projection=name == "sakai-projection")
+
+
+def hamiltonian_of(scenario: Scenario, q: np.ndarray, p: np.ndarray, q_gamma: np.ndarray,
+                   p_gamma: np.ndarray, det: Detections) -> float:
+    robot = det.obj < len(q)
+    return hamiltonian(q, p, q_gamma, p_gamma, det.owner[robot], det.points[robot],
+                       det.owner[~robot], det.points[~robot], scenario.controller.gains)
+
+
+def simulate(scenario: Scenario, on_tick: Callable[[int, WorldModel], None] | None = None,
+             record_hamiltonian: bool = False) -> RunResult:
+    """Run the scenario to its end; on_tick(k, world) is called after each step."""
+    world = WorldModel(scenario)
+    ticks, dt, n = scenario.world.ticks, scenario.world.dt, len(world.q)
+    q_out = np.empty((ticks + 1, n, 2))
+    p_out = np.empty((ticks + 1, n, 2))
+    qg_out = np.empty((ticks + 1, 2))
+    pg_out = np.empty((ticks + 1, 2))
+    h_out = np.empty(ticks + 1) if record_hamiltonian else None
+    p_robot = world.p.copy()
+    for k in range(ticks + 1):
+        q_gamma, p_gamma = leader_state(scenario.leader, k * dt)
+        q_out[k], p_out[k], qg_out[k], pg_out[k] = world.q, world.p, q_gamma, p_gamma
+        det = world.sense()
+        world.observe(det)
+        if h_out is not None:
+            h_out[k] = hamiltonian_of(scenario, world.q, world.p, q_gamma, p_gamma, det)
+        if k == ticks:
+            break
+        # Robot half of the semi-implicit Euler step: p <- p + u dt.
+        u = control(scenario, world.q, p_robot, q_gamma, p_gamma, det)
+        p_robot = p_robot + u * dt
+        world.step(p_robot)
+        if on_tick is not None:
+            on_tick(k + 1, world)
+    metrics = world.metrics.summary(world.q, world.p, qg_out[-1], pg_out[-1])
+    return RunResult(t=np.arange(ticks + 1) * dt, q=q_out, p=p_out, q_gamma=qg_out,
+                     p_gamma=pg_out, metrics=metrics, hamiltonian=h_out)

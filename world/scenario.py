@@ -1,0 +1,170 @@
+"""Scenario files (design.md section 5): TOML into frozen dataclasses.
+
+Every error is a ConfigError whose one-line message names the file and key.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+
+import numpy as np
+
+from swarm.config import ConfigError, ControllerParams, Table, controller_from_table, read_toml
+from swarm.gamma import LeaderParams, leader_from_table
+from world.geometry import is_convex_ccw
+
+SENSING_MODES = ("ideal",)
+MODELS = ("point",)
+
+
+@dataclass(frozen=True)
+class Circle:
+    center: tuple[float, float]
+    radius: float
+
+
+@dataclass(frozen=True)
+class Polygon:
+    vertices: tuple[tuple[float, float], ...]
+
+
+@dataclass(frozen=True)
+class Wall:
+    start: tuple[float, float]
+    end: tuple[float, float]
+
+
+Obstacle = Circle | Polygon | Wall
+
+
+@dataclass(frozen=True)
+class WorldParams:
+    dt: float = 0.1
+    duration: float = 300.0
+    seed: int = 0
+
+    @property
+    def ticks(self) -> int:
+        return int(round(self.duration / self.dt))
+
+
+@dataclass(frozen=True)
+class RobotParams:
+    count: int
+    spawn_box: tuple[tuple[float, float], tuple[float, float]] | None = None
+    min_spacing: float = 0.6
+    positions: tuple[tuple[float, float], ...] = ()
+    radius: float = 0.0
+    model: str = "point"
+
+
+@dataclass(frozen=True)
+class SensingParams:
+    mode: str = "ideal"
+
+
+@dataclass(frozen=True)
+class Scenario:
+    path: str
+    world: WorldParams
+    leader: LeaderParams
+    robots: RobotParams
+    controller: ControllerParams
+    sensing: SensingParams
+    obstacles: tuple[Obstacle, ...] = field(default=())
+    text: str = ""
+
+    def with_seed(self, seed: int) -> "Scenario":
+        return replace(self, world=replace(self.world, seed=seed))
+
+    def with_duration(self, duration: float) -> "Scenario":
+        return replace(self, world=replace(self.world, duration=duration))
+
+    def with_count(self, count: int) -> "Scenario":
+        if self.robots.positions:
+            raise ConfigError(f"{self.path}: robots.positions lists {len(self.robots.positions)} "
+                              f"robots; --robots cannot change that")
+        return replace(self, robots=replace(self.robots, count=count))
+
+
+def _world(t: Table) -> WorldParams:
+    w = WorldParams(dt=t.get("dt", float, 0.1, positive=True),
+                    duration=t.get("duration", float, 300.0, positive=True),
+                    seed=t.get("seed", int, 0, minimum=0))
+    t.done()
+    return w
+
+
+def _robots(t: Table) -> RobotParams:
+    positions = t.points("positions", ())
+    count = t.get("count", int, len(positions) if positions else ..., minimum=1)
+    if positions and count != len(positions):
+        raise t.error("count", f"is {count} but positions lists {len(positions)} robots")
+    box = t.points("spawn_box", None) if "spawn_box" in t.data else None
+    if box is not None:
+        if len(box) != 2 or not (box[0][0] < box[1][0] and box[0][1] < box[1][1]):
+            raise t.error("spawn_box", f"expected [[xmin, ymin], [xmax, ymax]] with min < max, got {t.data['spawn_box']!r}")
+    if not positions and box is None:
+        raise t.error("spawn_box", "missing (give spawn_box or positions)")
+    robots = RobotParams(count=count, spawn_box=box, positions=positions,
+                         min_spacing=t.get("min_spacing", float, 0.6, minimum=0.0),
+                         radius=t.get("radius", float, 0.0, minimum=0.0),
+                         model=t.get("model", str, "point", choices=MODELS))
+    t.done()
+    return robots
+
+
+def _sensing(t: Table) -> SensingParams:
+    mode = t.get("mode", str, "ideal")
+    if mode == "lidar":
+        raise t.error("mode", "'lidar' sensing is not available yet in this version; use 'ideal'")
+    if mode not in SENSING_MODES:
+        raise t.error("mode", f"must be one of {', '.join(SENSING_MODES)}; got {mode!r}")
+    t.done()
+    return SensingParams(mode=mode)
+
+
+def _obstacle(t: Table) -> Obstacle:
+    kind = t.get("type", str, choices=("circle", "polygon", "wall"))
+    if kind == "circle":
+        obstacle = Circle(center=t.point("center"), radius=t.get("radius", float, positive=True))
+    elif kind == "polygon":
+        vertices = t.points("vertices")
+        if len(vertices) < 3 or not is_convex_ccw(np.array(vertices)):
+            raise t.error("vertices", "must be a convex polygon with at least 3 vertices "
+                                      "in counter-clockwise order")
+        obstacle = Polygon(vertices=vertices)
+    else:
+        start, end = t.point("from"), t.point("to")
+        if start == end:
+            raise t.error("to", "a wall needs two different end points")
+        obstacle = Wall(start=start, end=end)
+    t.done()
+    return obstacle
+
+
+def load_scenario(path: str | Path) -> Scenario:
+    """Read and validate a scenario file; raises ConfigError with one line."""
+    path = Path(path)
+    data = read_toml(path)
+    top = Table(data, "", str(path))
+    world = _world(top.table("world"))
+    leader = leader_from_table(top.table("leader"))
+    if "robots" not in data:
+        raise ConfigError(f"{path}: [robots] table missing")
+    robots = _robots(top.table("robots"))
+    controller = controller_from_table(top.table("controller"))
+    sensing = _sensing(top.table("sensing"))
+    top.used.add("obstacles")
+    raw = data.get("obstacles", [])
+    if not isinstance(raw, list):
+        raise ConfigError(f"{path}: obstacles must be an array of tables ([[obstacles]])")
+    obstacles = tuple(_obstacle(Table(o, f"obstacles[{i}]", str(path))) for i, o in enumerate(raw))
+    top.done()
+    if not math.isclose(world.ticks * world.dt, world.duration, rel_tol=1e-9):
+        raise ConfigError(f"{path}: world.duration: {world.duration} is not a whole number of dt = {world.dt}")
+    return Scenario(path=str(path), world=world, leader=leader, robots=robots,
+                    controller=controller, sensing=sensing, obstacles=obstacles,
+                    text=path.read_text())
