@@ -12,6 +12,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from swarm.gamma import LeaderParams
 from swarm.law import LAWS, LawParams
 
 
@@ -138,3 +139,14 @@ def controller_from_table(t: Table) -> ControllerParams:
 def load_controller(path: str | Path) -> ControllerParams:
     """The [controller] table of a scenario file, as a robot process needs it."""
     return controller_from_table(Table(read_toml(path), "", str(path)).table("controller"))
+
+
+def leader_from_table(t: Table) -> LeaderParams:
+    leader = LeaderParams(position=t.point("position", (0.0, 0.0)),
+                          velocity=t.point("velocity", (0.1, 0.0)),
+                          waypoints=t.points("waypoints", ()),
+                          speed=t.get("speed", float, 0.1, positive=True))
+    if leader.waypoints and "velocity" in t.data:
+        raise t.error("velocity", "give either velocity or waypoints, not both")
+    t.done()
+    return leader

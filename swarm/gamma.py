@@ -10,7 +10,6 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from swarm.config import Table
 
 
 @dataclass(frozen=True)
@@ -22,17 +21,6 @@ class LeaderParams:
     velocity: tuple[float, float] = (0.1, 0.0)
     waypoints: tuple[tuple[float, float], ...] = ()
     speed: float = 0.1
-
-
-def leader_from_table(t: Table) -> LeaderParams:
-    leader = LeaderParams(position=t.point("position", (0.0, 0.0)),
-                          velocity=t.point("velocity", (0.1, 0.0)),
-                          waypoints=t.points("waypoints", ()),
-                          speed=t.get("speed", float, 0.1, positive=True))
-    if leader.waypoints and "velocity" in t.data:
-        raise t.error("velocity", "give either velocity or waypoints, not both")
-    t.done()
-    return leader
 
 
 def leader_state(params: LeaderParams, t: float) -> tuple[np.ndarray, np.ndarray]:

@@ -108,7 +108,8 @@ def gamma_term(q: np.ndarray, p: np.ndarray, q_gamma: np.ndarray, p_gamma: np.nd
 def unit_away(q_i: np.ndarray, q_hat: np.ndarray) -> np.ndarray:
     """Eq. (16): s_ij, the unit vector from q_hat to q_i, or 0 where they coincide."""
     diff = q_i - q_hat
-    dist = np.sqrt(np.einsum("...i,...i->...", diff, diff))
+    # hypot: no underflow to 0 for points 1e-160 m apart, so s stays a unit vector.
+    dist = np.hypot(diff[..., 0], diff[..., 1])
     safe = np.where(dist > 0.0, dist, 1.0)
     return np.where((dist > 0.0)[..., None], diff / safe[..., None], 0.0)
 
@@ -145,20 +146,25 @@ def sakai(q: np.ndarray, p: np.ndarray, q_gamma: np.ndarray, p_gamma: np.ndarray
     velocity instead of eq. (15).
     """
     n = q.shape[0]
-    q_i = q[owner]
     p_i = p[owner]
-    diff = points - q_i
-    dist = np.sqrt(np.einsum("ki,ki->k", diff, diff))
-    seen = dist < params.r
-    z = sigma_norm(diff, params.eps1, params.eps2)
+    diff = points - q[owner]
+    dist = np.hypot(diff[:, 0], diff[:, 1])
+    # sqrt(eps2^2 + eps1 |q_hat - q_i|^2) appears in eq. (8) and in its gradient.
+    root = np.sqrt(params.eps2 * params.eps2 + params.eps1 * dist * dist)
+    z = (root - params.eps2) / params.eps1
+    d_sigma = sigma_norm_scalar(params.d, params.eps1, params.eps2)
     r_sigma = sigma_norm_scalar(params.r, params.eps1, params.eps2)
-    s = unit_away(q_i, points)
-    p_hat = beta_velocity(p_i, s, p_gamma, projection)
-    # -c1 grad_{q_i} psi(||q_hat - q_i||_sigma) = c1 phi(z) grad_sigma(q_hat - q_i)
-    gradient = (params.c1_beta * phi(z, params))[:, None] * sigma_gradient(diff, params.eps1, params.eps2)
-    matching = (params.c2_beta * bump(z / r_sigma, params.h))[:, None] * (p_hat - p_i)
-    u_beta = _sum_per_robot(owner, np.where(seen[:, None], gradient + matching, 0.0), n)
-    return u_beta + gamma_term(q, p, q_gamma, p_gamma, params)
+    seen = dist < params.r
+    # eq. (16), with s = 0 where q_hat = q_i
+    s = np.where((dist > 0.0)[:, None], -diff / np.where(dist > 0.0, dist, 1.0)[:, None], 0.0)
+    # -c1 grad_{q_i} psi(||q_hat - q_i||_sigma) = c1 phi(z) (q_hat - q_i) / root
+    push = np.where(seen, params.c1_beta * bump(z / d_sigma, params.h) * (-1.0 / (z + params.eps0)) / root, 0.0)
+    # eq. (15) gives p_hat - p_i = s s^T (p_gamma - p_i); eq. (12) gives -s s^T p_i.
+    towards = -p_i if projection else p_gamma - p_i
+    along = np.where(seen, params.c2_beta * bump(z / r_sigma, params.h)
+                     * (s[:, 0] * towards[:, 0] + s[:, 1] * towards[:, 1]), 0.0)
+    terms = push[:, None] * diff + along[:, None] * s
+    return _sum_per_robot(owner, terms, n) + gamma_term(q, p, q_gamma, p_gamma, params)
 
 
 # Olfati-Saber's action function (ref. [12], eq. 15-16 there): a = b = 5 gives
@@ -205,7 +211,7 @@ def olfati_saber(q: np.ndarray, p: np.ndarray, q_gamma: np.ndarray, p_gamma: np.
     d_sigma = sigma_norm_scalar(params.d, params.eps1, params.eps2)
 
     diff = q[alpha_j] - q[alpha_i]
-    dist = np.sqrt(np.einsum("ki,ki->k", diff, diff))
+    dist = np.hypot(diff[:, 0], diff[:, 1])
     z = sigma_norm(diff, params.eps1, params.eps2)
     gradient = (params.c1_beta * os_phi_alpha(z, params))[:, None] * sigma_gradient(diff, params.eps1, params.eps2)
     consensus = (params.c2_beta * bump(z / r_sigma, OS_H_ALPHA))[:, None] * (p[alpha_j] - p[alpha_i])
@@ -214,7 +220,7 @@ def olfati_saber(q: np.ndarray, p: np.ndarray, q_gamma: np.ndarray, p_gamma: np.
     q_i = q[owner]
     p_i = p[owner]
     diff = points - q_i
-    dist = np.sqrt(np.einsum("ki,ki->k", diff, diff))
+    dist = np.hypot(diff[:, 0], diff[:, 1])
     z = sigma_norm(diff, params.eps1, params.eps2)
     s = unit_away(q_i, points)
     p_hat = beta_velocity(p_i, s, p_gamma, projection=True)

@@ -11,8 +11,9 @@ from pathlib import Path
 
 import numpy as np
 
-from swarm.config import ConfigError, ControllerParams, Table, controller_from_table, read_toml
-from swarm.gamma import LeaderParams, leader_from_table
+from swarm.config import (ConfigError, ControllerParams, Table, controller_from_table,
+                          leader_from_table, read_toml)
+from swarm.gamma import LeaderParams
 from world.geometry import is_convex_ccw
 
 SENSING_MODES = ("ideal",)

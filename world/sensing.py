@@ -58,17 +58,21 @@ def sense_ideal(q: np.ndarray, radius: float, obstacles: ObstacleArrays, r: floa
     keep = dist < r
     owner, obj, pts, dst, ins = i[keep], j[keep], points[keep], dist[keep], (centre < radius)[keep]
 
-    if obstacles.count:
-        closest, inside = obstacles.closest(q)
-        gap = closest - q[:, None, :]
+    # Only robots near some obstacle's bounding circle can see it.
+    near = obstacles.near(q, r) if obstacles.count else np.zeros(0, dtype=np.int64)
+    if len(near):
+        closest, inside = obstacles.closest(q[near])
+        gap = closest - q[near][:, None, :]
         odist = np.sqrt(np.einsum("nmi,nmi->nm", gap, gap))
-        rows, cols = np.nonzero(odist < r)
+        local, cols = np.nonzero(odist < r)
+        rows = near[local]
+        closest, inside, odist = closest[local, cols], inside[local, cols], odist[local, cols]
         owner = np.concatenate([owner, rows])
         obj = np.concatenate([obj, n + cols])
-        pts = np.concatenate([pts, closest[rows, cols]])
-        dst = np.concatenate([dst, odist[rows, cols]])
-        ins = np.concatenate([ins, inside[rows, cols]])
+        pts = np.concatenate([pts, closest])
+        dst = np.concatenate([dst, odist])
+        ins = np.concatenate([ins, inside])
 
-    order = np.lexsort((obj, owner))
+    order = np.argsort(owner * (n + obstacles.count) + obj, kind="stable")
     return Detections(owner=owner[order], obj=obj[order], points=pts[order].reshape(-1, 2),
                       distance=dst[order], inside=ins[order])

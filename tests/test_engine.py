@@ -1,0 +1,110 @@
+"""The in-process engine: the paper's results and the loop-twin oracle."""
+
+import numpy as np
+import pytest
+
+from conftest import with_law
+from world.engine import simulate
+from world.engine_loop import simulate_loop
+from world.scenario import load_scenario
+
+
+def _velocity_error(result):
+    return np.linalg.norm(result.p - result.p_gamma[:, None, :], axis=2).max(axis=1)
+
+
+def _settling_time(result, tolerance=0.01):
+    """First time after which every robot stays within tolerance (m/s) of p_gamma."""
+    above = np.nonzero(_velocity_error(result) > tolerance)[0]
+    return float(result.t[above[-1] + 1]) if len(above) else 0.0
+
+
+@pytest.fixture(scope="module")
+def free_runs(free):
+    return {law: simulate(with_law(free, law), record_hamiltonian=True)
+            for law in ("sakai", "sakai-projection")}
+
+
+def test_theorem1_hamiltonian_never_increases_in_free_space(free_runs):
+    h = free_runs["sakai"].hamiltonian
+    # Discrete steps may round: allow increases of a few ulps of H0.
+    assert np.max(np.diff(h)) <= 1e-12 * h[0]
+    assert h[-1] < 0.5 * h[0]
+
+
+def test_velocities_converge_to_p_gamma_in_free_space(free_runs):
+    result = free_runs["sakai"]
+    assert _velocity_error(result)[-1] < 1e-5
+    assert result.metrics["collisions"] == 0
+
+
+def test_projection_variant_eq12_does_not_match_velocity(free_runs):
+    """Without the p_gamma term of eq. (15) the swarm trails the leader and settles slowly."""
+    sakai, projection = free_runs["sakai"], free_runs["sakai-projection"]
+    trail = {law: float(r.q_gamma[-1, 0] - r.q[-1, :, 0].mean()) for law, r in free_runs.items()}
+    # Measured on free.toml (seed 0): sakai trails 1.4e-4 m and settles to
+    # 0.01 m/s in 46.5 s; sakai-projection trails 2.40 m and needs 180.2 s.
+    assert trail["sakai-projection"] > 1.0 > 100 * abs(trail["sakai"])
+    assert _settling_time(projection) > 3 * _settling_time(sakai)
+    assert _velocity_error(projection)[-1] > 100 * _velocity_error(sakai)[-1]
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_diamond_reproduces_the_paper(diamond, seed):
+    metrics = simulate(diamond.with_seed(seed)).metrics
+    assert metrics["collisions"] == 0
+    assert metrics["min_distance"] > 0.44
+    assert metrics["final_velocity_error"] < 4.0e-2
+    assert metrics["final_position_error"] < 2.9
+    assert metrics["ticks"] == 3000 and metrics["robots"] == 20
+
+
+MIXED = """
+[world]
+dt = 0.1
+duration = 8.0
+seed = 3
+[leader]
+velocity = [0.2, 0.05]
+[robots]
+count = 12
+spawn_box = [[-3.0, -1.5], [0.0, 1.5]]
+min_spacing = 0.5
+radius = {radius}
+[controller]
+law = "{law}"
+[[obstacles]]
+type = "circle"
+center = [1.0, 0.6]
+radius = 0.3
+[[obstacles]]
+type = "wall"
+from = [-4.0, 1.9]
+to = [4.0, 1.9]
+[[obstacles]]
+type = "polygon"
+vertices = [[1.0, -1.2], [1.8, -0.8], [1.2, -0.3]]
+"""
+
+
+@pytest.mark.parametrize("law", ["sakai", "sakai-projection", "olfati-saber"])
+@pytest.mark.parametrize("radius", [0.0, 0.15])
+def test_engine_equals_per_robot_loop_twin(tmp_path, law, radius):
+    path = tmp_path / "mixed.toml"
+    path.write_text(MIXED.format(radius=radius, law=law))
+    scenario = load_scenario(path)
+    result = simulate(scenario)
+    q, p = simulate_loop(scenario, scenario.world.ticks)
+    np.testing.assert_allclose(result.q, q, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(result.p, p, rtol=0, atol=1e-12)
+
+
+def test_npz_layout(tmp_path, diamond):
+    result = simulate(diamond.with_duration(1.0))
+    result.save(tmp_path / "run.npz")
+    data = np.load(tmp_path / "run.npz")
+    assert data["t"].shape == (11,) and data["t"][0] == 0.0
+    assert data["q"].shape == (11, 20, 2) and data["p"].shape == (11, 20, 2)
+    assert data["q_gamma"].shape == (11, 2) and data["p_gamma"].shape == (11, 2)
+    assert np.all(data["p"][0] == 0.0)
+    np.testing.assert_allclose(data["q_gamma"][10], [0.1, 0.0])
