@@ -15,6 +15,11 @@ from swarm.config import ConfigError
 # verb -> module with add_arguments(parser) and run(args) -> int
 VERBS = {
     "sim": ("world.sim_cli", "in-process run of a scenario"),
+    "up": ("tools.launcher", "start a router, the world, the leader and N robots on this machine"),
+    "world": ("world.server", "the world server process"),
+    "robot": ("swarm.robot", "one robot process"),
+    "leader": ("swarm.leader", "the leader (gamma agent) process"),
+    "router": ("tools.router", "a zenoh router"),
     "bench": ("tools.bench", "benchmarks quoted in docs/benchmarks.md"),
 }
 

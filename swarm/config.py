@@ -150,3 +150,10 @@ def leader_from_table(t: Table) -> LeaderParams:
         raise t.error("velocity", "give either velocity or waypoints, not both")
     t.done()
     return leader
+
+
+def load_leader(path: str | Path) -> tuple[LeaderParams, float]:
+    """The [leader] table and world.dt of a scenario file, as the leader process needs them."""
+    top = Table(read_toml(path), "", str(path))
+    dt = top.table("world").get("dt", float, 0.1, positive=True)
+    return leader_from_table(top.table("leader")), dt

@@ -16,6 +16,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("scenario", help="scenario TOML file")
     parser.add_argument("--out", metavar="FILE.npz", help="write t, q, p, q_gamma, p_gamma")
     parser.add_argument("--json", action="store_true", help="print the metrics object on stdout")
+    add_scenario_overrides(parser)
+
+
+def add_scenario_overrides(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--seed", type=int, help="override world.seed")
     parser.add_argument("--duration", type=float, help="override world.duration (s)")
     parser.add_argument("--robots", type=int, help="override robots.count")

@@ -1,0 +1,188 @@
+"""Zenoh plumbing shared by every process: options, session, keys, drop counts.
+
+The zenoh flags are defined once here (as zenoh-python's
+examples/common/common.py does) and added to every process's parser.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import logging
+import os
+import queue
+import signal
+import threading
+from collections import Counter
+from typing import Callable
+
+import zenoh
+
+from swarm.messages import BadMessage
+
+log = logging.getLogger("swarm")
+
+
+# ---- key expressions (design.md section 3) **contract** ----
+
+class Keys:
+    def __init__(self, prefix: str = "swarm") -> None:
+        self.prefix = prefix.rstrip("/")
+
+    def sense(self, robot: int | str) -> str:
+        return f"{self.prefix}/robot/{robot}/sense"
+
+    def cmd(self, robot: int | str) -> str:
+        return f"{self.prefix}/robot/{robot}/cmd"
+
+    @property
+    def leader(self) -> str:
+        return f"{self.prefix}/leader"
+
+    @property
+    def state(self) -> str:
+        return f"{self.prefix}/world/state"
+
+    @property
+    def events(self) -> str:
+        return f"{self.prefix}/world/events"
+
+    def alive(self, role: str, ident: int | str = 0) -> str:
+        return f"{self.prefix}/alive/{role}/{ident}"
+
+    def robot_of(self, key: str) -> int | None:
+        """The id in .../robot/{id}/..., or None if the key has none."""
+        parts = key[len(self.prefix) + 1:].split("/")
+        if len(parts) >= 2 and parts[0] == "robot" and parts[1].isdigit():
+            return int(parts[1])
+        return None
+
+
+# ---- options and session ----
+
+def add_zenoh_arguments(parser: argparse.ArgumentParser, mode_flag: str = "--mode") -> None:
+    """The zenoh options. Processes whose --mode is their run mode (world, up)
+    pass mode_flag="--zenoh-mode"."""
+    group = parser.add_argument_group("zenoh")
+    group.add_argument(mode_flag, dest="zenoh_mode", choices=("peer", "client", "router"),
+                       help="zenoh session mode (default: client if --connect is given, else peer)")
+    group.add_argument("--connect", action="append", default=[], metavar="ENDPOINT",
+                       help="endpoint to connect to, e.g. tcp/127.0.0.1:7447 (repeatable)")
+    group.add_argument("--listen", action="append", default=[], metavar="ENDPOINT",
+                       help="endpoint to listen on (repeatable)")
+    group.add_argument("--zenoh-config", metavar="FILE", help="a zenoh JSON5 configuration file")
+    group.add_argument("--prefix", default="swarm", help="key expression prefix (default: swarm)")
+    group.add_argument("--multicast-scouting", action="store_true",
+                       help="enable multicast scouting (off by default)")
+
+
+def zenoh_config(args: argparse.Namespace) -> zenoh.Config:
+    config = zenoh.Config.from_file(args.zenoh_config) if args.zenoh_config else zenoh.Config()
+    mode = args.zenoh_mode or ("client" if args.connect else None)
+    if mode:
+        config.insert_json5("mode", json.dumps(mode))
+    if args.connect:
+        config.insert_json5("connect/endpoints", json.dumps(args.connect))
+    if args.listen:
+        config.insert_json5("listen/endpoints", json.dumps(args.listen))
+    if not args.multicast_scouting:
+        config.insert_json5("scouting/multicast/enabled", "false")
+    return config
+
+
+def open_session(args: argparse.Namespace) -> zenoh.Session:
+    return zenoh.open(zenoh_config(args))
+
+
+# ---- receiving ----
+
+class Drops:
+    """Counts dropped messages by reason and logs each reason once."""
+
+    def __init__(self, who: str) -> None:
+        self.who = who
+        self.counts: Counter[str] = Counter()
+        self._lock = threading.Lock()
+
+    def add(self, reason: str, key: str, detail: str = "") -> None:
+        with self._lock:
+            self.counts[reason] += 1
+            first = self.counts[reason] == 1
+        if first:
+            log.warning("%s: dropped a message on %s: %s%s (further drops of this kind are only counted)",
+                        self.who, key, reason, f" ({detail})" if detail else "")
+
+    def as_dict(self) -> dict[str, int]:
+        with self._lock:
+            return dict(self.counts)
+
+
+def decoding_callback(kind, drops: Drops, deliver: Callable[[object, str], None],
+                      check: Callable[[object, str], str | None] | None = None):
+    """A zenoh callback that decodes with kind.unpack and hands the message on.
+
+    check(message, key) may return a drop reason (e.g. an id that does not
+    match the key). The callback does no other work.
+    """
+    def callback(sample: zenoh.Sample) -> None:
+        key = str(sample.key_expr)
+        try:
+            message = kind.unpack(sample.payload.to_bytes())
+        except BadMessage as e:
+            drops.add(e.reason, key, str(e))
+            return
+        reason = check(message, key) if check else None
+        if reason:
+            drops.add(reason, key)
+            return
+        deliver(message, key)
+    return callback
+
+
+class Latest:
+    """The newest value handed over by a callback (a ring of depth 1)."""
+
+    def __init__(self) -> None:
+        self._value = None
+        self._cond = threading.Condition()
+
+    def put(self, value, _key: str = "") -> None:
+        with self._cond:
+            self._value = value
+            self._cond.notify_all()
+
+    def get(self):
+        with self._cond:
+            return self._value
+
+    def wait_for(self, predicate: Callable[[object], bool], timeout: float):
+        """Block until predicate(newest) holds or timeout (s); returns the newest."""
+        with self._cond:
+            self._cond.wait_for(lambda: self._value is not None and predicate(self._value), timeout)
+            return self._value
+
+
+def inbox() -> "queue.Queue":
+    return queue.Queue()
+
+
+# ---- process life ----
+
+class StopFlag:
+    """Set by SIGTERM / SIGINT so a process loop can finish and close its session."""
+
+    def __init__(self) -> None:
+        self.event = threading.Event()
+        for sig in (signal.SIGTERM, signal.SIGINT):
+            signal.signal(sig, lambda *_: self.event.set())
+
+    def __bool__(self) -> bool:
+        return self.event.is_set()
+
+    def wait(self, timeout: float) -> bool:
+        return self.event.wait(timeout)
+
+
+def setup_logging(name: str) -> None:
+    logging.basicConfig(level=os.environ.get("SWARM_LOG", "INFO"),
+                        format=f"%(asctime)s {name} %(levelname)s %(message)s")

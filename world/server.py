@@ -1,0 +1,280 @@
+"""`swarm world SCENARIO`: the world server, owner of the truth.
+
+Each tick it senses every robot from one snapshot, publishes the world
+state and each robot's sense message, collects the robots' commands and
+moves every robot with q <- q + p dt (design.md section 2).
+
+* lockstep: waits for tick k's command of every live robot (and for the
+  leader of tick k), up to ``--timeout``; deterministic, so it reproduces
+  `swarm sim` to the last bit.
+* realtime: ticks every dt on the wall clock and uses whatever arrived.
+
+A robot whose command does not come is held at its last velocity for at
+most HOLD_TICKS ticks and then stopped. A robot whose process disappears
+(its liveliness token goes) stays as a motionless body that the others
+sense like any obstacle.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import logging
+import queue
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+import zenoh
+
+from swarm.messages import Command, Event, Leader, Sense, WorldState
+from swarm.transport import (Drops, Keys, StopFlag, add_zenoh_arguments, decoding_callback,
+                             open_session, setup_logging)
+from world.engine import RunResult
+from world.model import WorldModel
+from world.scenario import Scenario
+
+log = logging.getLogger("swarm")
+
+HOLD_TICKS = 3
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    from world.sim_cli import add_scenario_overrides
+    parser.add_argument("scenario", help="scenario TOML file")
+    parser.add_argument("--mode", dest="run_mode", choices=("lockstep", "realtime"),
+                        default="lockstep", help="lockstep (deterministic) or realtime (wall clock)")
+    parser.add_argument("--timeout", type=float, default=2.0, metavar="S",
+                        help="lockstep: how long to wait for a tick's commands before marking robots late")
+    parser.add_argument("--start-timeout", type=float, default=120.0, metavar="S",
+                        help="how long to wait for every robot and the leader to appear")
+    parser.add_argument("--out", metavar="FILE.npz", help="write t, q, p, q_gamma, p_gamma")
+    parser.add_argument("--metrics", metavar="FILE.json", help="write the metrics object and runtime counts")
+    add_scenario_overrides(parser)
+    add_zenoh_arguments(parser, mode_flag="--zenoh-mode")
+
+
+def run(args: argparse.Namespace) -> int:
+    from world.sim_cli import load_with_overrides
+    setup_logging("world")
+    return main(args, load_with_overrides(args))
+
+
+@dataclass
+class Counters:
+    """What the run cost: commands that were late or never came, by robot-tick."""
+
+    expected: int = 0
+    late: int = 0
+    stale: int = 0
+    latencies_ns: list = field(default_factory=list)
+
+    def as_dict(self, drops: dict) -> dict:
+        lat = np.array(self.latencies_ns, dtype=float) / 1e6
+        percentiles = ({"p50_ms": float(np.percentile(lat, 50)), "p99_ms": float(np.percentile(lat, 99))}
+                       if len(lat) else {})
+        return {"expected_commands": self.expected, "late_commands": self.late,
+                "stale_commands": self.stale, "drops": drops, "sense_to_command": percentiles}
+
+
+class WorldServer:
+    def __init__(self, scenario: Scenario, session: zenoh.Session, keys: Keys, mode: str,
+                 timeout: float) -> None:
+        self.scenario = scenario
+        self.session = session
+        self.keys = keys
+        self.mode = mode
+        self.timeout = timeout
+        self.model = WorldModel(scenario)
+        self.n = len(self.model.q)
+        self.drops = Drops("world")
+        self.counters = Counters()
+        self.inbox: queue.Queue = queue.Queue()
+        self.alive = np.zeros(self.n, dtype=bool)
+        self.leader_alive = False
+        self.leader: Leader | None = None
+        self.last_velocity = np.zeros((self.n, 2))
+        self.missed = np.zeros(self.n, dtype=np.int64)
+        self.publishers = [session.declare_publisher(keys.sense(i)) for i in range(self.n)]
+        self.state_pub = session.declare_publisher(keys.state)
+        self.event_pub = session.declare_publisher(keys.events)
+        self._subscribers = [
+            session.declare_subscriber(keys.cmd("*"), decoding_callback(
+                Command, self.drops, lambda m, k: self.inbox.put(("cmd", m)), self._check_command)),
+            session.declare_subscriber(keys.leader, decoding_callback(
+                Leader, self.drops, lambda m, k: self.inbox.put(("leader", m)))),
+            session.liveliness().declare_subscriber(keys.alive("robot", "*"), self._on_robot_token,
+                                                    history=True),
+            session.liveliness().declare_subscriber(keys.alive("leader", "*"), self._on_leader_token,
+                                                    history=True),
+        ]
+        self.token = session.liveliness().declare_token(keys.alive("world", 0))
+
+    # -- callbacks: hand over, no work --
+
+    def _check_command(self, command: Command, key: str) -> str | None:
+        robot = self.keys.robot_of(key)
+        if robot is None or robot != command.robot:
+            return "id mismatch"
+        if robot >= self.n:
+            return "unknown robot"
+        return None
+
+    def _on_robot_token(self, sample: zenoh.Sample) -> None:
+        robot = self.keys.robot_of(str(sample.key_expr).replace("/alive/robot/", "/robot/", 1))
+        if robot is not None and robot < self.n:
+            self.inbox.put(("robot", robot, sample.kind == zenoh.SampleKind.PUT))
+
+    def _on_leader_token(self, sample: zenoh.Sample) -> None:
+        self.inbox.put(("leader-token", sample.kind == zenoh.SampleKind.PUT))
+
+    # -- main loop --
+
+    def event(self, kind: str, robot: int = -1, **detail) -> None:
+        self.event_pub.put(Event(kind=kind, tick=self.model.tick, robot=robot, detail=detail).pack())
+
+    def _handle(self, item, pending: dict[int, Command]) -> None:
+        """Apply one inbox item; commands for the current tick go to pending."""
+        kind = item[0]
+        if kind == "cmd":
+            command = item[1]
+            if command.tick == self.model.tick:
+                if command.robot not in pending:  # the first command of a tick wins
+                    pending[command.robot] = command
+                    if command.sense_stamp_ns:
+                        self.counters.latencies_ns.append(time.time_ns() - command.sense_stamp_ns)
+            else:
+                self.counters.stale += 1
+        elif kind == "leader":
+            self.leader = item[1]
+        elif kind == "robot":
+            robot, present = item[1], item[2]
+            if present != self.alive[robot]:
+                self.alive[robot] = present
+                if not present:
+                    self.last_velocity[robot] = 0.0
+                self.event("joined" if present else "lost", robot)
+                log.info("robot %d %s", robot, "joined" if present else "lost: it stays as a motionless body")
+        elif kind == "leader-token":
+            self.leader_alive = item[1]
+            log.info("leader %s", "present" if item[1] else "lost")
+
+    def drain(self, pending: dict[int, Command], until: float, done) -> None:
+        """Handle inbox items until done() or the monotonic deadline."""
+        while not done():
+            wait = until - time.monotonic()
+            if wait <= 0:
+                return
+            try:
+                self._handle(self.inbox.get(timeout=min(wait, 0.05)), pending)
+            except queue.Empty:
+                pass
+
+    def wait_for_everyone(self, start_timeout: float, stop: StopFlag) -> bool:
+        deadline = time.monotonic() + start_timeout
+        pending: dict[int, Command] = {}
+        while not stop and time.monotonic() < deadline:
+            self.drain(pending, min(deadline, time.monotonic() + 0.2),
+                       lambda: bool(self.alive.all() and self.leader_alive))
+            if self.alive.all() and self.leader_alive:
+                return True
+        log.error("only %d of %d robots%s appeared within %.0f s", self.alive.sum(), self.n,
+                  "" if self.leader_alive else " and no leader", start_timeout)
+        return False
+
+    def _tick_complete(self, pending: dict[int, Command], k: int) -> bool:
+        """Lockstep: the leader of tick k and a command from every live robot are in."""
+        return (self.leader is not None and self.leader.tick >= k
+                and all(i in pending for i in np.nonzero(self.alive)[0].tolist()))
+
+    def publish(self, detections) -> None:
+        m = self.model
+        tracked = m.metrics.min_distance
+        self.state_pub.put(WorldState(tick=m.tick, time=m.time, q=m.q, p=m.p,
+                                      alive=self.alive.astype(np.uint8),
+                                      min_distance=tracked if np.isfinite(tracked) else -1.0,
+                                      drops=self.drops.as_dict()).pack())
+        pose = np.zeros(3)
+        for i, publisher in enumerate(self.publishers):
+            pose[:2] = m.q[i]
+            publisher.put(Sense(robot=i, tick=m.tick, time=m.time, dt=m.dt, pose=pose.copy(),
+                                velocity=m.p[i], points=detections.points[detections.of(i)]).pack())
+
+    def velocities(self, pending: dict[int, Command]) -> np.ndarray:
+        """The velocity each robot moves with this tick (N, 2)."""
+        v = np.zeros((self.n, 2))
+        for i in range(self.n):
+            if not self.alive[i]:
+                continue
+            self.counters.expected += 1
+            if i in pending:
+                self.missed[i] = 0
+                self.last_velocity[i] = pending[i].velocity
+            else:
+                self.counters.late += 1
+                self.missed[i] += 1
+                if self.missed[i] == 1:
+                    self.event("late", i)
+                if self.missed[i] == HOLD_TICKS + 1:
+                    self.event("stopped", i)
+                    log.warning("robot %d: no command for %d ticks; stopped", i, HOLD_TICKS + 1)
+                if self.missed[i] > HOLD_TICKS:
+                    self.last_velocity[i] = 0.0
+            v[i] = self.last_velocity[i]
+        return v
+
+    def run(self, stop: StopFlag) -> RunResult | None:
+        m, ticks = self.model, self.scenario.world.ticks
+        q_out = np.empty((ticks + 1, self.n, 2))
+        p_out = np.empty((ticks + 1, self.n, 2))
+        g_out = np.full((ticks + 1, 2, 2), np.nan)
+        self.event("started", mode=self.mode)
+        next_tick = time.monotonic()
+        for k in range(ticks + 1):
+            if stop:
+                log.warning("stopped at tick %d of %d", k, ticks)
+                return None
+            detections = m.sense()
+            m.observe(detections)
+            q_out[k], p_out[k] = m.q, m.p
+            pending: dict[int, Command] = {}
+            self.publish(detections)
+            if self.mode == "lockstep":
+                deadline = time.monotonic() + self.timeout
+                self.drain(pending, deadline, lambda: self._tick_complete(pending, k))
+            else:
+                next_tick += m.dt
+                self.drain(pending, next_tick, lambda: False)
+            if self.leader is not None:
+                g_out[k] = self.leader.q, self.leader.p
+            if k == ticks:
+                break
+            m.step(self.velocities(pending))
+        metrics = m.metrics.summary(m.q, m.p, g_out[-1, 0], g_out[-1, 1])
+        return RunResult(t=np.arange(ticks + 1) * m.dt, q=q_out, p=p_out, q_gamma=g_out[:, 0],
+                         p_gamma=g_out[:, 1], metrics=metrics)
+
+
+def main(args: argparse.Namespace, scenario: Scenario) -> int:
+    stop = StopFlag()
+    session = open_session(args)
+    try:
+        server = WorldServer(scenario, session, Keys(args.prefix), args.run_mode, args.timeout)
+        log.info("world up: %d robots, %d ticks, %s", server.n, scenario.world.ticks, args.run_mode)
+        if not server.wait_for_everyone(args.start_timeout, stop):
+            return 1
+        result = server.run(stop)
+        if result is None:
+            return 1
+        runtime = server.counters.as_dict(server.drops.as_dict())
+        if args.out:
+            result.save(args.out)
+        if args.metrics:
+            with open(args.metrics, "w") as f:
+                json.dump({"metrics": result.metrics, "runtime": runtime}, f)
+        server.event("finished", metrics=result.metrics, runtime=runtime)
+        log.info("finished: %s", json.dumps(result.metrics))
+        server.token.undeclare()
+    finally:
+        session.close()
+    return 0
