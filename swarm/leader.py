@@ -15,7 +15,7 @@ from swarm.config import load_leader
 from swarm.gamma import LeaderParams, leader_state
 from swarm.messages import Leader, WorldState
 from swarm.transport import (Drops, Keys, Latest, StopFlag, add_zenoh_arguments, decoding_callback,
-                             open_session, setup_logging)
+                             open_session, qos, setup_logging)
 
 log = logging.getLogger("swarm")
 
@@ -44,7 +44,8 @@ def main(args: argparse.Namespace, params: LeaderParams, dt: float) -> int:
     drops = Drops("leader")
     session = open_session(args)
     try:
-        publisher = session.declare_publisher(keys.leader)
+        # Following the world's clock is what lockstep needs: never drop a tick.
+        publisher = session.declare_publisher(keys.leader, **qos(args.clock == "world"))
         token = session.liveliness().declare_token(keys.alive("leader", 0))
         if args.clock == "world":
             world = Latest()

@@ -44,6 +44,8 @@ def encode_array(a: np.ndarray) -> dict:
 def decode_array(value: Any, name: str, shape: tuple[int | None, ...], dtype: str = "<f8",
                  finite: bool = True) -> np.ndarray:
     """Decode an array field; None in ``shape`` is any length."""
+    if value is None:
+        raise BadMessage("missing field", name)
     if not isinstance(value, dict) or set(value) != {"dtype", "shape", "data"}:
         raise BadMessage("bad field", f"{name} is not an array")
     if value["dtype"] != dtype:

@@ -21,7 +21,7 @@ from swarm import law
 from swarm.config import ConfigError, ControllerParams, load_controller
 from swarm.messages import Command, Leader, Sense
 from swarm.transport import (Drops, Keys, Latest, StopFlag, add_zenoh_arguments, decoding_callback,
-                             open_session, setup_logging)
+                             open_session, qos, setup_logging)
 
 log = logging.getLogger("swarm")
 
@@ -93,7 +93,7 @@ def main(args: argparse.Namespace, brain: Brain) -> int:
 
     session = open_session(args)
     try:
-        publisher = session.declare_publisher(keys.cmd(brain.robot))
+        publisher = session.declare_publisher(keys.cmd(brain.robot), **qos(args.lockstep))
         session.declare_subscriber(keys.sense(brain.robot),
                                    decoding_callback(Sense, drops, lambda m, k: senses.put(m), own_id))
         session.declare_subscriber(keys.leader, decoding_callback(Leader, drops, leader.put))

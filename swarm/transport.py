@@ -94,6 +94,17 @@ def open_session(args: argparse.Namespace) -> zenoh.Session:
     return zenoh.open(zenoh_config(args))
 
 
+def qos(lockstep: bool) -> dict:
+    """Publisher options for sense, command and leader messages.
+
+    Lockstep must lose nothing, so a full queue blocks the publisher; in
+    realtime a newer message supersedes a queued one, so it is dropped
+    instead of delaying everything behind it. Both are reliable.
+    """
+    control = zenoh.CongestionControl.BLOCK if lockstep else zenoh.CongestionControl.DROP
+    return {"congestion_control": control, "reliability": zenoh.Reliability.RELIABLE}
+
+
 # ---- receiving ----
 
 class Drops:

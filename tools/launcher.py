@@ -139,6 +139,8 @@ def run(args: argparse.Namespace) -> int:
             robot_argv += ["--lockstep", "--sense-timeout", str(3 * args.timeout)]
         for i in range(scenario.robots.count):
             children.start(f"robot-{i}", ["robot", "--id", str(i), *robot_argv])
+        # Who is who, for operators and fault tests.
+        (log_dir / "pids.json").write_text(json.dumps({name: proc.pid for name, proc in children.procs.items()}))
         code = supervise(world, scenario, endpoint, stop)
     finally:
         children.stop_all()

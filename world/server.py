@@ -29,7 +29,7 @@ import zenoh
 
 from swarm.messages import Command, Event, Leader, Sense, WorldState
 from swarm.transport import (Drops, Keys, StopFlag, add_zenoh_arguments, decoding_callback,
-                             open_session, setup_logging)
+                             open_session, qos, setup_logging)
 from world.engine import RunResult
 from world.model import WorldModel
 from world.scenario import Scenario
@@ -95,7 +95,8 @@ class WorldServer:
         self.leader: Leader | None = None
         self.last_velocity = np.zeros((self.n, 2))
         self.missed = np.zeros(self.n, dtype=np.int64)
-        self.publishers = [session.declare_publisher(keys.sense(i)) for i in range(self.n)]
+        self.publishers = [session.declare_publisher(keys.sense(i), **qos(mode == "lockstep"))
+                           for i in range(self.n)]
         self.state_pub = session.declare_publisher(keys.state)
         self.event_pub = session.declare_publisher(keys.events)
         self._subscribers = [

@@ -1,0 +1,102 @@
+"""Helpers for tests that start real processes over real zenoh on loopback.
+
+Every process group started here is killed when the test ends, pass or fail,
+and the test fails if any child outlived it.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import signal
+import socket
+import subprocess
+import sys
+import time
+from contextlib import contextmanager
+from pathlib import Path
+
+from swarm.transport import open_session
+
+
+def free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    # a zombie still answers kill(0); it has exited
+    try:
+        with open(f"/proc/{pid}/stat") as f:
+            return f.read().split(")")[-1].split()[0] != "Z"
+    except FileNotFoundError:
+        return False
+
+
+class SwarmUp:
+    """A running `swarm up` with its port, log directory and children's pids."""
+
+    def __init__(self, proc: subprocess.Popen, port: int, logs: Path) -> None:
+        self.proc, self.port, self.logs = proc, port, logs
+
+    @property
+    def endpoint(self) -> str:
+        return f"tcp/127.0.0.1:{self.port}"
+
+    def pids(self, timeout: float = 60.0) -> dict[str, int]:
+        path = self.logs / "pids.json"
+        deadline = time.monotonic() + timeout
+        while not path.exists():
+            assert time.monotonic() < deadline, "swarm up never wrote pids.json"
+            assert self.proc.poll() is None, f"swarm up exited early: {self.output()}"
+            time.sleep(0.05)
+        return json.loads(path.read_text())
+
+    def wait(self, timeout: float) -> tuple[int, str, str]:
+        out, err = self.proc.communicate(timeout=timeout)
+        return self.proc.returncode, out, err
+
+    def output(self) -> str:
+        return (self.logs / "world.log").read_text() if (self.logs / "world.log").exists() else ""
+
+    def log(self, name: str) -> str:
+        return (self.logs / f"{name}.log").read_text()
+
+
+@contextmanager
+def swarm_up(tmp_path: Path, *args: str):
+    port = free_port()
+    logs = tmp_path / "logs"
+    proc = subprocess.Popen([sys.executable, "-m", "swarm.cli", "up", *args, "--port", str(port),
+                             "--logs", str(logs)],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            start_new_session=True)
+    run = SwarmUp(proc, port, logs)
+    try:
+        yield run
+    finally:
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGKILL)
+            proc.communicate()
+        pids = json.loads((logs / "pids.json").read_text()) if (logs / "pids.json").exists() else {}
+        deadline = time.monotonic() + 5.0
+        while any(alive(p) for p in pids.values()) and time.monotonic() < deadline:
+            time.sleep(0.05)
+        left = [name for name, p in pids.items() if alive(p)]
+        for p in pids.values():
+            if alive(p):
+                os.kill(p, signal.SIGKILL)
+        assert not left, f"orphaned processes: {left}"
+
+
+def observer(up: SwarmUp):
+    """A client session on the run's router (once it is up), multicast scouting off."""
+    up.pids()
+    return open_session(argparse.Namespace(zenoh_mode="client", connect=[up.endpoint], listen=[],
+                                           zenoh_config=None, multicast_scouting=False))

@@ -1,0 +1,136 @@
+"""The distributed runtime: real processes over real zenoh on loopback."""
+
+import json
+import os
+import signal
+import threading
+import time
+
+import msgpack
+import numpy as np
+import pytest
+
+from processes import alive, observer, swarm_up
+from swarm.messages import Command, Event, Sense, WorldState, encode_array
+from swarm.transport import Keys
+from world.engine import simulate
+
+pytestmark = pytest.mark.integration
+KEYS = Keys()
+
+
+class Watch:
+    """Collects world states and events from a run."""
+
+    def __init__(self, session):
+        self.tick = -1
+        self.events: list[Event] = []
+        self.lock = threading.Lock()
+        session.declare_subscriber(KEYS.state, self._state)
+        session.declare_subscriber(KEYS.events, self._event)
+
+    def _state(self, sample):
+        self.tick = max(self.tick, WorldState.unpack(sample.payload.to_bytes()).tick)
+
+    def _event(self, sample):
+        with self.lock:
+            self.events.append(Event.unpack(sample.payload.to_bytes()))
+
+    def until_tick(self, tick: int, timeout: float = 120.0):
+        deadline = time.monotonic() + timeout
+        while self.tick < tick:
+            assert time.monotonic() < deadline, f"world stuck at tick {self.tick}"
+            time.sleep(0.02)
+
+    def kinds(self, kind):
+        with self.lock:
+            return [e for e in self.events if e.kind == kind]
+
+
+def _compare(npz_path, result):
+    data = np.load(npz_path)
+    for key in ("t", "q", "p", "q_gamma", "p_gamma"):
+        np.testing.assert_allclose(data[key], getattr(result, key), rtol=0, atol=1e-12, err_msg=key)
+
+
+def test_lockstep_up_equals_sim_on_every_tick(tmp_path, diamond):
+    out = tmp_path / "up.npz"
+    with swarm_up(tmp_path, "scenarios/diamond.toml", "--mode", "lockstep", "--json", "--out", str(out)) as up:
+        code, stdout, stderr = up.wait(timeout=600)
+        assert code == 0, stderr
+    result = simulate(diamond)
+    _compare(out, result)
+    assert json.loads(stdout) == result.metrics
+
+
+def test_a_killed_robot_stays_as_a_body_and_the_others_avoid_it(tmp_path):
+    out = tmp_path / "up.npz"
+    with swarm_up(tmp_path, "scenarios/diamond.toml", "--duration", "60", "--json", "--out", str(out)) as up:
+        pids = up.pids()
+        with observer(up) as session:
+            watch = Watch(session)
+            watch.until_tick(100)
+            os.kill(pids["robot-7"], signal.SIGKILL)
+            code, stdout, stderr = up.wait(timeout=300)
+            lost = watch.kinds("lost")
+        assert code == 0, stderr
+    metrics = json.loads(stdout)
+    assert [e.robot for e in lost] == [7]
+    killed_at = lost[0].tick
+    data = np.load(out)
+    # motionless from the tick it was reported lost
+    assert np.all(data["q"][killed_at + 1:, 7] == data["q"][killed_at + 1, 7])
+    assert metrics["collisions"] == 0 and metrics["min_distance"] > 0.3
+    others = np.delete(data["p"][-1], 7, axis=0)
+    assert np.median(np.linalg.norm(others, axis=1)) > 0.05   # still flocking, not stopped
+    assert "robot 7 lost" in up.log("world")
+
+
+def test_bad_input_is_dropped_and_counted_and_nothing_else_is_lost(tmp_path, diamond):
+    out = tmp_path / "up.npz"
+    metrics_file = tmp_path / "metrics.json"
+    with swarm_up(tmp_path, "scenarios/diamond.toml", "--duration", "20", "--out", str(out),
+                  "--metrics", str(metrics_file)) as up:
+        with observer(up) as session:
+            watch = Watch(session)
+            watch.until_tick(20)
+            cmd = msgpack.unpackb(Command(robot=0, tick=5, velocity=np.zeros(2)).pack())
+            sense = msgpack.unpackb(Sense(robot=3, tick=5, time=0.5, dt=0.1, pose=np.zeros(3),
+                                          velocity=np.zeros(2), points=np.zeros((0, 2))).pack())
+            nan = encode_array(np.array([np.nan, 0.0]))
+            for message, key in ((cmd, KEYS.cmd(0)), (sense, KEYS.sense(3))):
+                session.put(key, b"\xc1\xc1\xc1 definitely not msgpack")
+                session.put(key, msgpack.packb({**message, "v": 99}))
+                session.put(key, msgpack.packb({**message, "velocity": nan}))
+                session.put(key, msgpack.packb({k: v for k, v in message.items() if k != "velocity"}))
+                session.put(key, msgpack.packb(message)[:-3])          # truncated
+            # well-formed messages whose id does not match the key they came on
+            session.put(KEYS.cmd(1), Command(robot=2, tick=watch.tick, velocity=np.ones(2)).pack())
+            session.put(KEYS.sense(3), Sense(robot=4, tick=10**6, time=0.5, dt=0.1, pose=np.zeros(3),
+                                             velocity=np.zeros(2), points=np.zeros((0, 2))).pack())
+            code, _, stderr = up.wait(timeout=300)
+        assert code == 0, stderr
+    runtime = json.loads(metrics_file.read_text())["runtime"]
+    world_drops = runtime["drops"]
+    for reason in ("not msgpack", "wrong version", "not finite", "missing field", "id mismatch"):
+        assert world_drops.get(reason, 0) >= 1, (reason, world_drops)
+    robot_drops = json.loads(up.log("robot-3").strip().splitlines()[-1])["drops"]
+    for reason in ("not msgpack", "wrong version", "not finite", "missing field", "id mismatch"):
+        assert robot_drops.get(reason, 0) >= 1, (reason, robot_drops)
+    assert runtime["late_commands"] == 0
+    # nothing that mattered was lost: the run is still the in-process run
+    _compare(out, simulate(diamond.with_duration(20.0)))
+
+
+def test_sigterm_stops_every_child_within_5_s(tmp_path):
+    with swarm_up(tmp_path, "scenarios/diamond.toml", "--duration", "300") as up:
+        pids = up.pids()
+        with observer(up) as session:
+            Watch(session).until_tick(5)
+        up.proc.send_signal(signal.SIGTERM)
+        started = time.monotonic()
+        code, _, _ = up.wait(timeout=10)
+        assert code == 128 + signal.SIGTERM
+        while any(alive(p) for p in pids.values()):
+            assert time.monotonic() - started < 5.0, [n for n, p in pids.items() if alive(p)]
+            time.sleep(0.05)
