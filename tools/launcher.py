@@ -140,7 +140,9 @@ def run(args: argparse.Namespace) -> int:
         for i in range(scenario.robots.count):
             children.start(f"robot-{i}", ["robot", "--id", str(i), *robot_argv])
         # Who is who, for operators and fault tests.
-        (log_dir / "pids.json").write_text(json.dumps({name: proc.pid for name, proc in children.procs.items()}))
+        pids = log_dir / "pids.json.tmp"
+        pids.write_text(json.dumps({name: proc.pid for name, proc in children.procs.items()}))
+        pids.rename(log_dir / "pids.json")  # atomic: a reader never sees half a file
         code = supervise(world, scenario, endpoint, stop)
     finally:
         children.stop_all()
