@@ -20,6 +20,7 @@ VERBS = {
     "robot": ("swarm.robot", "one robot process"),
     "leader": ("swarm.leader", "the leader (gamma agent) process"),
     "router": ("tools.router", "a zenoh router"),
+    "experiment": ("tools.experiment", "Monte-Carlo experiments of the paper's Sec. VI (Fig. 7-10)"),
     "bench": ("tools.bench", "benchmarks quoted in docs/benchmarks.md"),
 }
 

@@ -11,8 +11,13 @@ import argparse
 import dataclasses
 import json
 import math
+import re
 import statistics
+import subprocess
+import sys
+import tempfile
 import time
+from pathlib import Path
 
 import numpy as np
 
@@ -22,12 +27,16 @@ from world.model import WorldModel
 from world.scenario import load_scenario
 from swarm.gamma import leader_state
 
-BENCHES = ("engine",)
+BENCHES = ("engine", "runtime")
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("name", nargs="?", choices=BENCHES, default="engine")
-    parser.add_argument("--robots", type=int, nargs="+", default=[20, 100, 1000])
+    parser.add_argument("--robots", type=int, nargs="+", default=None,
+                        help="engine: N values (default 20 100 1000); runtime: realtime N values "
+                             "(default 20 50 100 150)")
+    parser.add_argument("--duration", type=float, default=30.0,
+                        help="runtime: simulated seconds per run (default 30)")
     parser.add_argument("--repeats", type=int, default=5)
     parser.add_argument("--scenario", default="scenarios/diamond.toml")
     parser.add_argument("--json", action="store_true")
@@ -94,7 +103,95 @@ def bench_engine(args) -> list[dict]:
     return rows
 
 
+def _sample_rss(log_dir: Path, proc: subprocess.Popen) -> dict:
+    """RSS and PSS (MB) of the robot processes of a running `swarm up`, sampled once mid-run."""
+    pids_file = log_dir / "pids.json"
+    while not pids_file.exists() and proc.poll() is None:
+        time.sleep(0.1)
+    time.sleep(3.0)  # let every robot import, connect and start stepping
+    rss, pss = [], []
+    for name, pid in json.loads(pids_file.read_text()).items():
+        if not name.startswith("robot-"):
+            continue
+        try:
+            status = Path(f"/proc/{pid}/status").read_text()
+            rollup = Path(f"/proc/{pid}/smaps_rollup").read_text()
+        except FileNotFoundError:
+            continue
+        rss.append(int(next(l for l in status.splitlines() if l.startswith("VmRSS:")).split()[1]) / 1024)
+        pss.append(int(next(l for l in rollup.splitlines() if l.startswith("Pss:")).split()[1]) / 1024)
+    return {"rss_mb_median": statistics.median(rss) if rss else None,
+            "rss_mb_max": max(rss) if rss else None,
+            "pss_mb_median": statistics.median(pss) if pss else None}
+
+
+def scaled_file(path: str, n: int, out: Path) -> Path:
+    """A copy of the scenario file with n robots in a spawn box scaled as ``scaled`` does."""
+    (x0, y0), (x1, y1) = scaled(load_scenario(path), n).robots.spawn_box
+    text = re.sub(r"(?m)^count\s*=.*$", f"count = {n}", Path(path).read_text())
+    text = re.sub(r"(?m)^spawn_box\s*=.*$", f"spawn_box = [[{x0}, {y0}], [{x1}, {y1}]]", text)
+    out.write_text(text)
+    return out
+
+
+def run_up(scenario: str, mode: str, robots: int, duration: float) -> dict:
+    """One `swarm up` run: its runtime counts and the robots' memory."""
+    with tempfile.TemporaryDirectory(prefix="swarm-bench-") as tmp:
+        log_dir = Path(tmp)
+        path = scaled_file(scenario, robots, log_dir / "scenario.toml")
+        proc = subprocess.Popen([sys.executable, "-m", "swarm.cli", "up", str(path), "--mode", mode,
+                                 "--duration", str(duration),
+                                 "--logs", str(log_dir), "--metrics", str(log_dir / "m.json")],
+                                stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+        memory = _sample_rss(log_dir, proc)
+        _, err = proc.communicate()
+        if proc.returncode != 0:
+            raise RuntimeError(f"swarm up failed with {robots} robots: {err.strip()[-2000:]}")
+        report = json.loads((log_dir / "m.json").read_text())
+    runtime = report["runtime"]
+    return {"robots": robots, "mode": mode, "ticks_per_s": round(runtime["ticks_per_s"], 1),
+            "late_fraction": runtime["late_commands"] / max(1, runtime["expected_commands"]),
+            "p50_ms": round(runtime["sense_to_command"].get("p50_ms", float("nan")), 2),
+            "p99_ms": round(runtime["sense_to_command"].get("p99_ms", float("nan")), 2),
+            "collisions": report["metrics"]["collisions"], **memory}
+
+
+def bench_runtime(args) -> list[dict]:
+    rows = []
+    # Baseline in the same run: the in-process engine on the same scenario.
+    scenario = load_scenario(args.scenario)
+    world = WorldModel(scenario)
+    engine_rate = _rate(lambda steps: _engine_steps(world, world.p.copy(), steps), 1.0)
+    rows.append({"robots": scenario.robots.count, "mode": "in-process engine",
+                 "ticks_per_s": round(engine_rate, 1)})
+    rows.append(run_up(args.scenario, "lockstep", scenario.robots.count, args.duration))
+    for n in args.robots or [20, 50, 100, 150]:
+        # realtime is at the mercy of the machine's stalls: median of repeats
+        runs = sorted((run_up(args.scenario, "realtime", n, args.duration) for _ in range(args.repeats)),
+                      key=lambda r: r["late_fraction"])
+        rows.append({**runs[len(runs) // 2], "late_fractions": [r["late_fraction"] for r in runs]})
+    return rows
+
+
 def run(args: argparse.Namespace) -> int:
+    if args.name == "runtime":
+        rows = bench_runtime(args)
+        if args.json:
+            print(json.dumps(rows))
+            return 0
+        print(f"runtime, {args.scenario}, {args.duration:.0f} s simulated per run")
+        print("| robots | mode | ticks/s | late commands | sense->cmd p50 | p99 | robot RSS median (max) | robot PSS median |")
+        print("|---:|---|---:|---:|---:|---:|---:|---:|")
+        for r in rows:
+            if "late_fraction" not in r:
+                print(f"| {r['robots']} | {r['mode']} | {r['ticks_per_s']} | | | | | |")
+                continue
+            print(f"| {r['robots']} | {r['mode']} | {r['ticks_per_s']} | {100 * r['late_fraction']:.2f}% | "
+                  f"{r['p50_ms']} ms | {r['p99_ms']} ms | {r['rss_mb_median']:.1f} ({r['rss_mb_max']:.1f}) MB | "
+                  f"{r['pss_mb_median']:.1f} MB |"
+                  + (f" runs: {', '.join(f'{100 * x:.2f}%' for x in r['late_fractions'])}" if "late_fractions" in r else ""))
+        return 0
+    args.robots = args.robots or [20, 100, 1000]
     rows = bench_engine(args)
     if args.json:
         print(json.dumps(rows))

@@ -64,6 +64,8 @@ def run(args: argparse.Namespace) -> int:
 class Counters:
     """What the run cost: commands that were late or never came, by robot-tick."""
 
+    loop_s: float = 0.0
+    ticks: int = 0
     expected: int = 0
     late: int = 0
     stale: int = 0
@@ -73,7 +75,8 @@ class Counters:
         lat = np.array(self.latencies_ns, dtype=float) / 1e6
         percentiles = ({"p50_ms": float(np.percentile(lat, 50)), "p99_ms": float(np.percentile(lat, 99))}
                        if len(lat) else {})
-        return {"expected_commands": self.expected, "late_commands": self.late,
+        return {"loop_s": self.loop_s, "ticks_per_s": self.ticks / self.loop_s if self.loop_s else 0.0,
+                "expected_commands": self.expected, "late_commands": self.late,
                 "stale_commands": self.stale, "drops": drops, "sense_to_command": percentiles}
 
 
@@ -230,7 +233,7 @@ class WorldServer:
         p_out = np.empty((ticks + 1, self.n, 2))
         g_out = np.full((ticks + 1, 2, 2), np.nan)
         self.event("started", mode=self.mode)
-        next_tick = time.monotonic()
+        started = next_tick = time.monotonic()
         for k in range(ticks + 1):
             if stop:
                 log.warning("stopped at tick %d of %d", k, ticks)
@@ -251,6 +254,7 @@ class WorldServer:
             if k == ticks:
                 break
             m.step(self.velocities(pending))
+        self.counters.loop_s, self.counters.ticks = time.monotonic() - started, ticks
         metrics = m.metrics.summary(m.q, m.p, g_out[-1, 0], g_out[-1, 1])
         return RunResult(t=np.arange(ticks + 1) * m.dt, q=q_out, p=p_out, q_gamma=g_out[:, 0],
                          p_gamma=g_out[:, 1], metrics=metrics)
