@@ -14,7 +14,7 @@ import time
 from swarm.config import load_leader
 from swarm.gamma import LeaderParams, leader_state
 from swarm.messages import Leader, WorldState
-from swarm.transport import (Drops, Keys, Latest, StopFlag, add_zenoh_arguments, decoding_callback,
+from swarm.transport import (Drops, Keys, StopFlag, add_zenoh_arguments, decoding_callback,
                              open_session, qos, setup_logging)
 
 log = logging.getLogger("swarm")
@@ -48,15 +48,14 @@ def main(args: argparse.Namespace, params: LeaderParams, dt: float) -> int:
         publisher = session.declare_publisher(keys.leader, **qos(args.clock == "world"))
         token = session.liveliness().declare_token(keys.alive("leader", 0))
         if args.clock == "world":
-            world = Latest()
-            session.declare_subscriber(keys.state, decoding_callback(WorldState, drops, world.put))
-            last = -1
-            while not stop:
-                state = world.wait_for(lambda s: s.tick != last, 0.2)
-                if state is None or state.tick == last:
-                    continue
-                last = state.tick
+            # Answer each world state in its callback: a hand-off to the main
+            # thread would cost more than the work (see swarm/robot.py).
+            def answer(state: WorldState, _key: str) -> None:
                 publisher.put(gamma_message(params, state.tick, state.time).pack())
+
+            session.declare_subscriber(keys.state, decoding_callback(WorldState, drops, answer))
+            while not stop.wait(1.0):
+                pass
         else:
             start, tick = time.monotonic(), 0
             while not stop:

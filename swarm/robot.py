@@ -11,8 +11,8 @@ from __future__ import annotations
 import argparse
 import json
 import logging
-import queue
 import sys
+import threading
 import time
 
 import numpy as np
@@ -20,7 +20,7 @@ import numpy as np
 from swarm import law
 from swarm.config import ConfigError, ControllerParams, load_controller
 from swarm.messages import Command, Leader, Sense
-from swarm.transport import (Drops, Keys, Latest, StopFlag, add_zenoh_arguments, decoding_callback,
+from swarm.transport import (Drops, Keys, StopFlag, add_zenoh_arguments, decoding_callback,
                              open_session, qos, setup_logging)
 
 log = logging.getLogger("swarm")
@@ -70,8 +70,6 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--sense-timeout", type=float, default=None, metavar="S",
                         help="stop after this long without a sense message "
                              f"(default: {SENSE_MISSING_TICKS} ticks of the last dt)")
-    parser.add_argument("--leader-timeout", type=float, default=5.0, metavar="S",
-                        help="in --lockstep, how long to wait for the leader of a tick")
     add_zenoh_arguments(parser)
 
 
@@ -81,12 +79,71 @@ def run(args: argparse.Namespace) -> int:
     return main(args, brain)
 
 
+class RobotNode:
+    """Wires a Brain to zenoh, event-driven.
+
+    Each step runs in the zenoh callback of the message that completes it
+    (the sense message, or in lockstep the leader of the same tick if it
+    comes second): on this machine every thread hand-off costs a wake-up of
+    0.1-1 ms (docs/benchmarks.md), more than the law itself. A lock keeps
+    steps one at a time, so the node behaves as a single thread.
+    """
+
+    def __init__(self, brain: Brain, publisher, lockstep: bool, drops: Drops, cmd_key: str) -> None:
+        self.brain = brain
+        self.publisher = publisher
+        self.lockstep = lockstep
+        self.drops = drops
+        self.cmd_key = cmd_key
+        self.lock = threading.Lock()
+        self.leader: Leader | None = None
+        self.waiting: Sense | None = None   # lockstep: a sense message whose leader is not in yet
+        self.last_tick = -1
+        self.dt: float | None = None
+        self.heard = time.monotonic()
+        self.stopped = False
+
+    def on_sense(self, sense: Sense, key: str) -> None:
+        with self.lock:
+            self.heard = time.monotonic()
+            if sense.tick <= self.last_tick:
+                self.drops.add("stale tick", key, f"tick {sense.tick} after {self.last_tick}")
+                return
+            self.waiting = sense
+            self._step()
+
+    def on_leader(self, leader: Leader, _key: str) -> None:
+        with self.lock:
+            self.leader = leader
+            self._step()
+
+    def _step(self) -> None:
+        sense = self.waiting
+        if sense is None or (self.lockstep and (self.leader is None or self.leader.tick < sense.tick)):
+            return
+        self.waiting = None
+        if self.stopped:
+            log.info("robot %d: sense messages are back at tick %d", self.brain.robot, sense.tick)
+            self.stopped = False
+        velocity = self.brain.step(sense, self.leader)
+        self.publisher.put(Command(self.brain.robot, sense.tick, velocity, sense_stamp_ns=sense.stamp_ns).pack())
+        self.last_tick, self.dt = sense.tick, sense.dt
+
+    def watchdog(self, timeout: float | None) -> None:
+        """Stop the robot if no sense message came for timeout (s), default 3 ticks."""
+        with self.lock:
+            timeout = timeout or (SENSE_MISSING_TICKS * self.dt if self.dt else None)
+            if timeout and not self.stopped and time.monotonic() - self.heard > timeout:
+                log.warning("robot %d: no sense message for %.2f s; commanding zero velocity",
+                            self.brain.robot, timeout)
+                self.publisher.put(Command(self.brain.robot, self.last_tick, self.brain.stop()).pack())
+                self.stopped = True
+
+
 def main(args: argparse.Namespace, brain: Brain) -> int:
     keys = Keys(args.prefix)
     stop = StopFlag()
     drops = Drops(f"robot {brain.robot}")
-    senses: queue.Queue = queue.Queue()
-    leader = Latest()
 
     def own_id(message: Sense, key: str) -> str | None:
         return None if message.robot == brain.robot else "id mismatch"
@@ -94,41 +151,13 @@ def main(args: argparse.Namespace, brain: Brain) -> int:
     session = open_session(args)
     try:
         publisher = session.declare_publisher(keys.cmd(brain.robot), **qos(args.lockstep))
-        session.declare_subscriber(keys.sense(brain.robot),
-                                   decoding_callback(Sense, drops, lambda m, k: senses.put(m), own_id))
-        session.declare_subscriber(keys.leader, decoding_callback(Leader, drops, leader.put))
+        node = RobotNode(brain, publisher, args.lockstep, drops, keys.cmd(brain.robot))
+        session.declare_subscriber(keys.leader, decoding_callback(Leader, drops, node.on_leader))
+        session.declare_subscriber(keys.sense(brain.robot), decoding_callback(Sense, drops, node.on_sense, own_id))
         token = session.liveliness().declare_token(keys.alive("robot", brain.robot))
         log.info("robot %d up, law %s", brain.robot, brain.controller.law)
-        last_tick, dt, stopped = -1, None, False
-        heard = time.monotonic()
-        while not stop:
-            try:
-                # Short waits, so SIGTERM is noticed within 0.1 s.
-                sense = senses.get(timeout=0.1)
-            except queue.Empty:
-                timeout = args.sense_timeout or (SENSE_MISSING_TICKS * dt if dt else None)
-                if timeout and not stopped and time.monotonic() - heard > timeout:
-                    log.warning("robot %d: no sense message for %.2f s; commanding zero velocity",
-                                brain.robot, timeout)
-                    publisher.put(Command(brain.robot, last_tick, brain.stop()).pack())
-                    stopped = True
-                continue
-            heard = time.monotonic()
-            while not senses.empty():  # act on the newest
-                sense = senses.get_nowait()
-            if sense.tick <= last_tick:
-                drops.add("stale tick", keys.sense(brain.robot), f"tick {sense.tick} after {last_tick}")
-                continue
-            if stopped:
-                log.info("robot %d: sense messages are back at tick %d", brain.robot, sense.tick)
-                stopped = False
-            if args.lockstep:
-                gamma = leader.wait_for(lambda m: m.tick >= sense.tick, args.leader_timeout)
-            else:
-                gamma = leader.get()
-            velocity = brain.step(sense, gamma)
-            publisher.put(Command(brain.robot, sense.tick, velocity, sense_stamp_ns=sense.stamp_ns).pack())
-            last_tick, dt = sense.tick, sense.dt
+        while not stop.wait(node.dt or 0.1):
+            node.watchdog(args.sense_timeout)
         token.undeclare()
     finally:
         session.close()

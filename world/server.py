@@ -20,7 +20,7 @@ from __future__ import annotations
 import argparse
 import json
 import logging
-import queue
+import threading
 import time
 from dataclasses import dataclass, field
 
@@ -81,6 +81,11 @@ class Counters:
 
 
 class WorldServer:
+    """The world's loop. zenoh callbacks file commands, the leader and
+    liveliness changes under a lock and signal when a lockstep tick is
+    complete; the main thread wakes once per tick (wake-ups are expensive
+    here, see swarm/robot.py)."""
+
     def __init__(self, scenario: Scenario, session: zenoh.Session, keys: Keys, mode: str,
                  timeout: float) -> None:
         self.scenario = scenario
@@ -92,7 +97,10 @@ class WorldServer:
         self.n = len(self.model.q)
         self.drops = Drops("world")
         self.counters = Counters()
-        self.inbox: queue.Queue = queue.Queue()
+        self.lock = threading.Lock()
+        self.tick_done = threading.Event()
+        self.current_tick = -1
+        self.pending: dict[int, Command] = {}
         self.alive = np.zeros(self.n, dtype=bool)
         self.leader_alive = False
         self.leader: Leader | None = None
@@ -104,9 +112,8 @@ class WorldServer:
         self.event_pub = session.declare_publisher(keys.events)
         self._subscribers = [
             session.declare_subscriber(keys.cmd("*"), decoding_callback(
-                Command, self.drops, lambda m, k: self.inbox.put(("cmd", m)), self._check_command)),
-            session.declare_subscriber(keys.leader, decoding_callback(
-                Leader, self.drops, lambda m, k: self.inbox.put(("leader", m)))),
+                Command, self.drops, self._on_command, self._check_command)),
+            session.declare_subscriber(keys.leader, decoding_callback(Leader, self.drops, self._on_leader)),
             session.liveliness().declare_subscriber(keys.alive("robot", "*"), self._on_robot_token,
                                                     history=True),
             session.liveliness().declare_subscriber(keys.alive("leader", "*"), self._on_leader_token,
@@ -114,7 +121,7 @@ class WorldServer:
         ]
         self.token = session.liveliness().declare_token(keys.alive("world", 0))
 
-    # -- callbacks: hand over, no work --
+    # -- callbacks: file the message, signal a complete tick --
 
     def _check_command(self, command: Command, key: str) -> str | None:
         robot = self.keys.robot_of(key)
@@ -124,72 +131,63 @@ class WorldServer:
             return "unknown robot"
         return None
 
+    def _on_command(self, command: Command, _key: str) -> None:
+        with self.lock:
+            if command.tick != self.current_tick:
+                self.counters.stale += 1
+                return
+            if command.robot in self.pending:  # the first command of a tick wins
+                return
+            self.pending[command.robot] = command
+            if command.sense_stamp_ns:
+                self.counters.latencies_ns.append(time.time_ns() - command.sense_stamp_ns)
+            self._signal_if_complete()
+
+    def _on_leader(self, leader: Leader, _key: str) -> None:
+        with self.lock:
+            self.leader = leader
+            self._signal_if_complete()
+
     def _on_robot_token(self, sample: zenoh.Sample) -> None:
         robot = self.keys.robot_of(str(sample.key_expr).replace("/alive/robot/", "/robot/", 1))
-        if robot is not None and robot < self.n:
-            self.inbox.put(("robot", robot, sample.kind == zenoh.SampleKind.PUT))
+        present = sample.kind == zenoh.SampleKind.PUT
+        if robot is None or robot >= self.n:
+            return
+        with self.lock:
+            if present == self.alive[robot]:
+                return
+            self.alive[robot] = present
+            if not present:
+                self.last_velocity[robot] = 0.0
+            self._signal_if_complete()
+        self.event("joined" if present else "lost", robot)
+        log.info("robot %d %s", robot, "joined" if present else "lost: it stays as a motionless body")
 
     def _on_leader_token(self, sample: zenoh.Sample) -> None:
-        self.inbox.put(("leader-token", sample.kind == zenoh.SampleKind.PUT))
+        self.leader_alive = sample.kind == zenoh.SampleKind.PUT
+        log.info("leader %s", "present" if self.leader_alive else "lost")
+
+    def _signal_if_complete(self) -> None:
+        """Under the lock: lockstep tick complete = its leader and every live robot's command are in."""
+        if (self.leader is not None and self.leader.tick >= self.current_tick
+                and all(i in self.pending for i in np.nonzero(self.alive)[0].tolist())):
+            self.tick_done.set()
 
     # -- main loop --
 
     def event(self, kind: str, robot: int = -1, **detail) -> None:
         self.event_pub.put(Event(kind=kind, tick=self.model.tick, robot=robot, detail=detail).pack())
 
-    def _handle(self, item, pending: dict[int, Command]) -> None:
-        """Apply one inbox item; commands for the current tick go to pending."""
-        kind = item[0]
-        if kind == "cmd":
-            command = item[1]
-            if command.tick == self.model.tick:
-                if command.robot not in pending:  # the first command of a tick wins
-                    pending[command.robot] = command
-                    if command.sense_stamp_ns:
-                        self.counters.latencies_ns.append(time.time_ns() - command.sense_stamp_ns)
-            else:
-                self.counters.stale += 1
-        elif kind == "leader":
-            self.leader = item[1]
-        elif kind == "robot":
-            robot, present = item[1], item[2]
-            if present != self.alive[robot]:
-                self.alive[robot] = present
-                if not present:
-                    self.last_velocity[robot] = 0.0
-                self.event("joined" if present else "lost", robot)
-                log.info("robot %d %s", robot, "joined" if present else "lost: it stays as a motionless body")
-        elif kind == "leader-token":
-            self.leader_alive = item[1]
-            log.info("leader %s", "present" if item[1] else "lost")
-
-    def drain(self, pending: dict[int, Command], until: float, done) -> None:
-        """Handle inbox items until done() or the monotonic deadline."""
-        while not done():
-            wait = until - time.monotonic()
-            if wait <= 0:
-                return
-            try:
-                self._handle(self.inbox.get(timeout=min(wait, 0.05)), pending)
-            except queue.Empty:
-                pass
-
     def wait_for_everyone(self, start_timeout: float, stop: StopFlag) -> bool:
         deadline = time.monotonic() + start_timeout
-        pending: dict[int, Command] = {}
-        while not stop and time.monotonic() < deadline:
-            self.drain(pending, min(deadline, time.monotonic() + 0.2),
-                       lambda: bool(self.alive.all() and self.leader_alive))
+        while time.monotonic() < deadline:
             if self.alive.all() and self.leader_alive:
                 return True
+            if stop.wait(0.1):
+                return False
         log.error("only %d of %d robots%s appeared within %.0f s", self.alive.sum(), self.n,
                   "" if self.leader_alive else " and no leader", start_timeout)
         return False
-
-    def _tick_complete(self, pending: dict[int, Command], k: int) -> bool:
-        """Lockstep: the leader of tick k and a command from every live robot are in."""
-        return (self.leader is not None and self.leader.tick >= k
-                and all(i in pending for i in np.nonzero(self.alive)[0].tolist()))
 
     def publish(self, detections) -> None:
         m = self.model
@@ -204,12 +202,10 @@ class WorldServer:
             publisher.put(Sense(robot=i, tick=m.tick, time=m.time, dt=m.dt, pose=pose.copy(),
                                 velocity=m.p[i], points=detections.points[detections.of(i)]).pack())
 
-    def velocities(self, pending: dict[int, Command]) -> np.ndarray:
+    def velocities(self, pending: dict[int, Command], alive: np.ndarray) -> np.ndarray:
         """The velocity each robot moves with this tick (N, 2)."""
         v = np.zeros((self.n, 2))
-        for i in range(self.n):
-            if not self.alive[i]:
-                continue
+        for i in np.nonzero(alive)[0].tolist():
             self.counters.expected += 1
             if i in pending:
                 self.missed[i] = 0
@@ -241,19 +237,23 @@ class WorldServer:
             detections = m.sense()
             m.observe(detections)
             q_out[k], p_out[k] = m.q, m.p
-            pending: dict[int, Command] = {}
+            with self.lock:
+                self.current_tick, self.pending = k, {}
+                self.tick_done.clear()
             self.publish(detections)
             if self.mode == "lockstep":
-                deadline = time.monotonic() + self.timeout
-                self.drain(pending, deadline, lambda: self._tick_complete(pending, k))
+                self.tick_done.wait(self.timeout)
             else:
                 next_tick += m.dt
-                self.drain(pending, next_tick, lambda: False)
-            if self.leader is not None:
-                g_out[k] = self.leader.q, self.leader.p
+                stop.wait(max(0.0, next_tick - time.monotonic()))
+            with self.lock:
+                pending, alive, leader = self.pending, self.alive.copy(), self.leader
+                self.current_tick = -1  # later commands for tick k are stale
+            if leader is not None:
+                g_out[k] = leader.q, leader.p
             if k == ticks:
                 break
-            m.step(self.velocities(pending))
+            m.step(self.velocities(pending, alive))
         self.counters.loop_s, self.counters.ticks = time.monotonic() - started, ticks
         metrics = m.metrics.summary(m.q, m.p, g_out[-1, 0], g_out[-1, 1])
         return RunResult(t=np.arange(ticks + 1) * m.dt, q=q_out, p=p_out, q_gamma=g_out[:, 0],
