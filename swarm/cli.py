@@ -14,12 +14,15 @@ from swarm.config import ConfigError
 
 # verb -> module with add_arguments(parser) and run(args) -> int
 VERBS = {
-    "sim": ("world.sim_cli", "in-process run of a scenario"),
+    "sim": ("tools.sim_cli", "in-process run of a scenario"),
     "up": ("tools.launcher", "start a router, the world, the leader and N robots on this machine"),
     "world": ("world.server", "the world server process"),
     "robot": ("swarm.robot", "one robot process"),
     "leader": ("swarm.leader", "the leader (gamma agent) process"),
     "router": ("tools.router", "a zenoh router"),
+    "record": ("tools.recorder", "record the swarm's key space into an MCAP file"),
+    "analyze": ("tools.analyze", "metrics, Hamiltonian, message statistics and figures from an MCAP file"),
+    "replay": ("tools.replay", "republish an MCAP recording into zenoh"),
     "experiment": ("tools.experiment", "Monte-Carlo experiments of the paper's Sec. VI (Fig. 7-10)"),
     "bench": ("tools.bench", "benchmarks quoted in docs/benchmarks.md"),
 }

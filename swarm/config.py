@@ -95,6 +95,14 @@ def as_point(value: Any, error) -> tuple[float, float]:
     return x, y
 
 
+def parse_toml(text: str, name: str) -> dict:
+    """TOML text that came from somewhere other than a file (e.g. a recording's metadata)."""
+    try:
+        return tomllib.loads(text)
+    except tomllib.TOMLDecodeError as e:
+        raise ConfigError(f"{name}: not valid TOML: {e}") from None
+
+
 def read_toml(path: str | Path) -> dict:
     path = Path(path)
     try:

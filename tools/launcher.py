@@ -31,12 +31,13 @@ PR_SET_PDEATHSIG = 1
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    from world.sim_cli import add_scenario_overrides
+    from world.scenario import add_scenario_overrides
     parser.add_argument("scenario", help="scenario TOML file")
     parser.add_argument("--mode", choices=("lockstep", "realtime"), default="lockstep")
     parser.add_argument("--json", action="store_true", help="print the metrics object on stdout")
     parser.add_argument("--out", metavar="FILE.npz", help="write t, q, p, q_gamma, p_gamma")
     parser.add_argument("--metrics", metavar="FILE.json", help="also write metrics and runtime counts")
+    parser.add_argument("--record", metavar="FILE.mcap", help="record every message into an MCAP file")
     parser.add_argument("--timeout", type=float, default=2.0, metavar="S",
                         help="lockstep: how long the world waits for a tick's commands")
     parser.add_argument("--port", type=int, default=0, help="router port on 127.0.0.1 (default: a free one)")
@@ -99,7 +100,7 @@ class Children:
 
 
 def run(args: argparse.Namespace) -> int:
-    from world.sim_cli import load_with_overrides
+    from world.scenario import load_with_overrides
     scenario = load_with_overrides(args)  # fail here, in one line, on a bad file
     if scenario.controller.law == "olfati-saber":
         from swarm.config import ConfigError
@@ -132,6 +133,11 @@ def run(args: argparse.Namespace) -> int:
                       "--metrics", str(metrics_path), *overrides, *client]
         if args.out:
             world_argv += ["--out", args.out]
+        recorder = None
+        if args.record:
+            recorder = children.start("recorder", ["record", "--out", args.record, "--scenario", args.scenario,
+                                                   "--until-finished", *client])
+            world_argv += ["--wait-for-recorder"]
         world = children.start("world", world_argv)
         children.start("leader", ["leader", args.scenario, *client])
         robot_argv = ["--scenario", args.scenario, *client]
@@ -144,6 +150,11 @@ def run(args: argparse.Namespace) -> int:
         pids.write_text(json.dumps({name: proc.pid for name, proc in children.procs.items()}))
         pids.rename(log_dir / "pids.json")  # atomic: a reader never sees half a file
         code = supervise(world, scenario, endpoint, stop)
+        if recorder is not None and code == 0:
+            try:  # it leaves by itself once the 'finished' event is in the file
+                recorder.wait(timeout=10.0)
+            except subprocess.TimeoutExpired:
+                pass
     finally:
         children.stop_all()
     if stop["signal"] is not None:

@@ -78,3 +78,78 @@ def experiment_figures(report: dict, args: argparse.Namespace, out: Path) -> lis
           f"paths, δ = {delta} m, n = {n}, seed {trial.seed} ({report['law']})")
     written.append(path)
     return written
+
+
+def recording_figures(scenario: Scenario, traj, closest: np.ndarray, hamiltonian: np.ndarray,
+                      out: Path) -> list[Path]:
+    """Fig. 4 (snapshots with interaction links), 5 (minimum distance), 6 (velocities),
+    10 (paths) and the Hamiltonian, from a recorded or simulated trajectory."""
+    out.mkdir(parents=True, exist_ok=True)
+    r = scenario.controller.gains.r
+    written = []
+
+    fig, ax = plt.subplots(figsize=(11, 4))
+    draw_obstacles(ax, scenario.obstacles)
+    picks = np.linspace(0, len(traj.t) - 1, 6).round().astype(int)
+    for k in picks:
+        q = traj.q[k]
+        close = np.linalg.norm(q[:, None] - q[None], axis=2) < r
+        for i, j in zip(*np.nonzero(np.triu(close, 1))):
+            ax.plot(*q[[i, j]].T, color="tab:blue", lw=0.5, alpha=0.7)
+        ax.plot(q[:, 0], q[:, 1], "o", mfc="white", color="tab:blue", ms=4)
+        ax.plot(*traj.q_gamma[k], ">", color="tab:red", ms=7)
+        ax.annotate(f"{traj.t[k]:.0f} s", (q[:, 0].mean(), q[:, 1].max() + 0.3), ha="center", fontsize=8)
+    low, high = traj.q[picks, :, 1].min(), traj.q[picks, :, 1].max()
+    ax.set_ylim(low - 0.6, high + 1.0)
+    ax.set_aspect("equal")
+    ax.set_xlabel("x [m]")
+    ax.set_ylabel("y [m]")
+    ax.set_title("snapshots (o robots, > leader γ; lines: pairs closer than r)")
+    fig.tight_layout()
+    written.append(out / "fig4_snapshots.png")
+    fig.savefig(written[-1], dpi=130)
+    plt.close(fig)
+
+    fig, ax = plt.subplots(figsize=(6, 3.5))
+    ax.plot(traj.t[1:], closest[1:], lw=1)
+    ax.set_xlabel("t [s]")
+    ax.set_ylabel("minimum distance [m]")
+    ax.set_title("minimum distance from a robot to any object")
+    ax.set_ylim(bottom=0)
+    ax.grid(alpha=0.3)
+    fig.tight_layout()
+    written.append(out / "fig5_min_distance.png")
+    fig.savefig(written[-1], dpi=130)
+    plt.close(fig)
+
+    fig, axes = plt.subplots(2, 1, figsize=(6, 5), sharex=True)
+    for axis, name, ax in ((0, "x", axes[0]), (1, "y", axes[1])):
+        mean = traj.p[:, :, axis].mean(axis=1)
+        std = traj.p[:, :, axis].std(axis=1, ddof=1)
+        ax.plot(traj.t, mean, color="tab:blue", label="mean of robots")
+        ax.plot(traj.t, mean + std, "-.", color="tab:blue", lw=0.8, label="± 1 std")
+        ax.plot(traj.t, mean - std, "-.", color="tab:blue", lw=0.8)
+        ax.plot(traj.t, traj.p_gamma[:, axis], "--", color="tab:red", label="leader γ")
+        ax.set_ylabel(f"velocity {name} [m/s]")
+        ax.grid(alpha=0.3)
+    axes[0].legend(fontsize=8)
+    axes[1].set_xlabel("t [s]")
+    fig.tight_layout()
+    written.append(out / "fig6_velocity.png")
+    fig.savefig(written[-1], dpi=130)
+    plt.close(fig)
+
+    written.append(out / "fig10_paths.png")
+    paths(scenario, traj.q, traj.q_gamma, written[-1], "paths of the robots")
+
+    fig, ax = plt.subplots(figsize=(6, 3.5))
+    ax.plot(traj.t, hamiltonian, lw=1)
+    ax.set_xlabel("t [s]")
+    ax.set_ylabel("H")
+    ax.set_title("Hamiltonian (eq. 22)")
+    ax.grid(alpha=0.3)
+    fig.tight_layout()
+    written.append(out / "hamiltonian.png")
+    fig.savefig(written[-1], dpi=130)
+    plt.close(fig)
+    return written

@@ -56,8 +56,12 @@ def hamiltonian_of(scenario: Scenario, q: np.ndarray, p: np.ndarray, q_gamma: np
 
 
 def simulate(scenario: Scenario, on_tick: Callable[[int, WorldModel], None] | None = None,
-             record_hamiltonian: bool = False) -> RunResult:
-    """Run the scenario to its end; on_tick(k, world) is called after each step."""
+             record_hamiltonian: bool = False, recorder=None) -> RunResult:
+    """Run the scenario to its end; on_tick(k, world) is called after each step.
+
+    recorder.tick(k, world, q_gamma, p_gamma, detections, p_next) sees every
+    tick as the world server would publish it (p_next is None at the end).
+    """
     world = WorldModel(scenario)
     ticks, dt, n = scenario.world.ticks, scenario.world.dt, len(world.q)
     q_out = np.empty((ticks + 1, n, 2))
@@ -74,13 +78,19 @@ def simulate(scenario: Scenario, on_tick: Callable[[int, WorldModel], None] | No
         if h_out is not None:
             h_out[k] = hamiltonian_of(scenario, world.q, world.p, q_gamma, p_gamma, det)
         if k == ticks:
+            if recorder is not None:
+                recorder.tick(k, world, q_gamma, p_gamma, det, None)
             break
         # Robot half of the semi-implicit Euler step: p <- p + u dt.
         u = control(scenario, world.q, p_robot, q_gamma, p_gamma, det)
         p_robot = p_robot + u * dt
+        if recorder is not None:
+            recorder.tick(k, world, q_gamma, p_gamma, det, p_robot)
         world.step(p_robot)
         if on_tick is not None:
             on_tick(k + 1, world)
     metrics = world.metrics.summary(world.q, world.p, qg_out[-1], pg_out[-1])
+    if recorder is not None:
+        recorder.finished(metrics)
     return RunResult(t=np.arange(ticks + 1) * dt, q=q_out, p=p_out, q_gamma=qg_out,
                      p_gamma=pg_out, metrics=metrics, hamiltonian=h_out)

@@ -5,6 +5,7 @@ Every error is a ConfigError whose one-line message names the file and key.
 
 from __future__ import annotations
 
+import argparse
 import math
 from dataclasses import dataclass, field, replace
 from pathlib import Path
@@ -12,7 +13,7 @@ from pathlib import Path
 import numpy as np
 
 from swarm.config import (ConfigError, ControllerParams, Table, controller_from_table,
-                          leader_from_table, read_toml)
+                          leader_from_table, parse_toml, read_toml)
 from swarm.gamma import LeaderParams
 from world.geometry import is_convex_ccw
 
@@ -149,7 +150,15 @@ def _obstacle(t: Table) -> Obstacle:
 def load_scenario(path: str | Path) -> Scenario:
     """Read and validate a scenario file; raises ConfigError with one line."""
     path = Path(path)
-    data = read_toml(path)
+    return scenario_from_data(read_toml(path), str(path), path.read_text())
+
+
+def scenario_from_text(text: str, name: str) -> Scenario:
+    """A scenario from TOML text, e.g. the copy a recording keeps; name stands in for the file."""
+    return scenario_from_data(parse_toml(text, name), name, text)
+
+
+def scenario_from_data(data: dict, path: str, text: str) -> Scenario:
     top = Table(data, "", str(path))
     world = _world(top.table("world"))
     leader = leader_from_table(top.table("leader"))
@@ -167,5 +176,21 @@ def load_scenario(path: str | Path) -> Scenario:
     if not math.isclose(world.ticks * world.dt, world.duration, rel_tol=1e-9):
         raise ConfigError(f"{path}: world.duration: {world.duration} is not a whole number of dt = {world.dt}")
     return Scenario(path=str(path), world=world, leader=leader, robots=robots,
-                    controller=controller, sensing=sensing, obstacles=obstacles,
-                    text=path.read_text())
+                    controller=controller, sensing=sensing, obstacles=obstacles, text=text)
+
+
+def add_scenario_overrides(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--seed", type=int, help="override world.seed")
+    parser.add_argument("--duration", type=float, help="override world.duration (s)")
+    parser.add_argument("--robots", type=int, help="override robots.count")
+
+
+def load_with_overrides(args: argparse.Namespace) -> Scenario:
+    scenario = load_scenario(args.scenario)
+    if args.seed is not None:
+        scenario = scenario.with_seed(args.seed)
+    if args.duration is not None:
+        scenario = scenario.with_duration(args.duration)
+    if args.robots is not None:
+        scenario = scenario.with_count(args.robots)
+    return scenario

@@ -40,7 +40,7 @@ HOLD_TICKS = 3
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    from world.sim_cli import add_scenario_overrides
+    from world.scenario import add_scenario_overrides
     parser.add_argument("scenario", help="scenario TOML file")
     parser.add_argument("--mode", dest="run_mode", choices=("lockstep", "realtime"),
                         default="lockstep", help="lockstep (deterministic) or realtime (wall clock)")
@@ -48,6 +48,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="lockstep: how long to wait for a tick's commands before marking robots late")
     parser.add_argument("--start-timeout", type=float, default=120.0, metavar="S",
                         help="how long to wait for every robot and the leader to appear")
+    parser.add_argument("--wait-for-recorder", action="store_true",
+                        help="do not start before a recorder's liveliness token is present")
     parser.add_argument("--out", metavar="FILE.npz", help="write t, q, p, q_gamma, p_gamma")
     parser.add_argument("--metrics", metavar="FILE.json", help="write the metrics object and runtime counts")
     add_scenario_overrides(parser)
@@ -55,7 +57,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from world.sim_cli import load_with_overrides
+    from world.scenario import load_with_overrides
     setup_logging("world")
     return main(args, load_with_overrides(args))
 
@@ -118,7 +120,10 @@ class WorldServer:
                                                     history=True),
             session.liveliness().declare_subscriber(keys.alive("leader", "*"), self._on_leader_token,
                                                     history=True),
+            session.liveliness().declare_subscriber(keys.alive("recorder", "*"), self._on_recorder_token,
+                                                    history=True),
         ]
+        self.recorder_alive = False
         self.token = session.liveliness().declare_token(keys.alive("world", 0))
 
     # -- callbacks: file the message, signal a complete tick --
@@ -167,6 +172,9 @@ class WorldServer:
         self.leader_alive = sample.kind == zenoh.SampleKind.PUT
         log.info("leader %s", "present" if self.leader_alive else "lost")
 
+    def _on_recorder_token(self, sample: zenoh.Sample) -> None:
+        self.recorder_alive = sample.kind == zenoh.SampleKind.PUT
+
     def _signal_if_complete(self) -> None:
         """Under the lock: lockstep tick complete = its leader and every live robot's command are in."""
         if (self.leader is not None and self.leader.tick >= self.current_tick
@@ -178,10 +186,10 @@ class WorldServer:
     def event(self, kind: str, robot: int = -1, **detail) -> None:
         self.event_pub.put(Event(kind=kind, tick=self.model.tick, robot=robot, detail=detail).pack())
 
-    def wait_for_everyone(self, start_timeout: float, stop: StopFlag) -> bool:
+    def wait_for_everyone(self, start_timeout: float, stop: StopFlag, recorder: bool = False) -> bool:
         deadline = time.monotonic() + start_timeout
         while time.monotonic() < deadline:
-            if self.alive.all() and self.leader_alive:
+            if self.alive.all() and self.leader_alive and (self.recorder_alive or not recorder):
                 return True
             if stop.wait(0.1):
                 return False
@@ -266,7 +274,7 @@ def main(args: argparse.Namespace, scenario: Scenario) -> int:
     try:
         server = WorldServer(scenario, session, Keys(args.prefix), args.run_mode, args.timeout)
         log.info("world up: %d robots, %d ticks, %s", server.n, scenario.world.ticks, args.run_mode)
-        if not server.wait_for_everyone(args.start_timeout, stop):
+        if not server.wait_for_everyone(args.start_timeout, stop, args.wait_for_recorder):
             return 1
         result = server.run(stop)
         if result is None:

@@ -9,31 +9,16 @@ import sys
 from tqdm import tqdm
 
 from world.engine import simulate
-from world.scenario import load_scenario
+from world.scenario import add_scenario_overrides, load_with_overrides
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("scenario", help="scenario TOML file")
     parser.add_argument("--out", metavar="FILE.npz", help="write t, q, p, q_gamma, p_gamma")
     parser.add_argument("--json", action="store_true", help="print the metrics object on stdout")
+    parser.add_argument("--record", metavar="FILE.mcap",
+                        help="write the same channels and schemas as a recorded `swarm up` run")
     add_scenario_overrides(parser)
-
-
-def add_scenario_overrides(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--seed", type=int, help="override world.seed")
-    parser.add_argument("--duration", type=float, help="override world.duration (s)")
-    parser.add_argument("--robots", type=int, help="override robots.count")
-
-
-def load_with_overrides(args: argparse.Namespace):
-    scenario = load_scenario(args.scenario)
-    if args.seed is not None:
-        scenario = scenario.with_seed(args.seed)
-    if args.duration is not None:
-        scenario = scenario.with_duration(args.duration)
-    if args.robots is not None:
-        scenario = scenario.with_count(args.robots)
-    return scenario
 
 
 def run(args: argparse.Namespace) -> int:
@@ -44,7 +29,15 @@ def run(args: argparse.Namespace) -> int:
     def on_tick(k, world):
         bar.update(1)
 
-    result = simulate(scenario, on_tick=on_tick)
+    recorder = None
+    if args.record:
+        from tools.sim_record import SimRecorder
+        recorder = SimRecorder(args.record, scenario)
+    try:
+        result = simulate(scenario, on_tick=on_tick, recorder=recorder)
+    finally:
+        if recorder is not None:
+            recorder.close()
     bar.close()
     if args.out:
         result.save(args.out)

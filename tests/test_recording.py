@@ -1,0 +1,120 @@
+"""MCAP recording, analysis, crash safety and replay, with real processes."""
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+
+import pytest
+
+from processes import alive, free_port, observer, swarm_up
+from test_runtime import Watch
+from tools.analyze import analyze
+from tools.recording import read_recording
+from swarm.messages import Command, Sense
+from world.engine import simulate
+
+pytestmark = pytest.mark.integration
+DATA = Path(__file__).parent / "data"
+
+
+def _sim_record(path, *extra):
+    subprocess.run([sys.executable, "-m", "swarm.cli", "sim", "scenarios/diamond.toml", "--record", str(path),
+                    *extra], check=True, capture_output=True, timeout=300)
+
+
+def test_recorded_lockstep_run_has_every_message_and_analyses_like_up_and_sim(tmp_path):
+    mcap = tmp_path / "up.mcap"
+    with swarm_up(tmp_path, "scenarios/diamond.toml", "--duration", "20", "--json", "--record", str(mcap)) as up:
+        code, stdout, stderr = up.wait(timeout=300)
+        assert code == 0, stderr
+    up_metrics = json.loads(stdout)
+    recording = read_recording(mcap)
+    assert recording.complete
+    seen = {("sense", i): set() for i in range(20)} | {("cmd", i): set() for i in range(20)}
+    for m in recording.messages:
+        if m.topic.endswith("/sense"):
+            s = Sense.unpack(m.data)
+            seen["sense", s.robot].add(s.tick)
+        elif m.topic.endswith("/cmd"):
+            c = Command.unpack(m.data)
+            seen["cmd", c.robot].add(c.tick)
+    for (kind, robot), ticks in seen.items():
+        assert set(range(201 if kind == "sense" else 200)) <= ticks, (kind, robot)
+    # per channel: sequence numbers count up from 0 without a hole
+    by_topic = {}
+    for m in recording.messages:
+        by_topic.setdefault(m.topic, []).append(m.sequence)
+    assert all(seq == list(range(len(seq))) for seq in by_topic.values())
+    report = analyze(mcap)
+    assert report["metrics"] == up_metrics
+    assert report["missing_ticks"] == {"sense": {}, "cmd": {}}
+    assert report["sense_to_command_ms"]["count"] >= 20 * 200
+    sim_mcap = tmp_path / "sim.mcap"
+    _sim_record(sim_mcap, "--duration", "20")
+    assert analyze(sim_mcap)["metrics"] == up_metrics
+    schema_names = {s.name for s in read_recording(sim_mcap).schemas.values()}
+    assert schema_names == {s.name for s in recording.schemas.values()} >= {"swarm.Sense", "swarm.Cmd"}
+
+
+def test_a_recorder_killed_mid_run_leaves_a_readable_file(tmp_path):
+    mcap = tmp_path / "cut.mcap"
+    with swarm_up(tmp_path, "scenarios/diamond.toml", "--duration", "60", "--record", str(mcap)) as up:
+        pids = up.pids()
+        with observer(up) as session:
+            Watch(session).until_tick(150)
+        os.kill(pids["recorder"], signal.SIGKILL)
+        code, _, stderr = up.wait(timeout=300)
+        assert code == 0, stderr
+    done = subprocess.run([sys.executable, "-m", "swarm.cli", "analyze", str(mcap), "--json"],
+                          capture_output=True, text=True, timeout=120)
+    assert done.returncode == 0, done.stderr
+    report = json.loads(done.stdout)
+    assert not report["complete"]
+    assert report["recovered"]["messages"] > 1000
+    assert "recovered" in done.stderr and str(report["recovered"]["messages"]) in done.stderr
+    assert report["metrics"]["ticks"] >= 100
+
+
+def test_replay_delivers_the_same_payloads_in_the_same_order(tmp_path):
+    mcap = DATA / "golden.mcap"
+    expected = [(m.topic, m.data) for m in read_recording(mcap).messages]
+    port = free_port()
+    router = subprocess.Popen([sys.executable, "-m", "swarm.cli", "router", "--listen", f"tcp/127.0.0.1:{port}"],
+                              stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True)
+    try:
+        import argparse
+        from swarm.transport import open_session
+        got, lock = [], threading.Lock()
+        time.sleep(0.5)
+        ns = argparse.Namespace(zenoh_mode="client", connect=[f"tcp/127.0.0.1:{port}"], listen=[],
+                                zenoh_config=None, multicast_scouting=False)
+        with open_session(ns) as session:
+            def on(sample):
+                with lock:
+                    got.append((str(sample.key_expr), sample.payload.to_bytes()))
+            session.declare_subscriber("swarm/**", on)
+            subprocess.run([sys.executable, "-m", "swarm.cli", "replay", str(mcap), "--speed", "0",
+                            "--wait-for-subscribers", "10", "--connect", f"tcp/127.0.0.1:{port}"],
+                           check=True, timeout=120, capture_output=True)
+            deadline = time.monotonic() + 20
+            while len(got) < len(expected) and time.monotonic() < deadline:
+                time.sleep(0.05)
+        assert got == expected
+    finally:
+        os.killpg(router.pid, signal.SIGKILL)
+        router.wait()
+
+
+def test_golden_recording_analysis_is_stable():
+    report = analyze(DATA / "golden.mcap")
+    expected = json.loads((DATA / "golden_summary.json").read_text())
+    for key in ("complete", "messages", "metrics", "channels", "missing_ticks"):
+        assert report[key] == expected[key], key
+    # H involves log and cos, whose last bit may differ between numpy builds
+    for key, value in expected["hamiltonian"].items():
+        assert report["hamiltonian"][key] == pytest.approx(value, rel=1e-9, abs=1e-12), key
