@@ -118,3 +118,17 @@ def test_golden_recording_analysis_is_stable():
     # H involves log and cos, whose last bit may differ between numpy builds
     for key, value in expected["hamiltonian"].items():
         assert report["hamiltonian"][key] == pytest.approx(value, rel=1e-9, abs=1e-12), key
+
+
+def test_foxglove_export_writes_well_known_schemas(tmp_path):
+    out = tmp_path / "fox.mcap"
+    subprocess.run([sys.executable, "-m", "swarm.cli", "export", "foxglove", str(DATA / "golden.mcap"), str(out)],
+                   check=True, capture_output=True, timeout=120)
+    recording = read_recording(out)
+    assert recording.complete
+    kinds = {c.topic: recording.schemas[c.schema_id].name for c in recording.channels.values()}
+    assert kinds == {"/swarm/scene": "foxglove.SceneUpdate", "/tf": "foxglove.FrameTransforms"}
+    per_topic = {t: sum(m.topic == t for m in recording.messages) for t in kinds}
+    assert per_topic == {"/swarm/scene": 31, "/tf": 31}   # one per tick of the 3 s golden run
+    log_times = [m.log_time for m in recording.messages if m.topic == "/tf"]
+    assert log_times == sorted(log_times) and log_times[-1] - log_times[0] == 3 * 10**9

@@ -27,7 +27,7 @@ from world.model import WorldModel
 from world.scenario import load_scenario
 from swarm.gamma import leader_state
 
-BENCHES = ("engine", "runtime")
+BENCHES = ("engine", "runtime", "recorder")
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -173,7 +173,71 @@ def bench_runtime(args) -> list[dict]:
     return rows
 
 
+# What 100 robots at 10 Hz with 1000-beam scans need the recorder to keep up
+# with: a sense (1000 float32 ranges, ~4 KB) and a command per robot per tick.
+NEED_MESSAGES_PER_S = 100 * 10 * 2
+SCAN_BYTES = 1000 * 4
+
+
+def bench_recorder(args) -> list[dict]:
+    """Messages/s that `swarm record` writes without loss, against the bare MCAP writer."""
+    import msgpack
+    from swarm.transport import open_session
+    from tools.launcher import Children, free_port, wait_for_port
+    from tools.recording import RecordingWriter, read_recording
+
+    count = 20000
+    payloads = [msgpack.packb({"v": 1, "type": "sense", "stamp_ns": time.time_ns(), "robot": k % 100,
+                               "seq": k, "ranges": bytes(SCAN_BYTES)}) for k in range(count)]
+    keys = [f"swarm/robot/{k % 100}/sense" for k in range(count)]
+    rows = []
+    with tempfile.TemporaryDirectory(prefix="swarm-bench-") as tmp:
+        # baseline: the MCAP writer alone, in this process
+        start = time.perf_counter()
+        writer = RecordingWriter(Path(tmp) / "direct.mcap", {"scenario": ""})
+        for key, payload in zip(keys, payloads):
+            writer.add(key, payload, time.time_ns())
+        writer.close()
+        rows.append({"path": "MCAP writer alone", "messages_per_s": round(count / (time.perf_counter() - start))})
+        for attempt in range(args.repeats):
+            port = free_port()
+            endpoint = f"tcp/127.0.0.1:{port}"
+            children = Children(Path(tmp))
+            out = Path(tmp) / f"rec{attempt}.mcap"
+            try:
+                children.start("router", ["router", "--listen", endpoint])
+                wait_for_port(port, 20.0)
+                children.start("recorder", ["record", "--out", str(out), "--connect", endpoint])
+                ns = argparse.Namespace(zenoh_mode="client", connect=[endpoint], listen=[], zenoh_config=None,
+                                        multicast_scouting=False)
+                with open_session(ns) as session:
+                    import zenoh
+                    deadline = time.monotonic() + 30
+                    while not list(session.liveliness().get("swarm/alive/recorder/*")) \
+                            and time.monotonic() < deadline:
+                        time.sleep(0.1)
+                    pubs = {key: session.declare_publisher(key, congestion_control=zenoh.CongestionControl.BLOCK)
+                            for key in dict.fromkeys(keys)}
+                    start = time.perf_counter()
+                    for key, payload in zip(keys, payloads):
+                        pubs[key].put(payload)
+                    sent_s = time.perf_counter() - start
+                    time.sleep(2.0)
+            finally:
+                children.stop_all()
+            messages = read_recording(out).messages
+            span = (messages[-1].log_time - messages[0].log_time) / 1e9 if len(messages) > 1 else float("nan")
+            rows.append({"path": "publisher -> router -> swarm record", "sent": count, "recorded": len(messages),
+                         "lost": count - len(messages), "messages_per_s": round(len(messages) / max(span, sent_s)),
+                         "need_per_s": NEED_MESSAGES_PER_S})
+    return rows
+
+
 def run(args: argparse.Namespace) -> int:
+    if args.name == "recorder":
+        rows = bench_recorder(args)
+        print(json.dumps(rows) if args.json else "\n".join(json.dumps(r) for r in rows))
+        return 0
     if args.name == "runtime":
         rows = bench_runtime(args)
         if args.json:
