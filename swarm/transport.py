@@ -10,7 +10,6 @@ import argparse
 import json
 import logging
 import os
-import queue
 import signal
 import threading
 from collections import Counter
@@ -94,6 +93,12 @@ def open_session(args: argparse.Namespace) -> zenoh.Session:
     return zenoh.open(zenoh_config(args))
 
 
+def client_args(endpoint: str) -> argparse.Namespace:
+    """Options of a client session on one router, multicast scouting off."""
+    return argparse.Namespace(zenoh_mode="client", connect=[endpoint], listen=[], zenoh_config=None,
+                              multicast_scouting=False)
+
+
 def qos(lockstep: bool) -> dict:
     """Publisher options for sense, command and leader messages.
 
@@ -155,26 +160,12 @@ class Latest:
 
     def __init__(self) -> None:
         self._value = None
-        self._cond = threading.Condition()
 
     def put(self, value, _key: str = "") -> None:
-        with self._cond:
-            self._value = value
-            self._cond.notify_all()
+        self._value = value  # one reference assignment: atomic under the GIL
 
     def get(self):
-        with self._cond:
-            return self._value
-
-    def wait_for(self, predicate: Callable[[object], bool], timeout: float):
-        """Block until predicate(newest) holds or timeout (s); returns the newest."""
-        with self._cond:
-            self._cond.wait_for(lambda: self._value is not None and predicate(self._value), timeout)
-            return self._value
-
-
-def inbox() -> "queue.Queue":
-    return queue.Queue()
+        return self._value
 
 
 # ---- process life ----

@@ -6,24 +6,17 @@ and the test fails if any child outlived it.
 
 from __future__ import annotations
 
-import argparse
 import json
 import os
 import signal
-import socket
 import subprocess
 import sys
 import time
 from contextlib import contextmanager
 from pathlib import Path
 
-from swarm.transport import open_session
-
-
-def free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
+from swarm.transport import client_args, open_session
+from tools.launcher import free_port  # noqa: F401  (tests import it from here)
 
 
 def alive(pid: int) -> bool:
@@ -98,5 +91,4 @@ def swarm_up(tmp_path: Path, *args: str):
 def observer(up: SwarmUp):
     """A client session on the run's router (once it is up), multicast scouting off."""
     up.pids()
-    return open_session(argparse.Namespace(zenoh_mode="client", connect=[up.endpoint], listen=[],
-                                           zenoh_config=None, multicast_scouting=False))
+    return open_session(client_args(up.endpoint))

@@ -87,13 +87,10 @@ def test_replay_delivers_the_same_payloads_in_the_same_order(tmp_path):
     router = subprocess.Popen([sys.executable, "-m", "swarm.cli", "router", "--listen", f"tcp/127.0.0.1:{port}"],
                               stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True)
     try:
-        import argparse
-        from swarm.transport import open_session
+        from swarm.transport import client_args, open_session
         got, lock = [], threading.Lock()
         time.sleep(0.5)
-        ns = argparse.Namespace(zenoh_mode="client", connect=[f"tcp/127.0.0.1:{port}"], listen=[],
-                                zenoh_config=None, multicast_scouting=False)
-        with open_session(ns) as session:
+        with open_session(client_args(f"tcp/127.0.0.1:{port}")) as session:
             def on(sample):
                 with lock:
                     got.append((str(sample.key_expr), sample.payload.to_bytes()))

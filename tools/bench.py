@@ -182,7 +182,7 @@ SCAN_BYTES = 1000 * 4
 def bench_recorder(args) -> list[dict]:
     """Messages/s that `swarm record` writes without loss, against the bare MCAP writer."""
     import msgpack
-    from swarm.transport import open_session
+    from swarm.transport import client_args, open_session
     from tools.launcher import Children, free_port, wait_for_port
     from tools.recording import RecordingWriter, read_recording
 
@@ -208,9 +208,7 @@ def bench_recorder(args) -> list[dict]:
                 children.start("router", ["router", "--listen", endpoint])
                 wait_for_port(port, 20.0)
                 children.start("recorder", ["record", "--out", str(out), "--connect", endpoint])
-                ns = argparse.Namespace(zenoh_mode="client", connect=[endpoint], listen=[], zenoh_config=None,
-                                        multicast_scouting=False)
-                with open_session(ns) as session:
+                with open_session(client_args(endpoint)) as session:
                     import zenoh
                     deadline = time.monotonic() + 30
                     while not list(session.liveliness().get("swarm/alive/recorder/*")) \

@@ -23,7 +23,7 @@ from pathlib import Path
 from tqdm import tqdm
 
 from swarm.messages import WorldState
-from swarm.transport import Drops, Keys, Latest, decoding_callback, open_session
+from swarm.transport import Drops, Keys, Latest, client_args, decoding_callback, open_session
 
 # Every child must be gone this long after the run ends (the issue asks 5 s).
 GRACE_S = 3.0
@@ -176,10 +176,8 @@ def run(args: argparse.Namespace) -> int:
 
 def supervise(world: subprocess.Popen, scenario, endpoint: str, stop: dict) -> int:
     """Show progress until the world exits or a signal arrives; the world's exit code."""
-    ns = argparse.Namespace(zenoh_mode="client", connect=[endpoint], listen=[], zenoh_config=None,
-                            multicast_scouting=False)
     latest = Latest()
-    session = open_session(ns)
+    session = open_session(client_args(endpoint))
     try:
         session.declare_subscriber(Keys().state, decoding_callback(WorldState, Drops("up"), latest.put))
         bar = tqdm(total=scenario.world.ticks, unit="tick", disable=not sys.stderr.isatty(), desc="up")
