@@ -151,7 +151,11 @@ def decoding_callback(kind, drops: Drops, deliver: Callable[[object, str], None]
         if reason:
             drops.add(reason, key)
             return
-        deliver(message, key)
+        try:
+            deliver(message, key)
+        except Exception as e:  # a valid message the process could not use must not kill it
+            log.exception("handling a message on %s failed", key)
+            drops.add("handler error", key, type(e).__name__)
     return callback
 
 

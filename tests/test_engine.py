@@ -108,3 +108,20 @@ def test_npz_layout(tmp_path, diamond):
     assert data["q_gamma"].shape == (11, 2) and data["p_gamma"].shape == (11, 2)
     assert np.all(data["p"][0] == 0.0)
     np.testing.assert_allclose(data["q_gamma"][10], [0.1, 0.0])
+
+
+def test_a_robot_inside_an_obstacle_is_one_collision_and_no_nan(tmp_path):
+    path = tmp_path / "inside.toml"
+    path.write_text("""
+[world]
+duration = 2.0
+[robots]
+positions = [[0.0, 0.0], [-3.0, 0.0]]
+[[obstacles]]
+type = "circle"
+center = [0.1, 0.0]
+radius = 0.5
+""")
+    result = simulate(load_scenario(path))
+    assert np.all(np.isfinite(result.q)) and np.all(np.isfinite(result.p))
+    assert result.metrics["collisions"] == 1

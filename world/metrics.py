@@ -21,6 +21,8 @@ class MetricsTracker:
         self.collisions = 0
         self.ticks = 0
         self._contacts: set[tuple[int, int]] = set()
+        # contacts that began at the last observed state: (robot, object id)
+        self.new_contacts: list[tuple[int, int]] = []
 
     def observe(self, owner: np.ndarray, obj: np.ndarray, distance: np.ndarray,
                 inside: np.ndarray) -> None:
@@ -33,7 +35,8 @@ class MetricsTracker:
         for a, b in zip(owner[touching].tolist(), obj[touching].tolist()):
             # A robot pair is one contact, whichever of the two reports it.
             contacts.add((min(a, b), max(a, b)) if b < self.robots else (a, b))
-        self.collisions += len(contacts - self._contacts)
+        self.new_contacts = sorted(contacts - self._contacts)
+        self.collisions += len(self.new_contacts)
         self._contacts = contacts
 
     def summary(self, q: np.ndarray, p: np.ndarray, q_gamma: np.ndarray,

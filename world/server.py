@@ -244,6 +244,9 @@ class WorldServer:
                 return None
             detections = m.sense()
             m.observe(detections)
+            for robot, obj in m.metrics.new_contacts if k > 0 else ():
+                self.event("collision", robot, object=obj)
+                log.warning("collision at tick %d: robot %d and object %d", k, robot, obj)
             q_out[k], p_out[k] = m.q, m.p
             with self.lock:
                 self.current_tick, self.pending = k, {}
