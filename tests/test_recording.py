@@ -129,3 +129,35 @@ def test_foxglove_export_writes_well_known_schemas(tmp_path):
     assert per_topic == {"/swarm/scene": 31, "/tf": 31}   # one per tick of the 3 s golden run
     log_times = [m.log_time for m in recording.messages if m.topic == "/tf"]
     assert log_times == sorted(log_times) and log_times[-1] - log_times[0] == 3 * 10**9
+
+
+def test_sigterm_finishes_the_file(tmp_path):
+    port = free_port()
+    endpoint = f"tcp/127.0.0.1:{port}"
+    out = tmp_path / "term.mcap"
+    router = subprocess.Popen([sys.executable, "-m", "swarm.cli", "router", "--listen", endpoint],
+                              stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True)
+    recorder = subprocess.Popen([sys.executable, "-m", "swarm.cli", "record", "--out", str(out),
+                                 "--connect", endpoint], stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
+                                text=True, start_new_session=True)
+    try:
+        from swarm.transport import client_args, open_session
+        time.sleep(0.5)
+        with open_session(client_args(endpoint)) as session:
+            deadline = time.monotonic() + 30
+            while not list(session.liveliness().get("swarm/alive/recorder/*")):
+                assert time.monotonic() < deadline, "recorder never came up"
+                time.sleep(0.1)
+            for k in range(500):
+                session.put("swarm/robot/3/cmd", Command(robot=3, tick=k, velocity=[0.0, 0.0]).pack())
+            time.sleep(1.0)
+        recorder.send_signal(signal.SIGTERM)
+        assert recorder.wait(timeout=10) == 0
+        recording = read_recording(out)
+        assert recording.complete and len(recording.messages) == 500
+        assert [Command.unpack(m.data).tick for m in recording.messages] == list(range(500))
+    finally:
+        for proc in (recorder, router):
+            if proc.poll() is None:
+                os.killpg(proc.pid, signal.SIGKILL)
+            proc.wait()
