@@ -51,8 +51,10 @@ def experiment_figures(report: dict, args: argparse.Namespace, out: Path) -> lis
     out.mkdir(parents=True, exist_ok=True)
     rows = report["results"]
     written = []
-    for key, label, name in (("pass_rate", "rate of robots that passed", "fig8_pass_rate"),
-                             ("min_distance", "minimum distance between objects [m]", "fig9_min_distance")):
+    curves = (("pass_rate", "rate of robots that passed", "fig8_pass_rate"),
+              ("min_distance", "minimum distance between objects [m]", "fig9_min_distance"))
+    # a curve against delta needs more than one delta
+    for key, label, name in curves if len({r["delta"] for r in rows}) > 1 else ():
         fig, ax = plt.subplots(figsize=(6, 4))
         for n in sorted({r["robots"] for r in rows}):
             mine = [r for r in rows if r["robots"] == n and r[f"{key}_mean"] is not None]
