@@ -1,0 +1,39 @@
+"""The robot's own law step, without transport."""
+
+import numpy as np
+import pytest
+
+from swarm.config import ConfigError, ControllerParams
+from swarm.law import LawParams, sakai
+from swarm.messages import Leader, Sense
+from swarm.robot import Brain
+
+
+def _sense(tick, points=np.zeros((0, 2)), pose=(0.0, 0.0)):
+    return Sense(robot=0, tick=tick, time=tick * 0.1, dt=0.1, pose=np.array([*pose, 0.0]),
+                 velocity=np.zeros(2), points=points)
+
+
+def test_one_robot_step_is_the_batched_law_for_that_robot():
+    brain = Brain(0, ControllerParams("sakai", LawParams()))
+    brain.p = np.array([0.2, -0.1])
+    points = np.array([[0.5, 0.1], [-0.3, 0.4]])
+    leader = Leader(tick=4, time=0.4, q=np.array([1.0, 0.0]), p=np.array([0.1, 0.0]))
+    p = brain.step(_sense(4, points, pose=(0.1, 0.0)), leader)
+    u = sakai(np.array([[0.1, 0.0]]), np.array([[0.2, -0.1]]), leader.q, leader.p,
+              np.zeros(2, dtype=int), points, LawParams())
+    assert np.array_equal(p, np.array([0.2, -0.1]) + u[0] * 0.1)
+
+
+def test_without_a_leader_the_robot_brakes_to_rest():
+    brain = Brain(0, ControllerParams("sakai", LawParams()))
+    brain.p = np.array([0.3, 0.2])
+    old = Leader(tick=0, time=0.0, q=np.array([50.0, 0.0]), p=np.array([1.0, 0.0]))
+    for tick in range(10, 400):
+        brain.step(_sense(tick), old)   # leader 10+ ticks stale: ignored
+    assert np.linalg.norm(brain.p) < 1e-6
+
+
+def test_a_robot_refuses_the_law_that_needs_neighbours_velocities():
+    with pytest.raises(ConfigError, match="olfati-saber"):
+        Brain(0, ControllerParams("olfati-saber", LawParams()))
