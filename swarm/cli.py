@@ -45,6 +45,9 @@ def main(argv: list[str] | None = None) -> int:
     except ConfigError as e:
         print(f"swarm {args.verb}: error: {e}", file=sys.stderr)
         return 2
+    except OSError as e:  # a file that is not there, not readable, not writable
+        print(f"swarm {args.verb}: error: {e.filename or ''}: {e.strerror or e}", file=sys.stderr)
+        return 2
     except KeyboardInterrupt:
         return 130
 

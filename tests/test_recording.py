@@ -29,7 +29,8 @@ def _sim_record(path, *extra):
 
 def test_recorded_lockstep_run_has_every_message_and_analyses_like_up_and_sim(tmp_path):
     mcap = tmp_path / "up.mcap"
-    with swarm_up(tmp_path, "scenarios/diamond.toml", "--duration", "20", "--json", "--record", str(mcap)) as up:
+    with swarm_up(tmp_path, "scenarios/diamond.toml", "--duration", "20", "--timeout", "10", "--json",
+                  "--record", str(mcap)) as up:
         code, stdout, stderr = up.wait(timeout=300)
         assert code == 0, stderr
     up_metrics = json.loads(stdout)

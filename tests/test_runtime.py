@@ -55,7 +55,9 @@ def _compare(npz_path, result):
 
 def test_lockstep_up_equals_sim_on_every_tick(tmp_path, diamond):
     out = tmp_path / "up.npz"
-    with swarm_up(tmp_path, "scenarios/diamond.toml", "--mode", "lockstep", "--json", "--out", str(out)) as up:
+    # a generous lockstep timeout: a loaded CI machine must not make a robot "late"
+    with swarm_up(tmp_path, "scenarios/diamond.toml", "--mode", "lockstep", "--timeout", "10", "--json",
+                  "--out", str(out)) as up:
         code, stdout, stderr = up.wait(timeout=600)
         assert code == 0, stderr
     result = simulate(diamond)
@@ -89,7 +91,7 @@ def test_a_killed_robot_stays_as_a_body_and_the_others_avoid_it(tmp_path):
 def test_bad_input_is_dropped_and_counted_and_nothing_else_is_lost(tmp_path, diamond):
     out = tmp_path / "up.npz"
     metrics_file = tmp_path / "metrics.json"
-    with swarm_up(tmp_path, "scenarios/diamond.toml", "--duration", "20", "--out", str(out),
+    with swarm_up(tmp_path, "scenarios/diamond.toml", "--duration", "20", "--timeout", "10", "--out", str(out),
                   "--metrics", str(metrics_file)) as up:
         with observer(up) as session:
             watch = Watch(session)
