@@ -7,7 +7,7 @@ import pytest
 
 ROOT = Path(__file__).resolve().parent.parent
 PURE = ["swarm/law.py", "swarm/law_loop.py", "swarm/hamiltonian.py", "swarm/gamma.py",
-        "world/geometry.py", "world/obstacles.py", "world/metrics.py"]
+        "world/geometry.py", "world/obstacles.py", "world/metrics.py", "world/layouts.py"]
 ALLOWED = {"numpy", "math", "dataclasses", "typing", "__future__", "swarm", "world"}
 
 
