@@ -149,6 +149,12 @@ def load_controller(path: str | Path) -> ControllerParams:
     return controller_from_table(Table(read_toml(path), "", str(path)).table("controller"))
 
 
+def load_cluster_threshold(path: str | Path) -> float:
+    """sensing.cluster_threshold (m) of a scenario file: how a robot groups its scan."""
+    sensing = Table(read_toml(path), "", str(path)).table("sensing")
+    return sensing.get("cluster_threshold", float, 0.05, positive=True)
+
+
 def leader_from_table(t: Table) -> LeaderParams:
     leader = LeaderParams(position=t.point("position", (0.0, 0.0)),
                           velocity=t.point("velocity", (0.1, 0.0)),

@@ -103,12 +103,44 @@ def _nonnegative(value: int, name: str) -> int:
 
 
 @dataclass(frozen=True)
+class Scan:
+    """A laser scan in the robot frame: beam k points at heading + start + k * increment
+    (rad); ranges (B,) float32 m, range_max where a beam hit nothing."""
+
+    start: float
+    increment: float
+    range_min: float
+    range_max: float
+    ranges: np.ndarray
+
+    @property
+    def full_circle(self) -> bool:
+        return abs(len(self.ranges) * self.increment - 2.0 * np.pi) < 1e-9
+
+    def to_map(self) -> dict:
+        return {"start": self.start, "increment": self.increment, "range_min": self.range_min,
+                "range_max": self.range_max, "ranges": encode_array(self.ranges)}
+
+    @classmethod
+    def from_map(cls, o: Any) -> "Scan":
+        if not isinstance(o, dict):
+            raise BadMessage("bad field", "scan is not a map")
+        scan = cls(start=_check(o, "start", float), increment=_check(o, "increment", float),
+                   range_min=_check(o, "range_min", float), range_max=_check(o, "range_max", float),
+                   ranges=decode_array(o.get("ranges"), "ranges", (None,), dtype="<f4"))
+        if not (scan.increment > 0 and 0 <= scan.range_min < scan.range_max):
+            raise BadMessage("bad field", "scan geometry")
+        return scan
+
+
+@dataclass(frozen=True)
 class Sense:
     """World -> robot: one tick's odometry and what the robot senses.
 
     pose (3,): x, y (m) and heading (rad), world frame; velocity (2,) m/s;
     points (K, 2): closest points of detected objects, world frame (ideal
-    sensing), in the world's detection order.
+    sensing), in the world's detection order; empty with lidar sensing,
+    which sends ``scan`` instead.
     """
 
     TYPE: ClassVar[str] = "sense"
@@ -120,13 +152,15 @@ class Sense:
     velocity: np.ndarray
     points: np.ndarray
     stamp_ns: int = field(default_factory=now_ns)
+    scan: Scan | None = None
 
     def pack(self) -> bytes:
         return msgpack.packb({"v": VERSION, "type": self.TYPE, "stamp_ns": self.stamp_ns,
                               "robot": self.robot, "tick": self.tick, "time": self.time,
                               "dt": self.dt, "pose": encode_array(self.pose),
                               "velocity": encode_array(self.velocity),
-                              "points": encode_array(self.points)})
+                              "points": encode_array(self.points),
+                              "scan": self.scan.to_map() if self.scan is not None else None})
 
     @classmethod
     def unpack(cls, payload: bytes) -> "Sense":
@@ -140,7 +174,8 @@ class Sense:
                    pose=decode_array(o.get("pose"), "pose", (3,)),
                    velocity=decode_array(o.get("velocity"), "velocity", (2,)),
                    points=decode_array(o.get("points"), "points", (None, 2)),
-                   stamp_ns=_check(o, "stamp_ns", int))
+                   stamp_ns=_check(o, "stamp_ns", int),
+                   scan=Scan.from_map(o["scan"]) if o.get("scan") is not None else None)
 
 
 @dataclass(frozen=True)

@@ -18,8 +18,9 @@ import time
 import numpy as np
 
 from swarm import law
-from swarm.config import ConfigError, ControllerParams, load_controller
+from swarm.config import ConfigError, ControllerParams, load_cluster_threshold, load_controller
 from swarm.messages import Command, Leader, Sense
+from swarm.perception import beta_points
 from swarm.transport import (Drops, Keys, StopFlag, add_zenoh_arguments, decoding_callback,
                              open_session, qos, setup_logging)
 
@@ -36,13 +37,23 @@ SENSE_MISSING_TICKS = 3
 class Brain:
     """The robot's own state and law, free of transport: p_i and one step."""
 
-    def __init__(self, robot: int, controller: ControllerParams) -> None:
+    def __init__(self, robot: int, controller: ControllerParams, cluster_threshold: float = 0.05) -> None:
         if controller.law == "olfati-saber":
             raise ConfigError("controller.law: 'olfati-saber' needs the velocity of every neighbouring "
                               "robot, which a robot process cannot sense; it runs only in `swarm sim`")
         self.robot = robot
         self.controller = controller
+        self.cluster_threshold = cluster_threshold
         self.p = np.zeros(2)
+
+    def beta_points(self, sense: Sense) -> np.ndarray:
+        """Closest points (K, 2) of what the robot detects: given (ideal sensing) or
+        found in its own laser scan, exactly as the in-process engine does."""
+        scan = sense.scan
+        if scan is None:
+            return sense.points
+        return beta_points(sense.pose, sense.pose[:2], scan.start, scan.increment, scan.ranges, scan.range_max,
+                           self.cluster_threshold, self.controller.gains.r, scan.full_circle)
 
     def step(self, sense: Sense, leader: Leader | None) -> np.ndarray:
         """New velocity command p_i (2,) m/s from one sense message."""
@@ -51,8 +62,9 @@ class Brain:
             q_gamma, p_gamma = sense.pose[:2], np.zeros(2)
         else:
             q_gamma, p_gamma = leader.q, leader.p
-        owner = np.zeros(len(sense.points), dtype=np.int64)
-        u = law.sakai(q, self.p[None], q_gamma, p_gamma, owner, sense.points, self.controller.gains,
+        points = self.beta_points(sense)
+        owner = np.zeros(len(points), dtype=np.int64)
+        u = law.sakai(q, self.p[None], q_gamma, p_gamma, owner, points, self.controller.gains,
                       projection=self.controller.law == "sakai-projection")
         self.p = self.p + u[0] * sense.dt
         return self.p
@@ -75,7 +87,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 def run(args: argparse.Namespace) -> int:
     setup_logging(f"robot-{args.robot}")
-    brain = Brain(args.robot, load_controller(args.scenario))
+    brain = Brain(args.robot, load_controller(args.scenario), load_cluster_threshold(args.scenario))
     return main(args, brain)
 
 

@@ -125,3 +125,18 @@ radius = 0.5
     result = simulate(load_scenario(path))
     assert np.all(np.isfinite(result.q)) and np.all(np.isfinite(result.p))
     assert result.metrics["collisions"] == 1
+
+
+@pytest.fixture(scope="module")
+def diamond_lidar():
+    from conftest import SCENARIOS
+    return load_scenario(SCENARIOS / "diamond_lidar.toml")
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_diamond_with_laser_sensing(diamond_lidar, seed):
+    """Sec. VII sensing: robots of radius 0.18 m find each other and the diamond in their scans."""
+    metrics = simulate(diamond_lidar.with_seed(seed)).metrics
+    assert metrics["collisions"] == 0          # no two bodies overlap, no body enters the diamond
+    assert metrics["min_distance"] > diamond_lidar.robots.radius
+    assert metrics["final_velocity_error"] < 5e-2

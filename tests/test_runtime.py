@@ -136,3 +136,19 @@ def test_sigterm_stops_every_child_within_5_s(tmp_path):
         while any(alive(p) for p in pids.values()):
             assert time.monotonic() - started < 5.0, [n for n, p in pids.items() if alive(p)]
             time.sleep(0.05)
+
+
+def test_lockstep_up_with_noisy_laser_scans_equals_sim(tmp_path):
+    """Range noise is seeded per robot and tick, so the world server and the engine draw the same."""
+    text = open("scenarios/diamond_lidar.toml").read().replace("noise_std = 0.0", "noise_std = 0.01")
+    scenario_file = tmp_path / "noisy_lidar.toml"
+    scenario_file.write_text(text)
+    out = tmp_path / "up.npz"
+    with swarm_up(tmp_path, str(scenario_file), "--duration", "40", "--timeout", "10", "--json",
+                  "--out", str(out)) as up:
+        code, stdout, stderr = up.wait(timeout=600)
+        assert code == 0, stderr
+    from world.scenario import load_scenario
+    result = simulate(load_scenario(scenario_file).with_duration(40.0))
+    _compare(out, result)
+    assert json.loads(stdout) == result.metrics

@@ -11,7 +11,7 @@ import time
 
 import numpy as np
 
-from swarm.messages import Command, Event, Leader, Sense, WorldState
+from swarm.messages import Command, Event, Leader, Scan, Sense, WorldState
 from swarm.transport import Keys
 from tools.recording import RecordingWriter, metadata_for
 from world.model import WorldModel
@@ -31,7 +31,7 @@ class SimRecorder:
     def _put(self, key: str, message) -> None:
         self.writer.add(key, message.pack(), message.stamp_ns, message.stamp_ns)
 
-    def tick(self, k: int, world: WorldModel, q_gamma, p_gamma, det, p_next) -> None:
+    def tick(self, k: int, world: WorldModel, q_gamma, p_gamma, det, p_next, ranges=None) -> None:
         stamp = self.start_ns + k * self.dt_ns
         self.tick_ns, self.last_tick = stamp, k
         if k == 0:
@@ -43,11 +43,17 @@ class SimRecorder:
                                               stamp_ns=stamp))
         self._put(self.keys.leader, Leader(tick=k, time=world.time, q=q_gamma, p=p_gamma, stamp_ns=stamp))
         pose = np.zeros(3)
+        scanner = world.scenario.sensing.scanner
         for i in range(self.n):
             pose[:2] = world.q[i]
+            if ranges is None:
+                points, scan = det.points[det.of(i)], None
+            else:
+                pose[2] = world.headings[i]
+                points = np.zeros((0, 2))
+                scan = Scan(scanner.start, scanner.increment, scanner.range_min, scanner.range_max, ranges[i])
             self._put(self.keys.sense(i), Sense(robot=i, tick=k, time=world.time, dt=world.dt, pose=pose.copy(),
-                                                velocity=world.p[i], points=det.points[det.of(i)],
-                                                stamp_ns=stamp))
+                                                velocity=world.p[i], points=points, stamp_ns=stamp, scan=scan))
         if p_next is not None:
             for i in range(self.n):
                 # sense_stamp_ns = 0: a simulated run has no latency to report

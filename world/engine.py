@@ -13,6 +13,7 @@ import numpy as np
 from swarm import law
 from swarm.gamma import leader_state
 from swarm.hamiltonian import hamiltonian
+from swarm.perception import beta_points
 from world.model import WorldModel
 from world.scenario import Scenario
 from world.sensing import Detections
@@ -48,6 +49,22 @@ def control(scenario: Scenario, q: np.ndarray, p: np.ndarray, q_gamma: np.ndarra
                      projection=name == "sakai-projection")
 
 
+def perceive(scenario: Scenario, q: np.ndarray, headings: np.ndarray,
+             ranges: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Lidar sensing: every robot's beta points from its own scan, flat (owner, points).
+
+    Each robot's points come from swarm.perception.beta_points, the very call
+    a robot process makes on the scan it receives.
+    """
+    sensing, r = scenario.sensing, scenario.controller.gains.r
+    scanner = sensing.scanner
+    per_robot = [beta_points(np.array([q[i, 0], q[i, 1], headings[i]]), q[i], scanner.start, scanner.increment,
+                             ranges[i], scanner.range_max, sensing.cluster_threshold, r, scanner.full_circle)
+                 for i in range(len(q))]
+    owner = np.repeat(np.arange(len(q)), [len(p) for p in per_robot])
+    return owner, np.concatenate(per_robot).reshape(-1, 2)
+
+
 def hamiltonian_of(scenario: Scenario, q: np.ndarray, p: np.ndarray, q_gamma: np.ndarray,
                    p_gamma: np.ndarray, det: Detections) -> float:
     robot = det.obj < len(q)
@@ -59,8 +76,9 @@ def simulate(scenario: Scenario, on_tick: Callable[[int, WorldModel], None] | No
              record_hamiltonian: bool = False, recorder=None) -> RunResult:
     """Run the scenario to its end; on_tick(k, world) is called after each step.
 
-    recorder.tick(k, world, q_gamma, p_gamma, detections, p_next) sees every
-    tick as the world server would publish it (p_next is None at the end).
+    recorder.tick(k, world, q_gamma, p_gamma, detections, p_next, ranges)
+    sees every tick as the world server would publish it (p_next is None at
+    the end; ranges is None with ideal sensing).
     """
     world = WorldModel(scenario)
     ticks, dt, n = scenario.world.ticks, scenario.world.dt, len(world.q)
@@ -75,17 +93,23 @@ def simulate(scenario: Scenario, on_tick: Callable[[int, WorldModel], None] | No
         q_out[k], p_out[k], qg_out[k], pg_out[k] = world.q, world.p, q_gamma, p_gamma
         det = world.sense()
         world.observe(det)
+        ranges = world.scan() if world.lidar is not None else None
         if h_out is not None:
             h_out[k] = hamiltonian_of(scenario, world.q, world.p, q_gamma, p_gamma, det)
         if k == ticks:
             if recorder is not None:
-                recorder.tick(k, world, q_gamma, p_gamma, det, None)
+                recorder.tick(k, world, q_gamma, p_gamma, det, None, ranges)
             break
         # Robot half of the semi-implicit Euler step: p <- p + u dt.
-        u = control(scenario, world.q, p_robot, q_gamma, p_gamma, det)
+        if ranges is not None:
+            owner, points = perceive(scenario, world.q, world.headings, ranges)
+            u = law.sakai(world.q, p_robot, q_gamma, p_gamma, owner, points, scenario.controller.gains,
+                          projection=scenario.controller.law == "sakai-projection")
+        else:
+            u = control(scenario, world.q, p_robot, q_gamma, p_gamma, det)
         p_robot = p_robot + u * dt
         if recorder is not None:
-            recorder.tick(k, world, q_gamma, p_gamma, det, p_robot)
+            recorder.tick(k, world, q_gamma, p_gamma, det, p_robot, ranges)
         world.step(p_robot)
         if on_tick is not None:
             on_tick(k + 1, world)

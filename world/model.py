@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from world.lidar import LidarWorld
 from world.metrics import MetricsTracker
 from world.obstacles import ObstacleArrays
 from world.scenario import Scenario
@@ -24,6 +25,9 @@ class WorldModel:
         self.p = np.zeros_like(self.q)
         self.tick = 0
         self.metrics = MetricsTracker(len(self.q), scenario.robots.radius)
+        sensing = scenario.sensing
+        self.lidar = (LidarWorld(self.obstacles, sensing.scanner, scenario.robots.radius, sensing.noise_std,
+                                 scenario.world.seed) if sensing.mode == "lidar" else None)
 
     @property
     def dt(self) -> float:
@@ -34,9 +38,19 @@ class WorldModel:
         return self.tick * self.dt
 
     def sense(self) -> Detections:
-        """Detections of the current state (one snapshot for every robot)."""
+        """The true closest points of the current state (one snapshot for every robot):
+        what ideal sensing gives the robots, and what the metrics use in every mode."""
         return sense_ideal(self.q, self.scenario.robots.radius, self.obstacles,
                            self.scenario.controller.gains.r)
+
+    @property
+    def headings(self) -> np.ndarray:
+        """Heading (N,) of every robot's scanner, rad; point robots face +x."""
+        return np.zeros(len(self.q))
+
+    def scan(self) -> np.ndarray:
+        """float32 laser ranges (N, beams) of the current state, m (lidar sensing)."""
+        return self.lidar.scan(self.q, self.headings, self.tick)
 
     def observe(self, detections: Detections) -> None:
         """Feed the metrics with the current state; the initial state is excluded."""

@@ -16,8 +16,9 @@ from swarm.config import (ConfigError, ControllerParams, Table, controller_from_
                           leader_from_table, parse_toml, read_toml)
 from swarm.gamma import LeaderParams
 from world.geometry import is_convex_ccw
+from world.raycast import Scanner
 
-SENSING_MODES = ("ideal",)
+SENSING_MODES = ("ideal", "lidar")
 MODELS = ("point",)
 
 
@@ -64,7 +65,22 @@ class RobotParams:
 
 @dataclass(frozen=True)
 class SensingParams:
+    """ideal: closest points (Sec. VI). lidar: a laser scan (Sec. VII), by default the
+    paper's two URG-04LX giving 360 deg at 0.36 deg steps, 0.02-4.0 m."""
+
     mode: str = "ideal"
+    beams: int = 1000
+    fov_deg: float = 360.0
+    range_min: float = 0.02
+    range_max: float = 4.0
+    noise_std: float = 0.0          # m, Gaussian, on beams that hit
+    cluster_threshold: float = 0.05  # m, the paper's grouping distance
+
+    @property
+    def scanner(self) -> Scanner:
+        fov = np.deg2rad(self.fov_deg)
+        return Scanner(beams=self.beams, start=-fov / 2.0, increment=fov / self.beams,
+                       range_min=self.range_min, range_max=self.range_max)
 
 
 @dataclass(frozen=True)
@@ -119,13 +135,19 @@ def _robots(t: Table) -> RobotParams:
 
 
 def _sensing(t: Table) -> SensingParams:
-    mode = t.get("mode", str, "ideal")
-    if mode == "lidar":
-        raise t.error("mode", "'lidar' sensing is not available yet in this version; use 'ideal'")
-    if mode not in SENSING_MODES:
-        raise t.error("mode", f"must be one of {', '.join(SENSING_MODES)}; got {mode!r}")
+    sensing = SensingParams(mode=t.get("mode", str, "ideal", choices=SENSING_MODES),
+                            beams=t.get("beams", int, 1000, minimum=1),
+                            fov_deg=t.get("fov_deg", float, 360.0, positive=True),
+                            range_min=t.get("range_min", float, 0.02, minimum=0.0),
+                            range_max=t.get("range_max", float, 4.0, positive=True),
+                            noise_std=t.get("noise_std", float, 0.0, minimum=0.0),
+                            cluster_threshold=t.get("cluster_threshold", float, 0.05, positive=True))
+    if sensing.fov_deg > 360.0:
+        raise t.error("fov_deg", f"must be at most 360, got {sensing.fov_deg!r}")
+    if not sensing.range_min < sensing.range_max:
+        raise t.error("range_max", f"must exceed range_min = {sensing.range_min}")
     t.done()
-    return SensingParams(mode=mode)
+    return sensing
 
 
 def _obstacle(t: Table) -> Obstacle:
@@ -173,6 +195,11 @@ def scenario_from_data(data: dict, path: str, text: str) -> Scenario:
         raise ConfigError(f"{path}: obstacles must be an array of tables ([[obstacles]])")
     obstacles = tuple(_obstacle(Table(o, f"obstacles[{i}]", str(path))) for i, o in enumerate(raw))
     top.done()
+    if sensing.mode == "lidar" and controller.law == "olfati-saber":
+        raise ConfigError(f"{path}: controller.law: 'olfati-saber' tells robots from obstacles, "
+                          "which a laser scan cannot; use it with ideal sensing")
+    if sensing.mode == "lidar" and robots.radius <= 0.0:
+        raise ConfigError(f"{path}: robots.radius: a laser cannot see particles; lidar sensing needs radius > 0")
     if not math.isclose(world.ticks * world.dt, world.duration, rel_tol=1e-9):
         raise ConfigError(f"{path}: world.duration: {world.duration} is not a whole number of dt = {world.dt}")
     return Scenario(path=str(path), world=world, leader=leader, robots=robots,

@@ -27,7 +27,7 @@ from dataclasses import dataclass, field
 import numpy as np
 import zenoh
 
-from swarm.messages import Command, Event, Leader, Sense, WorldState
+from swarm.messages import Command, Event, Leader, Scan, Sense, WorldState
 from swarm.transport import (Drops, Keys, StopFlag, add_zenoh_arguments, decoding_callback,
                              open_session, qos, setup_logging)
 from world.engine import RunResult
@@ -199,6 +199,9 @@ class WorldServer:
 
     def publish(self, detections) -> None:
         m = self.model
+        ranges = m.scan() if m.lidar is not None else None
+        scanner = self.scenario.sensing.scanner
+        none = np.zeros((0, 2))
         tracked = m.metrics.min_distance
         self.state_pub.put(WorldState(tick=m.tick, time=m.time, q=m.q, p=m.p,
                                       alive=self.alive.astype(np.uint8),
@@ -207,8 +210,15 @@ class WorldServer:
         pose = np.zeros(3)
         for i, publisher in enumerate(self.publishers):
             pose[:2] = m.q[i]
-            publisher.put(Sense(robot=i, tick=m.tick, time=m.time, dt=m.dt, pose=pose.copy(),
-                                velocity=m.p[i], points=detections.points[detections.of(i)]).pack())
+            if ranges is None:
+                sense = Sense(robot=i, tick=m.tick, time=m.time, dt=m.dt, pose=pose.copy(), velocity=m.p[i],
+                              points=detections.points[detections.of(i)])
+            else:
+                pose[2] = m.headings[i]
+                sense = Sense(robot=i, tick=m.tick, time=m.time, dt=m.dt, pose=pose.copy(), velocity=m.p[i],
+                              points=none, scan=Scan(scanner.start, scanner.increment, scanner.range_min,
+                                                     scanner.range_max, ranges[i]))
+            publisher.put(sense.pack())
 
     def velocities(self, pending: dict[int, Command], alive: np.ndarray) -> np.ndarray:
         """The velocity each robot moves with this tick (N, 2)."""
