@@ -171,3 +171,10 @@ def load_leader(path: str | Path) -> tuple[LeaderParams, float]:
     top = Table(read_toml(path), "", str(path))
     dt = top.table("world").get("dt", float, 0.1, positive=True)
     return leader_from_table(top.table("leader")), dt
+
+
+def load_robot_model(path: str | Path) -> tuple[str, float]:
+    """robots.model and robots.offset (m) of a scenario file: what a robot drives."""
+    robots = Table(read_toml(path), "", str(path)).table("robots")
+    return (robots.get("model", str, "point", choices=("point", "unicycle")),
+            robots.get("offset", float, 0.1, positive=True))

@@ -180,7 +180,11 @@ class Sense:
 
 @dataclass(frozen=True)
 class Command:
-    """Robot -> world: the velocity p_i (m/s, world frame) for the tick it echoes."""
+    """Robot -> world: the command for the tick it echoes.
+
+    model "point": velocity is p_i (m/s, world frame); model "unicycle":
+    velocity is the wheel command (v m/s, omega rad/s) of eq. (32).
+    """
 
     TYPE: ClassVar[str] = "cmd"
     robot: int
@@ -189,12 +193,13 @@ class Command:
     stamp_ns: int = field(default_factory=now_ns)
     # stamp_ns of the sense message this command answers (latency measurement)
     sense_stamp_ns: int = 0
+    model: str = "point"
 
     def pack(self) -> bytes:
         return msgpack.packb({"v": VERSION, "type": self.TYPE, "stamp_ns": self.stamp_ns,
                               "robot": self.robot, "tick": self.tick,
                               "velocity": encode_array(self.velocity),
-                              "sense_stamp_ns": self.sense_stamp_ns})
+                              "sense_stamp_ns": self.sense_stamp_ns, "model": self.model})
 
     @classmethod
     def unpack(cls, payload: bytes) -> "Command":
@@ -203,7 +208,15 @@ class Command:
                    tick=_nonnegative(_check(o, "tick", int), "tick"),
                    velocity=decode_array(o.get("velocity"), "velocity", (2,)),
                    stamp_ns=_check(o, "stamp_ns", int),
-                   sense_stamp_ns=_check(o, "sense_stamp_ns", int))
+                   sense_stamp_ns=_check(o, "sense_stamp_ns", int),
+                   model=_model(o))
+
+
+def _model(o: dict) -> str:
+    model = _check(o, "model", str)
+    if model not in ("point", "unicycle"):
+        raise BadMessage("bad field", f"unknown model {model!r}")
+    return model
 
 
 @dataclass(frozen=True)

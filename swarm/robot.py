@@ -18,7 +18,9 @@ import time
 import numpy as np
 
 from swarm import law
-from swarm.config import ConfigError, ControllerParams, load_cluster_threshold, load_controller
+from swarm.config import (ConfigError, ControllerParams, load_cluster_threshold, load_controller,
+                          load_robot_model)
+from swarm.kinematics import offset_point, wheel_command
 from swarm.messages import Command, Leader, Sense
 from swarm.perception import beta_points
 from swarm.transport import (Drops, Keys, StopFlag, add_zenoh_arguments, decoding_callback,
@@ -37,14 +39,23 @@ SENSE_MISSING_TICKS = 3
 class Brain:
     """The robot's own state and law, free of transport: p_i and one step."""
 
-    def __init__(self, robot: int, controller: ControllerParams, cluster_threshold: float = 0.05) -> None:
+    def __init__(self, robot: int, controller: ControllerParams, cluster_threshold: float = 0.05,
+                 model: str = "point", offset: float = 0.1) -> None:
         if controller.law == "olfati-saber":
             raise ConfigError("controller.law: 'olfati-saber' needs the velocity of every neighbouring "
                               "robot, which a robot process cannot sense; it runs only in `swarm sim`")
         self.robot = robot
         self.controller = controller
         self.cluster_threshold = cluster_threshold
+        self.model = model
+        self.offset = offset
         self.p = np.zeros(2)
+
+    def control_point(self, pose: np.ndarray) -> np.ndarray:
+        """q_i (2,): the body centre, or for a unicycle the point l ahead of the axle (eq. 31)."""
+        if self.model == "unicycle":
+            return offset_point(pose[:2], pose[2], self.offset)
+        return pose[:2]
 
     def beta_points(self, sense: Sense) -> np.ndarray:
         """Closest points (K, 2) of what the robot detects: given (ideal sensing) or
@@ -52,14 +63,15 @@ class Brain:
         scan = sense.scan
         if scan is None:
             return sense.points
-        return beta_points(sense.pose, sense.pose[:2], scan.start, scan.increment, scan.ranges, scan.range_max,
-                           self.cluster_threshold, self.controller.gains.r, scan.full_circle)
+        return beta_points(sense.pose, self.control_point(sense.pose), scan.start, scan.increment, scan.ranges,
+                           scan.range_max, self.cluster_threshold, self.controller.gains.r, scan.full_circle)
 
     def step(self, sense: Sense, leader: Leader | None) -> np.ndarray:
-        """New velocity command p_i (2,) m/s from one sense message."""
-        q = sense.pose[None, :2]
+        """The command (2,) for one sense message: p_i (m/s), or for a unicycle
+        the wheel command (v, omega) of eq. (32)."""
+        q = self.control_point(sense.pose)[None]
         if leader is None or leader.tick + LEADER_STALE_TICKS < sense.tick:
-            q_gamma, p_gamma = sense.pose[:2], np.zeros(2)
+            q_gamma, p_gamma = q[0], np.zeros(2)
         else:
             q_gamma, p_gamma = leader.q, leader.p
         points = self.beta_points(sense)
@@ -67,6 +79,8 @@ class Brain:
         u = law.sakai(q, self.p[None], q_gamma, p_gamma, owner, points, self.controller.gains,
                       projection=self.controller.law == "sakai-projection")
         self.p = self.p + u[0] * sense.dt
+        if self.model == "unicycle":
+            return wheel_command(self.p, sense.pose[2], self.offset)
         return self.p
 
     def stop(self) -> np.ndarray:
@@ -87,7 +101,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 def run(args: argparse.Namespace) -> int:
     setup_logging(f"robot-{args.robot}")
-    brain = Brain(args.robot, load_controller(args.scenario), load_cluster_threshold(args.scenario))
+    model, offset = load_robot_model(args.scenario)
+    brain = Brain(args.robot, load_controller(args.scenario), load_cluster_threshold(args.scenario), model, offset)
     return main(args, brain)
 
 
@@ -137,8 +152,9 @@ class RobotNode:
         if self.stopped:
             log.info("robot %d: sense messages are back at tick %d", self.brain.robot, sense.tick)
             self.stopped = False
-        velocity = self.brain.step(sense, self.leader)
-        self.publisher.put(Command(self.brain.robot, sense.tick, velocity, sense_stamp_ns=sense.stamp_ns).pack())
+        command = self.brain.step(sense, self.leader)
+        self.publisher.put(Command(self.brain.robot, sense.tick, command, sense_stamp_ns=sense.stamp_ns,
+                                   model=self.brain.model).pack())
         self.last_tick, self.dt = sense.tick, sense.dt
 
     def watchdog(self, timeout: float | None) -> None:
@@ -148,7 +164,8 @@ class RobotNode:
             if timeout and not self.stopped and time.monotonic() - self.heard > timeout:
                 log.warning("robot %d: no sense message for %.2f s; commanding zero velocity",
                             self.brain.robot, timeout)
-                self.publisher.put(Command(self.brain.robot, self.last_tick, self.brain.stop()).pack())
+                self.publisher.put(Command(self.brain.robot, self.last_tick, self.brain.stop(),
+                                           model=self.brain.model).pack())
                 self.stopped = True
 
 

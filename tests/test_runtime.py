@@ -152,3 +152,15 @@ def test_lockstep_up_with_noisy_laser_scans_equals_sim(tmp_path):
     result = simulate(load_scenario(scenario_file).with_duration(40.0))
     _compare(out, result)
     assert json.loads(stdout) == result.metrics
+
+
+def test_lockstep_up_with_kobuki_unicycles_equals_sim(tmp_path):
+    out = tmp_path / "up.npz"
+    with swarm_up(tmp_path, "scenarios/kobuki.toml", "--duration", "40", "--seed", "3", "--timeout", "10",
+                  "--json", "--out", str(out)) as up:
+        code, stdout, stderr = up.wait(timeout=600)
+        assert code == 0, stderr
+    from world.scenario import load_scenario
+    result = simulate(load_scenario("scenarios/kobuki.toml").with_duration(40.0).with_seed(3))
+    _compare(out, result)
+    assert json.loads(stdout) == result.metrics

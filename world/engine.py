@@ -13,6 +13,7 @@ import numpy as np
 from swarm import law
 from swarm.gamma import leader_state
 from swarm.hamiltonian import hamiltonian
+from swarm.kinematics import wheel_command
 from swarm.perception import beta_points
 from world.model import WorldModel
 from world.scenario import Scenario
@@ -49,16 +50,19 @@ def control(scenario: Scenario, q: np.ndarray, p: np.ndarray, q_gamma: np.ndarra
                      projection=name == "sakai-projection")
 
 
-def perceive(scenario: Scenario, q: np.ndarray, headings: np.ndarray,
+def perceive(scenario: Scenario, centres: np.ndarray, headings: np.ndarray, q: np.ndarray,
              ranges: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Lidar sensing: every robot's beta points from its own scan, flat (owner, points).
 
-    Each robot's points come from swarm.perception.beta_points, the very call
-    a robot process makes on the scan it receives.
+    Scanners sit at the body centres (N, 2) with headings (N,); the closest
+    point of each group is taken to the controlled points q (N, 2). Each
+    robot's points come from swarm.perception.beta_points, the very call a
+    robot process makes on the scan it receives.
     """
     sensing, r = scenario.sensing, scenario.controller.gains.r
     scanner = sensing.scanner
-    per_robot = [beta_points(np.array([q[i, 0], q[i, 1], headings[i]]), q[i], scanner.start, scanner.increment,
+    per_robot = [beta_points(np.array([centres[i, 0], centres[i, 1], headings[i]]), q[i], scanner.start,
+                             scanner.increment,
                              ranges[i], scanner.range_max, sensing.cluster_threshold, r, scanner.full_circle)
                  for i in range(len(q))]
     owner = np.repeat(np.arange(len(q)), [len(p) for p in per_robot])
@@ -102,18 +106,21 @@ def simulate(scenario: Scenario, on_tick: Callable[[int, WorldModel], None] | No
             break
         # Robot half of the semi-implicit Euler step: p <- p + u dt.
         if ranges is not None:
-            owner, points = perceive(scenario, world.q, world.headings, ranges)
-            u = law.sakai(world.q, p_robot, q_gamma, p_gamma, owner, points, scenario.controller.gains,
+            q_ctrl = world.control_points()
+            owner, points = perceive(scenario, world.q, world.headings, q_ctrl, ranges)
+            u = law.sakai(q_ctrl, p_robot, q_gamma, p_gamma, owner, points, scenario.controller.gains,
                           projection=scenario.controller.law == "sakai-projection")
         else:
             u = control(scenario, world.q, p_robot, q_gamma, p_gamma, det)
         p_robot = p_robot + u * dt
+        command = (wheel_command(p_robot, world.heading, scenario.robots.offset) if world.unicycle
+                   else p_robot)
         if recorder is not None:
-            recorder.tick(k, world, q_gamma, p_gamma, det, p_robot, ranges)
-        world.step(p_robot)
+            recorder.tick(k, world, q_gamma, p_gamma, det, command, ranges)
+        world.step(command)
         if on_tick is not None:
             on_tick(k + 1, world)
-    metrics = world.metrics.summary(world.q, world.p, qg_out[-1], pg_out[-1])
+    metrics = world.summary(qg_out[-1], pg_out[-1])
     if recorder is not None:
         recorder.finished(metrics)
     return RunResult(t=np.arange(ticks + 1) * dt, q=q_out, p=p_out, q_gamma=qg_out,

@@ -8,6 +8,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from swarm.kinematics import offset_point
+from world.dynamics import integrate_unicycle, saturate
 from world.lidar import LidarWorld
 from world.metrics import MetricsTracker
 from world.obstacles import ObstacleArrays
@@ -23,6 +25,10 @@ class WorldModel:
         rng = np.random.default_rng(scenario.world.seed)
         self.q = spawn_positions(scenario, self.obstacles, rng)
         self.p = np.zeros_like(self.q)
+        self.unicycle = scenario.robots.model == "unicycle"
+        # headings drawn after the positions, from the same seeded generator
+        self.heading = rng.uniform(-np.pi, np.pi, len(self.q)) if self.unicycle else np.zeros(len(self.q))
+        self.saturated = {"v": 0, "omega": 0}
         self.tick = 0
         self.metrics = MetricsTracker(len(self.q), scenario.robots.radius)
         sensing = scenario.sensing
@@ -45,8 +51,14 @@ class WorldModel:
 
     @property
     def headings(self) -> np.ndarray:
-        """Heading (N,) of every robot's scanner, rad; point robots face +x."""
-        return np.zeros(len(self.q))
+        """Heading (N,) of every robot (and its scanner), rad; point robots face +x."""
+        return self.heading
+
+    def control_points(self) -> np.ndarray:
+        """q_i (N, 2) m, the points the law controls: the body centre, or the unicycle's offset point."""
+        if self.unicycle:
+            return offset_point(self.q, self.heading, self.scenario.robots.offset)
+        return self.q
 
     def scan(self) -> np.ndarray:
         """float32 laser ranges (N, beams) of the current state, m (lidar sensing)."""
@@ -58,8 +70,27 @@ class WorldModel:
             self.metrics.observe(detections.owner, detections.obj, detections.distance,
                                  detections.inside)
 
-    def step(self, velocity: np.ndarray) -> None:
-        """Semi-implicit Euler, world half: q <- q + p dt with the commanded p (N, 2)."""
-        self.p = velocity
-        self.q = self.q + velocity * self.dt
+    def step(self, command: np.ndarray) -> None:
+        """Move every robot for one tick with its command (N, 2).
+
+        Point robots: the semi-implicit Euler world half, q <- q + p dt.
+        Unicycles: (v, omega), clipped to the limits, along the exact arc.
+        """
+        if self.unicycle:
+            robots = self.scenario.robots
+            w, v_hit, omega_hit = saturate(command, robots.v_max, robots.omega_max)
+            self.saturated["v"] += int(v_hit.sum())
+            self.saturated["omega"] += int(omega_hit.sum())
+            self.q, self.heading = integrate_unicycle(self.q, self.heading, w, self.dt)
+            self.p = w[:, :1] * np.stack([np.cos(self.heading), np.sin(self.heading)], axis=1)
+        else:
+            self.p = command
+            self.q = self.q + command * self.dt
         self.tick += 1
+
+    def summary(self, q_gamma: np.ndarray, p_gamma: np.ndarray) -> dict:
+        """The metrics object of the run so far (plus saturation counts for unicycles)."""
+        metrics = self.metrics.summary(self.q, self.p, q_gamma, p_gamma)
+        if self.unicycle:
+            metrics["saturation"] = dict(self.saturated)
+        return metrics

@@ -19,7 +19,7 @@ from world.geometry import is_convex_ccw
 from world.raycast import Scanner
 
 SENSING_MODES = ("ideal", "lidar")
-MODELS = ("point",)
+MODELS = ("point", "unicycle")
 
 
 @dataclass(frozen=True)
@@ -61,6 +61,10 @@ class RobotParams:
     positions: tuple[tuple[float, float], ...] = ()
     radius: float = 0.0
     model: str = "point"
+    # unicycle (Kobuki, paper Sec. VII): offset l of the controlled point and wheel limits
+    offset: float = 0.1
+    v_max: float = 0.7
+    omega_max: float = float(np.pi)
 
 
 @dataclass(frozen=True)
@@ -129,7 +133,10 @@ def _robots(t: Table) -> RobotParams:
     robots = RobotParams(count=count, spawn_box=box, positions=positions,
                          min_spacing=t.get("min_spacing", float, 0.6, minimum=0.0),
                          radius=t.get("radius", float, 0.0, minimum=0.0),
-                         model=t.get("model", str, "point", choices=MODELS))
+                         model=t.get("model", str, "point", choices=MODELS),
+                         offset=t.get("offset", float, 0.1, positive=True),
+                         v_max=t.get("v_max", float, 0.7, positive=True),
+                         omega_max=t.get("omega_max", float, float(np.pi), positive=True))
     t.done()
     return robots
 
@@ -195,6 +202,9 @@ def scenario_from_data(data: dict, path: str, text: str) -> Scenario:
         raise ConfigError(f"{path}: obstacles must be an array of tables ([[obstacles]])")
     obstacles = tuple(_obstacle(Table(o, f"obstacles[{i}]", str(path))) for i, o in enumerate(raw))
     top.done()
+    if robots.model == "unicycle" and sensing.mode != "lidar":
+        raise ConfigError(f"{path}: robots.model: the unicycle model runs with lidar sensing "
+                          "(sensing.mode = \"lidar\"), as the paper's Kobuki experiment does")
     if sensing.mode == "lidar" and controller.law == "olfati-saber":
         raise ConfigError(f"{path}: controller.law: 'olfati-saber' tells robots from obstacles, "
                           "which a laser scan cannot; use it with ideal sensing")

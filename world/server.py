@@ -134,6 +134,8 @@ class WorldServer:
             return "id mismatch"
         if robot >= self.n:
             return "unknown robot"
+        if command.model != self.scenario.robots.model:
+            return "wrong model"
         return None
 
     def _on_command(self, command: Command, _key: str) -> None:
@@ -221,7 +223,7 @@ class WorldServer:
             publisher.put(sense.pack())
 
     def velocities(self, pending: dict[int, Command], alive: np.ndarray) -> np.ndarray:
-        """The velocity each robot moves with this tick (N, 2)."""
+        """The command each robot moves with this tick (N, 2): p, or (v, omega) for unicycles."""
         v = np.zeros((self.n, 2))
         for i in np.nonzero(alive)[0].tolist():
             self.counters.expected += 1
@@ -276,7 +278,7 @@ class WorldServer:
                 break
             m.step(self.velocities(pending, alive))
         self.counters.loop_s, self.counters.ticks = time.monotonic() - started, ticks
-        metrics = m.metrics.summary(m.q, m.p, g_out[-1, 0], g_out[-1, 1])
+        metrics = m.summary(g_out[-1, 0], g_out[-1, 1])
         return RunResult(t=np.arange(ticks + 1) * m.dt, q=q_out, p=p_out, q_gamma=g_out[:, 0],
                          p_gamma=g_out[:, 1], metrics=metrics)
 
