@@ -162,3 +162,15 @@ def test_sigterm_finishes_the_file(tmp_path):
             if proc.poll() is None:
                 os.killpg(proc.pid, signal.SIGKILL)
             proc.wait()
+
+
+def test_foxglove_export_of_a_laser_run_has_a_laser_scan_per_robot(tmp_path):
+    mcap, out = tmp_path / "kobuki.mcap", tmp_path / "fox.mcap"
+    subprocess.run([sys.executable, "-m", "swarm.cli", "sim", "scenarios/kobuki.toml", "--duration", "2",
+                    "--record", str(mcap)], check=True, capture_output=True, timeout=300)
+    subprocess.run([sys.executable, "-m", "swarm.cli", "export", "foxglove", str(mcap), str(out)],
+                   check=True, capture_output=True, timeout=120)
+    recording = read_recording(out)
+    scans = {c.topic for c in recording.channels.values() if recording.schemas[c.schema_id].name == "foxglove.LaserScan"}
+    assert scans == {f"/robot_{i}/scan" for i in range(8)}
+    assert sum(m.topic == "/robot_0/scan" for m in recording.messages) == 21

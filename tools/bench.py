@@ -27,7 +27,7 @@ from world.model import WorldModel
 from world.scenario import load_scenario
 from swarm.gamma import leader_state
 
-BENCHES = ("engine", "runtime", "recorder")
+BENCHES = ("engine", "runtime", "recorder", "raycast")
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -39,6 +39,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="runtime: simulated seconds per run (default 30)")
     parser.add_argument("--repeats", type=int, default=5)
     parser.add_argument("--scenario", default="scenarios/diamond.toml")
+    parser.add_argument("--irsim-python", metavar="PY",
+                        help="raycast: also time ir-sim's Lidar2D on the same scene with this Python "
+                             "(one that has `pip install ir-sim`)")
     parser.add_argument("--json", action="store_true")
 
 
@@ -231,7 +234,57 @@ def bench_recorder(args) -> list[dict]:
     return rows
 
 
+def bench_raycast(args) -> list[dict]:
+    """Rays/s of the world's raycaster (culling included) against the per-ray loop twin."""
+    from world.lidar import LidarWorld
+    from world.raycast import Shapes
+    from world.raycast_loop import cast_loop
+
+    base = load_scenario("scenarios/diamond_lidar.toml")
+    rows = []
+    for n in args.robots or [20, 100, 500]:
+        scenario = scaled(base, n)
+        world = WorldModel(scenario)
+        lidar: LidarWorld = world.lidar
+        beams = scenario.sensing.beams
+        rate = statistics.median(_rate(lambda steps: [lidar.scan(world.q, world.headings, 0) for _ in range(steps)],
+                                       0.5) for _ in range(args.repeats))
+        # the twin casts every beam against every shape: time it on 2 robots only
+        shapes = Shapes(disk_center=np.concatenate([world.q, lidar.circle_center]),
+                        disk_radius=np.concatenate([np.full(n, scenario.robots.radius), lidar.circle_radius]),
+                        seg_a=lidar.seg_a, seg_b=lidar.seg_b)
+        start = time.perf_counter()
+        cast_loop(world.q[:2], world.headings[:2], lidar.scanner, shapes, [0, 1])
+        loop_rays = 2 * beams / (time.perf_counter() - start)
+        row = {"robots": n, "beams": beams, "rays_per_s": round(rate * n * beams),
+               "loop_rays_per_s": round(loop_rays), "speedup": round(rate * n * beams / loop_rays, 1),
+               "tick_ms": round(1000 / rate, 2)}
+        if args.irsim_python:
+            script = Path(__file__).with_name("irsim_lidar.py")
+            done = subprocess.run([args.irsim_python, str(script), str(n), "3" if n <= 20 else "1"],
+                                  capture_output=True, text=True, timeout=1800)
+            if done.returncode == 0:
+                irsim = json.loads(done.stdout.strip().splitlines()[-1])["lidar_rays_per_s"]
+                row["irsim_rays_per_s"] = round(irsim) if irsim else None
+            else:
+                row["irsim_rays_per_s"] = f"failed: {done.stderr.strip().splitlines()[-1:]}"
+        rows.append(row)
+    return rows
+
+
 def run(args: argparse.Namespace) -> int:
+    if args.name == "raycast":
+        rows = bench_raycast(args)
+        if args.json:
+            print(json.dumps(rows))
+            return 0
+        print("| robots | beams | raycaster rays/s | per-ray loop rays/s | speed-up | one scan of every robot "
+              "| ir-sim Lidar2D rays/s |")
+        print("|---:|---:|---:|---:|---:|---:|---:|")
+        for r in rows:
+            print(f"| {r['robots']} | {r['beams']} | {r['rays_per_s']:,} | {r['loop_rays_per_s']:,} | "
+                  f"{r['speedup']}x | {r['tick_ms']} ms | {r.get('irsim_rays_per_s', 'not run')} |")
+        return 0
     if args.name == "recorder":
         rows = bench_recorder(args)
         print(json.dumps(rows) if args.json else "\n".join(json.dumps(r) for r in rows))

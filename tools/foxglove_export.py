@@ -6,10 +6,10 @@ own schemas, so the file opens in Foxglove without a schema of ours):
 * ``/swarm/scene`` (foxglove.SceneUpdate): robots as spheres, the leader as
   a red cube, obstacles (cylinders for circles, outlines for polygons and
   walls) and the interaction links (pairs closer than r), one update per tick;
-* ``/tf`` (foxglove.FrameTransforms): ``world`` -> ``robot_i`` per tick.
-
-Ideal sensing has no laser scans; foxglove.LaserScan channels come with
-laser sensing.
+* ``/tf`` (foxglove.FrameTransforms): ``world`` -> ``robot_i`` per tick,
+  rotated by the robot's heading;
+* ``/robot_i/scan`` (foxglove.LaserScan) per robot, in frame ``robot_i``,
+  for recordings made with laser sensing (ideal sensing has no scans).
 """
 
 from __future__ import annotations
@@ -20,8 +20,9 @@ import sys
 import foxglove
 import numpy as np
 from foxglove import messages as fm
-from foxglove.channels import FrameTransformsChannel, SceneUpdateChannel
+from foxglove.channels import FrameTransformsChannel, LaserScanChannel, SceneUpdateChannel
 
+from swarm.messages import BadMessage, Sense
 from tools.analyze import trajectory
 from tools.recording import read_recording
 from world.scenario import Circle, Polygon, Wall, scenario_from_text
@@ -70,15 +71,23 @@ def export(source: str, target: str) -> int:
     scenario = scenario_from_text(recording.metadata["swarm"]["scenario"], f"{source}#metadata")
     traj = trajectory(recording)
     stamps = {}
+    senses: dict[tuple[int, int], Sense] = {}
     for m in recording.messages:
         if m.topic.endswith("/world/state"):
             stamps.setdefault(len(stamps), m.log_time)
+        elif m.topic.endswith("/sense"):
+            try:
+                sense = Sense.unpack(m.data)
+            except BadMessage:
+                continue
+            senses[sense.robot, sense.tick] = sense
     size = max(2 * scenario.robots.radius, PARTICLE_SIZE)
     r = scenario.controller.gains.r
     context = foxglove.Context()
     with foxglove.open_mcap(target, allow_overwrite=True, context=context):
         scene = SceneUpdateChannel("/swarm/scene", context=context)
         tf = FrameTransformsChannel("/tf", context=context)
+        scans = {}
         for k in range(len(traj.t)):
             log_time = stamps.get(k, int(traj.t[k] * 1e9))
             stamp = fm.Timestamp(sec=log_time // 10**9, nsec=log_time % 10**9)
@@ -102,11 +111,25 @@ def export(source: str, target: str) -> int:
             if k == 0:
                 entities.append(obstacle_entity(scenario, stamp))
             scene.log(fm.SceneUpdate(entities=entities), log_time=log_time)
+            heading = [float(senses[n, k].pose[2]) if (n, k) in senses else 0.0 for n in range(len(q))]
             tf.log(fm.FrameTransforms(transforms=[
                 fm.FrameTransform(timestamp=stamp, parent_frame_id="world", child_frame_id=f"robot_{n}",
                                   translation=fm.Vector3(x=float(x), y=float(y), z=0.0),
-                                  rotation=fm.Quaternion(x=0.0, y=0.0, z=0.0, w=1.0))
+                                  rotation=fm.Quaternion(x=0.0, y=0.0, z=float(np.sin(heading[n] / 2)),
+                                                         w=float(np.cos(heading[n] / 2))))
                 for n, (x, y) in enumerate(q)]), log_time=log_time)
+            for n in range(len(q)):
+                sense = senses.get((n, k))
+                if sense is None or sense.scan is None:
+                    continue
+                if n not in scans:
+                    scans[n] = LaserScanChannel(f"/robot_{n}/scan", context=context)
+                channel, scan = scans[n], sense.scan
+                channel.log(fm.LaserScan(timestamp=stamp, frame_id=f"robot_{n}", pose=_pose(0, 0),
+                                         start_angle=scan.start,
+                                         end_angle=scan.start + (len(scan.ranges) - 1) * scan.increment,
+                                         ranges=scan.ranges.astype(float).tolist(), intensities=[]),
+                            log_time=log_time)
     return len(traj.t)
 
 
