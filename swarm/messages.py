@@ -213,7 +213,8 @@ class Command:
 
 
 def _model(o: dict) -> str:
-    model = _check(o, "model", str)
+    # absent in recordings made before the unicycle existed: those are point robots
+    model = _check(o, "model", str) if "model" in o else "point"
     if model not in ("point", "unicycle"):
         raise BadMessage("bad field", f"unknown model {model!r}")
     return model
