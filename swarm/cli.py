@@ -23,6 +23,7 @@ VERBS = {
     "record": ("tools.recorder", "record the swarm's key space into an MCAP file"),
     "analyze": ("tools.analyze", "metrics, Hamiltonian, message statistics and figures from an MCAP file"),
     "replay": ("tools.replay", "republish an MCAP recording into zenoh"),
+    "deploy": ("tools.deploy", "credentials and access control for real hosts"),
     "export": ("tools.foxglove_export", "convert a recording to Foxglove's well-known schemas"),
     "experiment": ("tools.experiment", "Monte-Carlo experiments of the paper's Sec. VI (Fig. 7-10)"),
     "bench": ("tools.bench", "benchmarks quoted in docs/benchmarks.md"),

@@ -38,6 +38,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--out", metavar="FILE.npz", help="write t, q, p, q_gamma, p_gamma")
     parser.add_argument("--metrics", metavar="FILE.json", help="also write metrics and runtime counts")
     parser.add_argument("--record", metavar="FILE.mcap", help="record every message into an MCAP file")
+    parser.add_argument("--secure", action="store_true",
+                        help="user/password authentication and per-process access control "
+                             "(`swarm deploy keys`, written into the log directory)")
     parser.add_argument("--timeout", type=float, default=2.0, metavar="S",
                         help="lockstep: how long the world waits for a tick's commands")
     parser.add_argument("--port", type=int, default=0, help="router port on 127.0.0.1 (default: a free one)")
@@ -118,38 +121,50 @@ def run(args: argparse.Namespace) -> int:
     log_dir.mkdir(parents=True, exist_ok=True)
     port = args.port or free_port()
     endpoint = f"tcp/127.0.0.1:{port}"
-    client = ["--connect", endpoint]
+    if args.secure:
+        from tools.deploy import write_keys
+        configs = write_keys(scenario.robots.count, endpoint, log_dir / "keys")
+
+        def client(stem: str) -> list[str]:
+            return ["--zenoh-config", str(configs[stem])]
+        router_argv = ["router", "--zenoh-config", str(configs["router"])]
+        observer = configs["observer"]
+    else:
+        def client(stem: str) -> list[str]:
+            return ["--connect", endpoint]
+        router_argv = ["router", "--listen", endpoint]
+        observer = None
     overrides = [flag for key, flag in (("seed", "--seed"), ("duration", "--duration"), ("robots", "--robots"))
                  for flag in ([flag, str(getattr(args, key))] if getattr(args, key) is not None else [])]
     metrics_path = Path(args.metrics) if args.metrics else log_dir / "metrics.json"
     children = Children(log_dir)
     try:
-        children.start("router", ["router", "--listen", endpoint])
+        children.start("router", router_argv)
         if not wait_for_port(port, 20.0):
             print(f"swarm up: error: the router did not open {endpoint}\n{children.tail('router')}",
                   file=sys.stderr)
             return 1
         world_argv = ["world", args.scenario, "--mode", args.mode, "--timeout", str(args.timeout),
-                      "--metrics", str(metrics_path), *overrides, *client]
+                      "--metrics", str(metrics_path), *overrides, *client("world")]
         if args.out:
             world_argv += ["--out", args.out]
         recorder = None
         if args.record:
             recorder = children.start("recorder", ["record", "--out", args.record, "--scenario", args.scenario,
-                                                   "--until-finished", *client])
+                                                   "--until-finished", *client("recorder")])
             world_argv += ["--wait-for-recorder"]
         world = children.start("world", world_argv)
-        children.start("leader", ["leader", args.scenario, *client])
-        robot_argv = ["--scenario", args.scenario, *client]
+        children.start("leader", ["leader", args.scenario, *client("leader")])
+        robot_argv = ["--scenario", args.scenario]
         if args.mode == "lockstep":
             robot_argv += ["--lockstep", "--sense-timeout", str(3 * args.timeout)]
         for i in range(scenario.robots.count):
-            children.start(f"robot-{i}", ["robot", "--id", str(i), *robot_argv])
+            children.start(f"robot-{i}", ["robot", "--id", str(i), *robot_argv, *client(f"robot-{i}")])
         # Who is who, for operators and fault tests.
         pids = log_dir / "pids.json.tmp"
         pids.write_text(json.dumps({name: proc.pid for name, proc in children.procs.items()}))
         pids.rename(log_dir / "pids.json")  # atomic: a reader never sees half a file
-        code = supervise(world, scenario, endpoint, stop)
+        code = supervise(world, scenario, endpoint, stop, observer)
         if recorder is not None and code == 0:
             try:  # it leaves by itself once the 'finished' event is in the file
                 recorder.wait(timeout=10.0)
@@ -174,10 +189,13 @@ def run(args: argparse.Namespace) -> int:
     return 0
 
 
-def supervise(world: subprocess.Popen, scenario, endpoint: str, stop: dict) -> int:
+def supervise(world: subprocess.Popen, scenario, endpoint: str, stop: dict, config: Path | None = None) -> int:
     """Show progress until the world exits or a signal arrives; the world's exit code."""
     latest = Latest()
-    session = open_session(client_args(endpoint))
+    options = client_args(endpoint)
+    if config is not None:  # --secure: the observer's credentials and rights
+        options.connect, options.zenoh_config = [], str(config)
+    session = open_session(options)
     try:
         session.declare_subscriber(Keys().state, decoding_callback(WorldState, Drops("up"), latest.put))
         bar = tqdm(total=scenario.world.ticks, unit="tick", disable=not sys.stderr.isatty(), desc="up")

@@ -1,0 +1,131 @@
+"""`swarm deploy keys --robots N --router ENDPOINT --out DIR`: credentials and access control.
+
+Writes a zenoh router config with user/password authentication and an
+access-control policy (default: deny), and one zenoh client config per
+process. Robot i may publish only swarm/robot/i/cmd and its own liveliness
+token, and subscribe only to swarm/robot/i/sense and the leader; the world,
+leader, recorder and observer get exactly what their role needs.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import secrets
+import sys
+from pathlib import Path
+
+# What each role may do, from the router's point of view: "ingress" is what
+# the process sends to the router, "egress" what the router forwards to it.
+# A publisher also needs to hear (egress) the subscriber declarations on its
+# keys: zenoh publishers send nothing while they believe no one listens.
+DATA = ["put", "delete"]
+SUBSCRIBE = ["declare_subscriber"]
+TOKEN = ["liveliness_token"]
+WATCH = ["declare_liveliness_subscriber", "liveliness_query"]
+
+
+def role_rules(role: str, ident: str, prefix: str, robots: int) -> list[dict]:
+    p = prefix
+    if role == "robot":
+        return [
+            {"flows": ["ingress"], "messages": DATA, "key_exprs": [f"{p}/robot/{ident}/cmd"]},
+            {"flows": ["egress"], "messages": SUBSCRIBE, "key_exprs": [f"{p}/robot/{ident}/cmd", f"{p}/**"]},
+            {"flows": ["ingress"], "messages": SUBSCRIBE, "key_exprs": [f"{p}/robot/{ident}/sense", f"{p}/leader"]},
+            {"flows": ["egress"], "messages": DATA, "key_exprs": [f"{p}/robot/{ident}/sense", f"{p}/leader"]},
+            {"flows": ["ingress"], "messages": TOKEN, "key_exprs": [f"{p}/alive/robot/{ident}"]},
+        ]
+    if role == "world":
+        return [
+            {"flows": ["ingress"], "messages": DATA,
+             "key_exprs": [f"{p}/robot/*/sense", f"{p}/world/state", f"{p}/world/events"]},
+            {"flows": ["egress"], "messages": SUBSCRIBE,
+             "key_exprs": [f"{p}/robot/*/sense", f"{p}/world/state", f"{p}/world/events", f"{p}/**"]},
+            {"flows": ["ingress"], "messages": SUBSCRIBE, "key_exprs": [f"{p}/robot/*/cmd", f"{p}/leader"]},
+            {"flows": ["egress"], "messages": DATA, "key_exprs": [f"{p}/robot/*/cmd", f"{p}/leader"]},
+            {"flows": ["ingress"], "messages": TOKEN, "key_exprs": [f"{p}/alive/world/0"]},
+            {"flows": ["ingress"], "messages": WATCH, "key_exprs": [f"{p}/alive/**"]},
+            {"flows": ["egress"], "messages": TOKEN, "key_exprs": [f"{p}/alive/**"]},
+        ]
+    if role == "leader":
+        return [
+            {"flows": ["ingress"], "messages": DATA, "key_exprs": [f"{p}/leader"]},
+            {"flows": ["egress"], "messages": SUBSCRIBE, "key_exprs": [f"{p}/leader", f"{p}/**"]},
+            {"flows": ["ingress"], "messages": SUBSCRIBE, "key_exprs": [f"{p}/world/state"]},
+            {"flows": ["egress"], "messages": DATA, "key_exprs": [f"{p}/world/state"]},
+            {"flows": ["ingress"], "messages": TOKEN, "key_exprs": [f"{p}/alive/leader/0"]},
+        ]
+    if role == "recorder":
+        return [
+            {"flows": ["ingress"], "messages": SUBSCRIBE, "key_exprs": [f"{p}/**"]},
+            {"flows": ["egress"], "messages": DATA, "key_exprs": [f"{p}/**"]},
+            {"flows": ["ingress"], "messages": TOKEN, "key_exprs": [f"{p}/alive/recorder/0"]},
+        ]
+    if role == "observer":  # `swarm up`'s progress display: world state and events only
+        return [
+            {"flows": ["ingress"], "messages": SUBSCRIBE, "key_exprs": [f"{p}/world/state", f"{p}/world/events"]},
+            {"flows": ["egress"], "messages": DATA, "key_exprs": [f"{p}/world/state", f"{p}/world/events"]},
+            {"flows": ["ingress"], "messages": WATCH, "key_exprs": [f"{p}/alive/**"]},
+            {"flows": ["egress"], "messages": TOKEN, "key_exprs": [f"{p}/alive/**"]},
+        ]
+    raise ValueError(role)
+
+
+def processes(robots: int) -> list[tuple[str, str, str]]:
+    """(file stem, role, id) of every process that gets credentials."""
+    fixed = [("world", "world", "0"), ("leader", "leader", "0"), ("recorder", "recorder", "0"),
+             ("observer", "observer", "0")]
+    return fixed + [(f"robot-{i}", "robot", str(i)) for i in range(robots)]
+
+
+def write_keys(robots: int, router: str, out: Path, prefix: str = "swarm") -> dict[str, Path]:
+    out.mkdir(parents=True, exist_ok=True)
+    users = {stem: (stem, secrets.token_urlsafe(18)) for stem, _, _ in processes(robots)}
+    dictionary = out / "credentials.txt"
+    dictionary.write_text("".join(f"{user}:{password}\n" for user, password in users.values()))
+    dictionary.chmod(0o600)
+    rules, subjects, policies = [], [], []
+    for stem, role, ident in processes(robots):
+        ids = []
+        for k, rule in enumerate(role_rules(role, ident, prefix, robots)):
+            rule_id = f"{stem}-{k}"
+            rules.append({"id": rule_id, "permission": "allow", **rule})
+            ids.append(rule_id)
+        subjects.append({"id": stem, "usernames": [users[stem][0]]})
+        policies.append({"id": f"{stem}-policy", "rules": ids, "subjects": [stem]})
+    router_password = secrets.token_urlsafe(18)
+    written = {}
+    router_config = {
+        "mode": "router",
+        "listen": {"endpoints": [router]},
+        "scouting": {"multicast": {"enabled": False}},
+        "transport": {"auth": {"usrpwd": {"user": "router", "password": router_password,
+                                          "dictionary_file": str(dictionary.resolve())}}},
+        "access_control": {"enabled": True, "default_permission": "deny",
+                           "rules": rules, "subjects": subjects, "policies": policies},
+    }
+    written["router"] = out / "router.json5"
+    written["router"].write_text(json.dumps(router_config, indent=2))
+    for stem, _, _ in processes(robots):
+        user, password = users[stem]
+        config = {"mode": "client", "connect": {"endpoints": [router]},
+                  "scouting": {"multicast": {"enabled": False}},
+                  "transport": {"auth": {"usrpwd": {"user": user, "password": password}}}}
+        written[stem] = out / f"{stem}.json5"
+        written[stem].write_text(json.dumps(config, indent=2))
+        written[stem].chmod(0o600)
+    return written
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("what", choices=("keys",))
+    parser.add_argument("--robots", type=int, required=True)
+    parser.add_argument("--router", required=True, metavar="ENDPOINT", help="e.g. tcp/192.0.2.10:7447")
+    parser.add_argument("--out", required=True, metavar="DIR")
+    parser.add_argument("--prefix", default="swarm")
+
+
+def run(args: argparse.Namespace) -> int:
+    written = write_keys(args.robots, args.router, Path(args.out), args.prefix)
+    print(f"swarm deploy: wrote {len(written)} configs and credentials.txt to {args.out}", file=sys.stderr)
+    return 0
