@@ -89,8 +89,9 @@ def test_replay_delivers_the_same_payloads_in_the_same_order(tmp_path):
                               stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True)
     try:
         from swarm.transport import client_args, open_session
+        from tools.launcher import wait_for_port
         got, lock = [], threading.Lock()
-        time.sleep(0.5)
+        assert wait_for_port(port, 20.0)
         with open_session(client_args(f"tcp/127.0.0.1:{port}")) as session:
             def on(sample):
                 with lock:
@@ -138,12 +139,13 @@ def test_sigterm_finishes_the_file(tmp_path):
     out = tmp_path / "term.mcap"
     router = subprocess.Popen([sys.executable, "-m", "swarm.cli", "router", "--listen", endpoint],
                               stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True)
+    from tools.launcher import wait_for_port
+    assert wait_for_port(port, 20.0)   # a client cannot start before its router listens
     recorder = subprocess.Popen([sys.executable, "-m", "swarm.cli", "record", "--out", str(out),
                                  "--connect", endpoint], stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
                                 text=True, start_new_session=True)
     try:
         from swarm.transport import client_args, open_session
-        time.sleep(0.5)
         with open_session(client_args(endpoint)) as session:
             deadline = time.monotonic() + 30
             while not list(session.liveliness().get("swarm/alive/recorder/*")):
