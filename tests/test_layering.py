@@ -7,7 +7,9 @@ import pytest
 
 ROOT = Path(__file__).resolve().parent.parent
 PURE = ["swarm/law.py", "swarm/law_loop.py", "swarm/hamiltonian.py", "swarm/gamma.py",
-        "world/geometry.py", "world/obstacles.py", "world/metrics.py", "world/layouts.py"]
+        "world/geometry.py", "world/obstacles.py", "world/metrics.py", "world/layouts.py",
+        "swarm/perception.py", "swarm/kinematics.py", "world/raycast.py", "world/raycast_loop.py",
+        "world/dynamics.py"]
 ALLOWED = {"numpy", "math", "dataclasses", "typing", "__future__", "swarm", "world"}
 
 
