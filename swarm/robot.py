@@ -133,6 +133,10 @@ class RobotNode:
     def on_sense(self, sense: Sense, key: str) -> None:
         with self.lock:
             self.heard = time.monotonic()
+            if self.stopped and sense.tick <= self.last_tick:
+                # the world went away and came back (restarted): follow its new clock
+                log.info("robot %d: the world restarted at tick %d", self.brain.robot, sense.tick)
+                self.last_tick = sense.tick - 1
             if sense.tick <= self.last_tick:
                 self.drops.add("stale tick", key, f"tick {sense.tick} after {self.last_tick}")
                 return

@@ -5,7 +5,7 @@ import pytest
 
 from swarm.config import ConfigError, ControllerParams
 from swarm.law import LawParams, sakai
-from swarm.messages import Leader, Sense
+from swarm.messages import Command, Leader, Sense
 from swarm.robot import Brain
 
 
@@ -37,3 +37,34 @@ def test_without_a_leader_the_robot_brakes_to_rest():
 def test_a_robot_refuses_the_law_that_needs_neighbours_velocities():
     with pytest.raises(ConfigError, match="olfati-saber"):
         Brain(0, ControllerParams("olfati-saber", LawParams()))
+
+
+class _Outbox:
+    """Stands in for the zenoh publisher only: keeps what the node would send."""
+
+    def __init__(self):
+        self.sent = []
+
+    def put(self, payload):
+        self.sent.append(Command.unpack(payload))
+
+
+def test_a_robot_stops_without_sense_and_follows_a_restarted_world():
+    from swarm.robot import RobotNode
+    from swarm.transport import Drops
+    out = _Outbox()
+    node = RobotNode(Brain(0, ControllerParams("sakai", LawParams())), out, False, Drops("test"), "k")
+    leader = Leader(tick=50, time=5.0, q=np.array([5.0, 0.0]), p=np.array([0.1, 0.0]))
+    node.on_leader(leader, "k")
+    for tick in range(50, 53):
+        node.on_sense(_sense(tick), "k")
+    assert [c.tick for c in out.sent] == [50, 51, 52] and np.linalg.norm(out.sent[-1].velocity) > 0
+    node.heard -= 1.0                       # 1 s of silence: 10 ticks of 0.1 s
+    node.watchdog(None)
+    assert out.sent[-1].tick == 52 and np.all(out.sent[-1].velocity == 0.0)   # stopped, once
+    node.watchdog(None)
+    assert len(out.sent) == 4
+    node.on_sense(_sense(0), "k")           # a restarted world counts from 0 again
+    assert out.sent[-1].tick == 0 and len(out.sent) == 5
+    node.on_sense(_sense(0), "k")           # but a repeated tick is still stale
+    assert len(out.sent) == 5
