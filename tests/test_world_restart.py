@@ -1,0 +1,74 @@
+"""Real processes: the world is SIGKILLed and restarted under running robots."""
+
+import os
+import signal
+import subprocess
+import sys
+import threading
+import time
+
+import numpy as np
+import pytest
+
+from processes import free_port
+from swarm.messages import Command
+from swarm.transport import client_args, open_session
+from tools.launcher import wait_for_port
+
+pytestmark = pytest.mark.integration
+SCENARIO = "tests/data/golden.toml"   # 4 robots
+
+
+def _start(argv):
+    return subprocess.Popen([sys.executable, "-m", "swarm.cli", *argv], stdout=subprocess.DEVNULL,
+                            stderr=subprocess.DEVNULL, start_new_session=True)
+
+
+def test_robots_stop_when_the_world_dies_and_resume_when_it_is_back():
+    port = free_port()
+    endpoint = f"tcp/127.0.0.1:{port}"
+    connect = ["--connect", endpoint]
+    procs = [_start(["router", "--listen", endpoint])]
+    try:
+        assert wait_for_port(port, 20.0)
+        procs.append(_start(["leader", SCENARIO, *connect]))
+        procs += [_start(["robot", "--id", str(i), "--scenario", SCENARIO, *connect]) for i in range(4)]
+        world_argv = ["world", SCENARIO, "--mode", "realtime", "--duration", "60", *connect]
+        commands, lock = [], threading.Lock()
+        with open_session(client_args(endpoint)) as session:
+            def on(sample):
+                with lock:
+                    commands.append((time.monotonic(), Command.unpack(sample.payload.to_bytes())))
+            session.declare_subscriber("swarm/robot/*/cmd", on)
+            world = _start(world_argv)
+            procs.append(world)
+
+            def wait_until(predicate, timeout):
+                deadline = time.monotonic() + timeout
+                while time.monotonic() < deadline:
+                    with lock:
+                        if predicate(list(commands)):
+                            return True
+                    time.sleep(0.05)
+                return False
+
+            assert wait_until(lambda c: {m.robot for _, m in c if m.tick >= 20} == {0, 1, 2, 3}, 60)
+            world.kill()
+            world.wait()
+            killed = time.monotonic()
+            # every robot commands zero once it has heard no sense for 3 ticks (0.3 s)
+            stopped = lambda c: {m.robot for t, m in c if t > killed and not np.any(m.velocity)} == {0, 1, 2, 3}
+            assert wait_until(stopped, 5)
+            with lock:
+                stop_times = [t - killed for t, m in commands if t > killed and not np.any(m.velocity)]
+            assert max(stop_times) < 1.0
+            world = _start(world_argv)
+            procs.append(world)
+            restarted = time.monotonic()
+            resumed = lambda c: {m.robot for t, m in c if t > restarted and 0 < m.tick < 20 and np.any(m.velocity)}
+            assert wait_until(lambda c: resumed(c) == {0, 1, 2, 3}, 60)
+    finally:
+        for proc in procs:
+            if proc.poll() is None:
+                os.killpg(proc.pid, signal.SIGKILL)
+            proc.wait()
