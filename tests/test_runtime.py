@@ -164,3 +164,20 @@ def test_lockstep_up_with_kobuki_unicycles_equals_sim(tmp_path):
     result = simulate(load_scenario("scenarios/kobuki.toml").with_duration(40.0).with_seed(3))
     _compare(out, result)
     assert json.loads(stdout) == result.metrics
+
+
+def test_when_the_leader_dies_the_robots_come_to_rest(tmp_path):
+    out = tmp_path / "up.npz"
+    with swarm_up(tmp_path, "scenarios/free.toml", "--mode", "realtime", "--duration", "40", "--out", str(out)) as up:
+        pids = up.pids()
+        with observer(up) as session:
+            watch = Watch(session)
+            watch.until_tick(80)
+            os.kill(pids["leader"], signal.SIGKILL)
+            killed_at = watch.tick
+            code, _, stderr = up.wait(timeout=300)
+        assert code == 0, stderr
+    p = np.load(out)["p"]
+    speed = np.linalg.norm(p, axis=2)
+    assert np.median(speed[killed_at - 5]) > 0.05          # flocking with the leader before
+    assert np.max(speed[-1]) < 0.01                        # at rest 30 s later, not drifting on
