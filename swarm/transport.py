@@ -59,6 +59,10 @@ class Keys:
 
 # ---- options and session ----
 
+# zenoh's default lease is 10 s; a hung process should be noticed in about a
+# second. Keep-alives go out 4 times per lease (zenoh's default ratio).
+LEASE_MS = 1000
+
 def add_zenoh_arguments(parser: argparse.ArgumentParser, mode_flag: str = "--mode") -> None:
     """The zenoh options. Processes whose --mode is their run mode (world, up)
     pass mode_flag="--zenoh-mode"."""
@@ -73,6 +77,9 @@ def add_zenoh_arguments(parser: argparse.ArgumentParser, mode_flag: str = "--mod
     group.add_argument("--prefix", default="swarm", help="key expression prefix (default: swarm)")
     group.add_argument("--multicast-scouting", action="store_true",
                        help="enable multicast scouting (off by default)")
+    group.add_argument("--lease-ms", type=int, default=LEASE_MS, metavar="MS",
+                       help=f"link lease: a peer silent this long is dropped, with its liveliness tokens "
+                            f"(default {LEASE_MS}; a --zenoh-config file's own value wins)")
 
 
 def zenoh_config(args: argparse.Namespace) -> zenoh.Config:
@@ -86,6 +93,8 @@ def zenoh_config(args: argparse.Namespace) -> zenoh.Config:
         config.insert_json5("listen/endpoints", json.dumps(args.listen))
     if not args.multicast_scouting:
         config.insert_json5("scouting/multicast/enabled", "false")
+    if not args.zenoh_config:
+        config.insert_json5("transport/link/tx/lease", str(getattr(args, "lease_ms", LEASE_MS)))
     return config
 
 
@@ -96,7 +105,7 @@ def open_session(args: argparse.Namespace) -> zenoh.Session:
 def client_args(endpoint: str) -> argparse.Namespace:
     """Options of a client session on one router, multicast scouting off."""
     return argparse.Namespace(zenoh_mode="client", connect=[endpoint], listen=[], zenoh_config=None,
-                              multicast_scouting=False)
+                              multicast_scouting=False, lease_ms=LEASE_MS)
 
 
 def qos(lockstep: bool) -> dict:

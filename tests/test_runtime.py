@@ -181,3 +181,24 @@ def test_when_the_leader_dies_the_robots_come_to_rest(tmp_path):
     speed = np.linalg.norm(p, axis=2)
     assert np.median(speed[killed_at - 5]) > 0.05          # flocking with the leader before
     assert np.max(speed[-1]) < 0.01                        # at rest 30 s later, not drifting on
+
+
+def test_a_hung_robot_is_noticed_in_about_a_second(tmp_path):
+    with swarm_up(tmp_path, "scenarios/diamond.toml", "--mode", "realtime", "--duration", "40") as up:
+        pids = up.pids()
+        with observer(up) as session:
+            watch = Watch(session)
+            watch.until_tick(30)
+            os.kill(pids["robot-5"], signal.SIGSTOP)
+            stopped = time.monotonic()
+            deadline = stopped + 10
+            while not watch.kinds("lost") and time.monotonic() < deadline:
+                time.sleep(0.02)
+            noticed = time.monotonic() - stopped
+            os.kill(pids["robot-5"], signal.SIGCONT)
+            code, _, stderr = up.wait(timeout=300)
+            lost = watch.kinds("lost")
+        assert code == 0, stderr
+    assert [e.robot for e in lost][:1] == [5]
+    print(f"hung robot noticed after {noticed:.2f} s")
+    assert noticed < 3.0, noticed       # lease 1 s (+ the router's check period)
