@@ -11,10 +11,11 @@ import time
 
 import numpy as np
 
-from swarm.messages import Command, Event, Leader, Scan, Sense, WorldState
+from swarm.messages import Command, Event, Leader
 from swarm.transport import Keys
 from tools.recording import RecordingWriter, metadata_for
 from world.model import WorldModel
+from world.outbound import sense_messages, state_message
 from world.scenario import Scenario
 
 
@@ -36,24 +37,10 @@ class SimRecorder:
         self.tick_ns, self.last_tick = stamp, k
         if k == 0:
             self._put(self.keys.events, Event(kind="started", tick=0, detail={"mode": "sim"}, stamp_ns=stamp))
-        tracked = world.metrics.min_distance
-        self._put(self.keys.state, WorldState(tick=k, time=world.time, q=world.q, p=world.p,
-                                              alive=np.ones(self.n, np.uint8),
-                                              min_distance=tracked if np.isfinite(tracked) else -1.0,
-                                              stamp_ns=stamp))
+        self._put(self.keys.state, state_message(world, np.ones(self.n, bool), stamp_ns=stamp))
         self._put(self.keys.leader, Leader(tick=k, time=world.time, q=q_gamma, p=p_gamma, stamp_ns=stamp))
-        pose = np.zeros(3)
-        scanner = world.scenario.sensing.scanner
-        for i in range(self.n):
-            pose[:2] = world.q[i]
-            if ranges is None:
-                points, scan = det.points[det.of(i)], None
-            else:
-                pose[2] = world.headings[i]
-                points = np.zeros((0, 2))
-                scan = Scan(scanner.start, scanner.increment, scanner.range_min, scanner.range_max, ranges[i])
-            self._put(self.keys.sense(i), Sense(robot=i, tick=k, time=world.time, dt=world.dt, pose=pose.copy(),
-                                                velocity=world.p[i], points=points, stamp_ns=stamp, scan=scan))
+        for i, sense in enumerate(sense_messages(world, det, ranges, stamp)):
+            self._put(self.keys.sense(i), sense)
         if p_next is not None:
             for i in range(self.n):
                 # sense_stamp_ns = 0: a simulated run has no latency to report

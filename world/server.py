@@ -27,11 +27,12 @@ from dataclasses import dataclass, field
 import numpy as np
 import zenoh
 
-from swarm.messages import Command, Event, Leader, Scan, Sense, WorldState
+from swarm.messages import Command, Event, Leader
 from swarm.transport import (Drops, Keys, StopFlag, add_zenoh_arguments, decoding_callback,
                              open_session, qos, setup_logging)
 from world.engine import RunResult
 from world.model import WorldModel
+from world.outbound import sense_messages, state_message
 from world.scenario import Scenario
 
 log = logging.getLogger("swarm")
@@ -202,24 +203,8 @@ class WorldServer:
     def publish(self, detections) -> None:
         m = self.model
         ranges = m.scan() if m.lidar is not None else None
-        scanner = self.scenario.sensing.scanner
-        none = np.zeros((0, 2))
-        tracked = m.metrics.min_distance
-        self.state_pub.put(WorldState(tick=m.tick, time=m.time, q=m.q, p=m.p,
-                                      alive=self.alive.astype(np.uint8),
-                                      min_distance=tracked if np.isfinite(tracked) else -1.0,
-                                      drops=self.drops.as_dict()).pack())
-        pose = np.zeros(3)
-        for i, publisher in enumerate(self.publishers):
-            pose[:2] = m.q[i]
-            if ranges is None:
-                sense = Sense(robot=i, tick=m.tick, time=m.time, dt=m.dt, pose=pose.copy(), velocity=m.p[i],
-                              points=detections.points[detections.of(i)])
-            else:
-                pose[2] = m.headings[i]
-                sense = Sense(robot=i, tick=m.tick, time=m.time, dt=m.dt, pose=pose.copy(), velocity=m.p[i],
-                              points=none, scan=Scan(scanner.start, scanner.increment, scanner.range_min,
-                                                     scanner.range_max, ranges[i]))
+        self.state_pub.put(state_message(m, self.alive, self.drops.as_dict()).pack())
+        for publisher, sense in zip(self.publishers, sense_messages(m, detections, ranges)):
             publisher.put(sense.pack())
 
     def velocities(self, pending: dict[int, Command], alive: np.ndarray) -> np.ndarray:
