@@ -26,6 +26,7 @@ VERBS = {
     "deploy": ("tools.deploy", "credentials and access control for real hosts"),
     "export": ("tools.foxglove_export", "convert a recording to Foxglove's well-known schemas"),
     "experiment": ("tools.experiment", "Monte-Carlo experiments of the paper's Sec. VI (Fig. 7-10)"),
+    "faults": ("tools.faults", "run a scenario under a fault plan and report what each fault did"),
     "bench": ("tools.bench", "benchmarks quoted in docs/benchmarks.md"),
 }
 

@@ -20,7 +20,7 @@ VERSION = 1
 # Bigger arrays than this are refused before they are allocated: a scan of
 # 100k beams or 10k robots is far beyond any scenario we run.
 MAX_ELEMENTS = 1 << 20
-_DTYPES = {"<f8": np.float64, "<f4": np.float32, "|u1": np.uint8, "<i8": np.int64}
+_DTYPES = {"<f8": np.float64, "<f4": np.float32, "|u1": np.uint8, "<i8": np.int64, "<u4": np.uint32}
 
 
 class BadMessage(ValueError):
@@ -250,7 +250,10 @@ class WorldState:
 
     q, p (N, 2) m and m/s; alive (N,) 1 for robots whose process is present;
     min_distance: the run's metric so far (m, or -1 before the first state);
-    drops: messages the world dropped so far, by reason.
+    drops: messages the world dropped so far, by reason;
+    late (N,): robot-ticks so far in which the robot was alive and its command
+    did not arrive in time (a fault report counts lost commands with it;
+    absent in recordings made before it existed, then zeros).
     """
 
     TYPE: ClassVar[str] = "state"
@@ -262,12 +265,15 @@ class WorldState:
     min_distance: float = -1.0
     drops: dict = field(default_factory=dict)
     stamp_ns: int = field(default_factory=now_ns)
+    late: np.ndarray | None = None
 
     def pack(self) -> bytes:
+        late = np.zeros(len(self.q), np.uint32) if self.late is None else self.late.astype(np.uint32)
         return msgpack.packb({"v": VERSION, "type": self.TYPE, "stamp_ns": self.stamp_ns,
                               "tick": self.tick, "time": self.time, "q": encode_array(self.q),
                               "p": encode_array(self.p), "alive": encode_array(self.alive),
-                              "min_distance": self.min_distance, "drops": self.drops})
+                              "min_distance": self.min_distance, "drops": self.drops,
+                              "late": encode_array(late)})
 
     @classmethod
     def unpack(cls, payload: bytes) -> "WorldState":
@@ -280,7 +286,9 @@ class WorldState:
                    q=q, p=decode_array(o.get("p"), "p", (len(q), 2)),
                    alive=decode_array(o.get("alive"), "alive", (len(q),), dtype="|u1"),
                    min_distance=_check(o, "min_distance", float), drops=drops,
-                   stamp_ns=_check(o, "stamp_ns", int))
+                   stamp_ns=_check(o, "stamp_ns", int),
+                   late=(decode_array(o["late"], "late", (len(q),), dtype="<u4") if "late" in o
+                         else np.zeros(len(q), np.uint32)))
 
 
 EVENT_KINDS = ("joined", "lost", "late", "stopped", "collision", "started", "finished")

@@ -11,7 +11,6 @@ from __future__ import annotations
 import argparse
 import ctypes
 import json
-import os
 import signal
 import socket
 import subprocess
@@ -59,11 +58,11 @@ def _die_with_parent() -> None:
     libc.prctl(PR_SET_PDEATHSIG, signal.SIGTERM)
 
 
-def wait_for_port(port: int, timeout: float) -> bool:
+def wait_for_port(port: int, timeout: float, host: str = "127.0.0.1") -> bool:
     deadline = time.monotonic() + timeout
     while time.monotonic() < deadline:
         with socket.socket() as s:
-            if s.connect_ex(("127.0.0.1", port)) == 0:
+            if s.connect_ex((host, port)) == 0:
                 return True
         time.sleep(0.05)
     return False
@@ -76,14 +75,22 @@ class Children:
         self.log_dir = log_dir
         self.procs: dict[str, subprocess.Popen] = {}
 
-    def start(self, name: str, argv: list[str]) -> subprocess.Popen:
-        log = open(self.log_dir / f"{name}.log", "wb")
-        proc = subprocess.Popen([sys.executable, "-m", "swarm.cli", *argv], stdout=log,
+    def start(self, name: str, argv: list[str], host: list[str] = ()) -> subprocess.Popen:
+        """Start `swarm ARGV` as `name` (again, if it was started before: its log goes on).
+        host: a command prefix that runs it elsewhere, e.g. ["ip", "netns", "exec", NS]."""
+        log = open(self.log_dir / f"{name}.log", "ab")
+        proc = subprocess.Popen([*host, sys.executable, "-m", "swarm.cli", *argv], stdout=log,
                                 stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL,
                                 preexec_fn=_die_with_parent if sys.platform == "linux" else None)
         log.close()
         self.procs[name] = proc
         return proc
+
+    def write_pids(self) -> None:
+        """pids.json in the log directory: who is who, for operators and fault tests."""
+        pids = self.log_dir / "pids.json.tmp"
+        pids.write_text(json.dumps({name: proc.pid for name, proc in self.procs.items()}))
+        pids.rename(self.log_dir / "pids.json")  # atomic: a reader never sees half a file
 
     def stop_all(self) -> None:
         for proc in self.procs.values():
@@ -134,9 +141,8 @@ def run(args: argparse.Namespace) -> int:
             return ["--connect", endpoint]
         router_argv = ["router", "--listen", endpoint]
         observer = None
-    overrides = [flag for key, flag in (("seed", "--seed"), ("duration", "--duration"), ("robots", "--robots"))
-                 for flag in ([flag, str(getattr(args, key))] if getattr(args, key) is not None else [])]
     metrics_path = Path(args.metrics) if args.metrics else log_dir / "metrics.json"
+    argvs = role_argvs(args, scenario, client, metrics_path)
     children = Children(log_dir)
     try:
         children.start("router", router_argv)
@@ -144,26 +150,10 @@ def run(args: argparse.Namespace) -> int:
             print(f"swarm up: error: the router did not open {endpoint}\n{children.tail('router')}",
                   file=sys.stderr)
             return 1
-        world_argv = ["world", args.scenario, "--mode", args.mode, "--timeout", str(args.timeout),
-                      "--metrics", str(metrics_path), *overrides, *client("world")]
-        if args.out:
-            world_argv += ["--out", args.out]
-        recorder = None
-        if args.record:
-            recorder = children.start("recorder", ["record", "--out", args.record, "--scenario", args.scenario,
-                                                   "--until-finished", *client("recorder")])
-            world_argv += ["--wait-for-recorder"]
-        world = children.start("world", world_argv)
-        children.start("leader", ["leader", args.scenario, *client("leader")])
-        robot_argv = ["--scenario", args.scenario]
-        if args.mode == "lockstep":
-            robot_argv += ["--lockstep", "--sense-timeout", str(3 * args.timeout)]
-        for i in range(scenario.robots.count):
-            children.start(f"robot-{i}", ["robot", "--id", str(i), *robot_argv, *client(f"robot-{i}")])
-        # Who is who, for operators and fault tests.
-        pids = log_dir / "pids.json.tmp"
-        pids.write_text(json.dumps({name: proc.pid for name, proc in children.procs.items()}))
-        pids.rename(log_dir / "pids.json")  # atomic: a reader never sees half a file
+        for name, argv in argvs.items():
+            children.start(name, argv)
+        world, recorder = children.procs["world"], children.procs.get("recorder")
+        children.write_pids()
         code = supervise(world, scenario, endpoint, stop, observer)
         if recorder is not None and code == 0:
             try:  # it leaves by itself once the 'finished' event is in the file
@@ -187,6 +177,33 @@ def run(args: argparse.Namespace) -> int:
             print(f"{key:>22}: {value}")
     print(f"swarm up: runtime {json.dumps(report['runtime'])}; logs in {log_dir}", file=sys.stderr)
     return 0
+
+
+def role_argvs(args: argparse.Namespace, scenario, client, metrics_path: Path) -> dict[str, list[str]]:
+    """The `swarm` argv of every process but the router, by name, in start order.
+
+    client(name) gives the zenoh options of that process; args carries the
+    run options of `swarm up` (scenario, mode, timeout, record, out, overrides).
+    """
+    overrides = [flag for key, flag in (("seed", "--seed"), ("duration", "--duration"), ("robots", "--robots"))
+                 for flag in ([flag, str(getattr(args, key))] if getattr(args, key) is not None else [])]
+    argvs = {}
+    world = ["world", args.scenario, "--mode", args.mode, "--timeout", str(args.timeout),
+             "--metrics", str(metrics_path), *overrides, *client("world")]
+    if args.out:
+        world += ["--out", args.out]
+    if args.record:
+        argvs["recorder"] = ["record", "--out", args.record, "--scenario", args.scenario, "--until-finished",
+                             *client("recorder")]
+        world += ["--wait-for-recorder"]
+    argvs["world"] = world
+    argvs["leader"] = ["leader", args.scenario, *client("leader")]
+    robot = ["--scenario", args.scenario]
+    if args.mode == "lockstep":
+        robot += ["--lockstep", "--sense-timeout", str(3 * args.timeout)]
+    for i in range(scenario.robots.count):
+        argvs[f"robot-{i}"] = ["robot", "--id", str(i), *robot, *client(f"robot-{i}")]
+    return argvs
 
 
 def supervise(world: subprocess.Popen, scenario, endpoint: str, stop: dict, config: Path | None = None) -> int:

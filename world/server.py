@@ -7,10 +7,12 @@ moves every robot with q <- q + p dt (design.md section 2).
 * lockstep: waits for tick k's command of every live robot (and for the
   leader of tick k), up to ``--timeout``; deterministic, so it reproduces
   `swarm sim` to the last bit.
-* realtime: ticks every dt on the wall clock and uses whatever arrived.
+* realtime: ticks every dt on the wall clock and uses whatever arrived,
+  including a delayed command for one of the last HOLD_TICKS ticks (a slow
+  link then moves the robot with a lag instead of stopping it).
 
-A robot whose command does not come is held at its last velocity for at
-most HOLD_TICKS ticks and then stopped. A robot whose process disappears
+A robot whose command does not come is held at its last velocity until that
+is more than HOLD_TICKS ticks old, and then stopped. A robot whose process disappears
 (its liveliness token goes) stays as a motionless body that the others
 sense like any obstacle.
 """
@@ -71,6 +73,7 @@ class Counters:
     ticks: int = 0
     expected: int = 0
     late: int = 0
+    delayed: int = 0
     stale: int = 0
     latencies_ns: list = field(default_factory=list)
 
@@ -80,7 +83,7 @@ class Counters:
                        if len(lat) else {})
         return {"loop_s": self.loop_s, "ticks_per_s": self.ticks / self.loop_s if self.loop_s else 0.0,
                 "expected_commands": self.expected, "late_commands": self.late,
-                "stale_commands": self.stale, "drops": drops, "sense_to_command": percentiles}
+                "delayed_commands": self.delayed, "stale_commands": self.stale, "drops": drops, "sense_to_command": percentiles}
 
 
 class WorldServer:
@@ -103,12 +106,15 @@ class WorldServer:
         self.lock = threading.Lock()
         self.tick_done = threading.Event()
         self.current_tick = -1
-        self.pending: dict[int, Command] = {}
+        self.pending: dict[int, Command] = {}   # this tick's commands, in time
+        self.delayed: dict[int, Command] = {}   # realtime: the newest of an earlier tick's, late
         self.alive = np.zeros(self.n, dtype=bool)
         self.leader_alive = False
         self.leader: Leader | None = None
         self.last_velocity = np.zeros((self.n, 2))
-        self.missed = np.zeros(self.n, dtype=np.int64)
+        self.applied_tick = np.full(self.n, -1, dtype=np.int64)  # tick of the command each robot moves with
+        self.age = np.zeros(self.n, dtype=np.int64)  # ticks since then
+        self.late = np.zeros(self.n, dtype=np.uint32)  # robot-ticks without a command, by robot
         self.publishers = [session.declare_publisher(keys.sense(i), **qos(mode == "lockstep"))
                            for i in range(self.n)]
         self.state_pub = session.declare_publisher(keys.state)
@@ -141,12 +147,18 @@ class WorldServer:
 
     def _on_command(self, command: Command, _key: str) -> None:
         with self.lock:
-            if command.tick != self.current_tick:
+            k = self.current_tick
+            if command.tick == k:
+                if command.robot in self.pending:  # the first command of a tick wins
+                    return
+                self.pending[command.robot] = command
+            elif self.mode == "realtime" and k - HOLD_TICKS <= command.tick < k:
+                older = self.delayed.get(command.robot)
+                if older is None or command.tick > older.tick:
+                    self.delayed[command.robot] = command
+            else:
                 self.counters.stale += 1
                 return
-            if command.robot in self.pending:  # the first command of a tick wins
-                return
-            self.pending[command.robot] = command
             if command.sense_stamp_ns:
                 self.counters.latencies_ns.append(time.time_ns() - command.sense_stamp_ns)
             self._signal_if_complete()
@@ -203,29 +215,31 @@ class WorldServer:
     def publish(self, detections) -> None:
         m = self.model
         ranges = m.scan() if m.lidar is not None else None
-        self.state_pub.put(state_message(m, self.alive, self.drops.as_dict()).pack())
+        self.state_pub.put(state_message(m, self.alive, self.drops.as_dict(), late=self.late).pack())
         for publisher, sense in zip(self.publishers, sense_messages(m, detections, ranges)):
             publisher.put(sense.pack())
 
-    def velocities(self, pending: dict[int, Command], alive: np.ndarray) -> np.ndarray:
+    def velocities(self, tick: int, pending: dict[int, Command], delayed: dict[int, Command],
+                   alive: np.ndarray) -> np.ndarray:
         """The command each robot moves with this tick (N, 2): p, or (v, omega) for unicycles."""
         v = np.zeros((self.n, 2))
         for i in np.nonzero(alive)[0].tolist():
             self.counters.expected += 1
-            if i in pending:
-                self.missed[i] = 0
-                self.last_velocity[i] = pending[i].velocity
-            else:
+            newest = pending.get(i) or delayed.get(i)
+            if newest is not None and newest.tick > self.applied_tick[i]:
+                self.applied_tick[i] = newest.tick
+                self.last_velocity[i] = newest.velocity
+            if i not in pending:
                 self.counters.late += 1
-                self.missed[i] += 1
-                if self.missed[i] == 1:
-                    self.event("late", i)
-                if self.missed[i] == HOLD_TICKS + 1:
-                    self.event("stopped", i)
-                    log.warning("robot %d: no command for %d ticks; stopped", i, HOLD_TICKS + 1)
-                if self.missed[i] > HOLD_TICKS:
-                    self.last_velocity[i] = 0.0
-            v[i] = self.last_velocity[i]
+                self.late[i] += 1
+                self.counters.delayed += i in delayed
+            age, self.age[i] = self.age[i], tick - self.applied_tick[i]
+            if self.age[i] and not age:
+                self.event("late", i)
+            if self.age[i] > HOLD_TICKS >= age:
+                self.event("stopped", i)
+                log.warning("robot %d: no command for %d ticks; stopped", i, self.age[i])
+            v[i] = self.last_velocity[i] if self.age[i] <= HOLD_TICKS else 0.0
         return v
 
     def run(self, stop: StopFlag) -> RunResult | None:
@@ -246,7 +260,7 @@ class WorldServer:
                 log.warning("collision at tick %d: robot %d and object %d", k, robot, obj)
             q_out[k], p_out[k] = m.q, m.p
             with self.lock:
-                self.current_tick, self.pending = k, {}
+                self.current_tick, self.pending, self.delayed = k, {}, {}
                 self.tick_done.clear()
             self.publish(detections)
             if self.mode == "lockstep":
@@ -255,13 +269,13 @@ class WorldServer:
                 next_tick += m.dt
                 stop.wait(max(0.0, next_tick - time.monotonic()))
             with self.lock:
-                pending, alive, leader = self.pending, self.alive.copy(), self.leader
+                pending, delayed, alive, leader = self.pending, self.delayed, self.alive.copy(), self.leader
                 self.current_tick = -1  # later commands for tick k are stale
             if leader is not None:
                 g_out[k] = leader.q, leader.p
             if k == ticks:
                 break
-            m.step(self.velocities(pending, alive))
+            m.step(self.velocities(k, pending, delayed, alive))
         self.counters.loop_s, self.counters.ticks = time.monotonic() - started, ticks
         metrics = m.summary(g_out[-1, 0], g_out[-1, 1])
         return RunResult(t=np.arange(ticks + 1) * m.dt, q=q_out, p=p_out, q_gamma=g_out[:, 0],

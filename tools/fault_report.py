@@ -1,0 +1,145 @@
+"""What a fault did to a run, from the world states and events an observer saw.
+
+Pure: no I/O. Each fault is measured over its window, from its start to the
+next fault's start (or the end of the run); a baseline row covers the time
+before the first fault. Times are seconds after the world's first tick, on
+the observer's clock.
+
+* robots affected: robots the world stopped (no command for HOLD_TICKS + 1
+  ticks), lost (liveliness gone) or saw join again in the window (an
+  observer cut off with them may miss the first two, not the third);
+* min distance: from a robot centre to any other body or obstacle, m;
+* collisions: the world's collision events;
+* recovery: from the fault's end until the velocity consensus is back for
+  good (it then lasts to the end of the window, at least `hold` s): every
+  robot that should be running (those alive before the fault, less a robot
+  killed for good) is alive and within `tolerance` of their mean velocity.
+  For the baseline: from t = 0, the swarm's first settling;
+* commands lost: robot-ticks in which a live robot's command did not reach
+  the world in time (its sense or its command was lost, or late), from the
+  world's per-robot counts.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from swarm.messages import Event, WorldState
+from tools.fault_plan import Fault
+from world.obstacles import ObstacleArrays
+from world.scenario import Scenario
+from world.sensing import sense_ideal
+
+# A gap in the observer's states longer than this breaks a consensus streak:
+# nothing is known about it.
+MAX_GAP_S = 0.5
+
+
+@dataclass(frozen=True)
+class Sample:
+    t: float
+    state: WorldState
+
+
+@dataclass(frozen=True)
+class Injected:
+    """A fault as it was carried out: when it began and ended on the observer's clock."""
+    fault: Fault | None  # None: the baseline before the first fault
+    start: float
+    end: float
+    frames_dropped: int = 0
+
+
+def report(samples: list[Sample], events: list[tuple[float, Event]], injected: list[Injected],
+           run_end: float, scenario: Scenario, tolerance: float, hold: float) -> list[dict]:
+    samples = sorted(samples, key=lambda s: s.t)
+    obstacles = ObstacleArrays.from_scenario(scenario.obstacles)
+    rows = []
+    for k, item in enumerate(injected):
+        until = injected[k + 1].start if k + 1 < len(injected) else run_end
+        inside = [s for s in samples if item.start <= s.t < until]
+        before = [s for s in samples if s.t < item.start]
+        expected = _expected(before[-1].state.alive if before else None, scenario.robots.count, item.fault)
+        window_events = [e for t, e in events if item.start <= t < until]
+        recovery = _recovery([s for s in inside if s.t >= item.end], expected, tolerance, hold)
+        rows.append({
+            "fault": item.fault.describe() if item.fault else "none (baseline)",
+            "at_s": round(item.start, 2),
+            "end_s": round(item.end, 2),
+            "robots_affected": sorted({e.robot for e in window_events if e.kind in ("stopped", "lost", "joined")}),
+            "min_distance": _min_distance(inside, scenario, obstacles),
+            "collisions": sum(e.kind == "collision" for e in window_events),
+            "recovery_s": None if recovery is None else round(recovery - item.end, 2),
+            "commands_lost": _lost(before[-1:] + inside),
+            "frames_dropped": item.frames_dropped,
+            "states_seen": len(inside),
+        })
+    return rows
+
+
+def _expected(alive_before: np.ndarray | None, robots: int, fault: Fault | None) -> np.ndarray:
+    expected = np.ones(robots, bool) if alive_before is None else alive_before.astype(bool).copy()
+    if fault is not None and fault.kind == "kill" and fault.restart_after is None and fault.robot is not None:
+        expected[fault.robot] = False
+    return expected
+
+
+def _in_consensus(state: WorldState, expected: np.ndarray, tolerance: float) -> bool:
+    if len(state.alive) != len(expected) or not np.all(state.alive.astype(bool)[expected]):
+        return False
+    p = state.p[expected]
+    return len(p) == 0 or float(np.max(np.linalg.norm(p - p.mean(axis=0), axis=1))) < tolerance
+
+
+def _recovery(samples: list[Sample], expected: np.ndarray, tolerance: float, hold: float) -> float | None:
+    """When the consensus that lasts to the end of the window began, if it lasted `hold` s; else None."""
+    streak, last = None, None
+    for s in samples:
+        if last is not None and s.t - last > MAX_GAP_S:
+            streak = None
+        last = s.t
+        if not _in_consensus(s.state, expected, tolerance):
+            streak = None
+        elif streak is None:
+            streak = s.t
+    return streak if streak is not None and last - streak >= hold else None
+
+
+def _min_distance(samples: list[Sample], scenario: Scenario, obstacles: ObstacleArrays) -> float | None:
+    radius, r = scenario.robots.radius, scenario.controller.gains.r
+    best = np.inf
+    for s in samples:
+        distance = sense_ideal(s.state.q, radius, obstacles, r).distance
+        if len(distance):
+            best = min(best, float(distance.min()))
+    return round(best, 3) if np.isfinite(best) else None
+
+
+def _lost(samples: list[Sample]) -> int:
+    """Increments of the world's per-robot late counts (a restarted world counts from 0)."""
+    total = 0
+    for a, b in zip(samples, samples[1:]):
+        old, new = a.state.late.astype(np.int64), b.state.late.astype(np.int64)
+        if len(old) != len(new) or np.any(new < old) or b.state.tick < a.state.tick:
+            total += int(new.sum())
+        else:
+            total += int((new - old).sum())
+    return total
+
+
+def table(rows: list[dict]) -> str:
+    """The rows as a markdown table."""
+    head = ("fault", "at (s)", "robots affected", "min distance (m)", "collisions",
+            "recovery (s)", "commands lost", "frames dropped")
+    lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+    for row in rows:
+        cells = (row["fault"], f"{row['at_s']:.1f}",
+                 ", ".join(map(str, row["robots_affected"])) or "none",
+                 "-" if row["min_distance"] is None else f"{row['min_distance']:.3f}",
+                 str(row["collisions"]),
+                 "not recovered" if row["recovery_s"] is None else f"{row['recovery_s']:.1f}",
+                 str(row["commands_lost"]), str(row["frames_dropped"]))
+        lines.append("| " + " | ".join(cells) + " |")
+    return "\n".join(lines)
