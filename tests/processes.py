@@ -65,14 +65,20 @@ class SwarmUp:
 @contextmanager
 def swarm_up(tmp_path: Path, *args: str):
     port = free_port()
+    with swarm_verb(tmp_path, "up", *args, "--port", str(port)) as (proc, logs):
+        yield SwarmUp(proc, port, logs)
+
+
+@contextmanager
+def swarm_verb(tmp_path: Path, verb: str, *args: str):
+    """`swarm VERB ARGS --logs DIR` in its own session; afterwards none of
+    its children (pids.json in DIR) may be left, whatever happened."""
     logs = tmp_path / "logs"
-    proc = subprocess.Popen([sys.executable, "-m", "swarm.cli", "up", *args, "--port", str(port),
-                             "--logs", str(logs)],
+    proc = subprocess.Popen([sys.executable, "-m", "swarm.cli", verb, *args, "--logs", str(logs)],
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
                             start_new_session=True)
-    run = SwarmUp(proc, port, logs)
     try:
-        yield run
+        yield proc, logs
     finally:
         if proc.poll() is None:
             os.killpg(proc.pid, signal.SIGKILL)
