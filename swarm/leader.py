@@ -8,7 +8,9 @@ wall`` it ticks on its own wall clock, as on real robots with no world server.
 from __future__ import annotations
 
 import argparse
+import json
 import logging
+import sys
 import time
 
 from swarm.config import load_leader
@@ -65,4 +67,5 @@ def main(args: argparse.Namespace, params: LeaderParams, dt: float) -> int:
         token.undeclare()
     finally:
         session.close()
+        print(json.dumps({"leader": 0, "drops": drops.as_dict()}), file=sys.stderr, flush=True)
     return 0

@@ -168,8 +168,10 @@ class RobotNode:
             if timeout and not self.stopped and time.monotonic() - self.heard > timeout:
                 log.warning("robot %d: no sense message for %.2f s; commanding zero velocity",
                             self.brain.robot, timeout)
-                self.publisher.put(Command(self.brain.robot, self.last_tick, self.brain.stop(),
-                                           model=self.brain.model).pack())
+                stop = self.brain.stop()
+                if self.last_tick >= 0:  # a robot that never sensed has nothing to stop (and no tick)
+                    self.publisher.put(Command(self.brain.robot, self.last_tick, stop,
+                                               model=self.brain.model).pack())
                 self.stopped = True
 
 

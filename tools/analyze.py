@@ -19,7 +19,7 @@ from pathlib import Path
 
 import numpy as np
 
-from swarm.messages import BadMessage, Command, Leader, Sense, WorldState
+from swarm.messages import BadMessage, Command, Event, Leader, Sense, WorldState
 from tools.recording import message_type, read_recording
 from world.engine import hamiltonian_of
 from world.model import WorldModel
@@ -52,6 +52,24 @@ def decode_all(recording, kind, cls) -> list:
             except BadMessage:
                 pass  # recorded as it came; not part of the truth
     return out
+
+
+CLASSES = {"sense": Sense, "cmd": Command, "leader": Leader, "state": WorldState, "event": Event}
+
+
+def undecodable(recording) -> dict[str, dict[str, int]]:
+    """Recorded messages that a receiver would drop, by type and reason (the
+    recorder keeps what was on the wire, garbage included)."""
+    bad: dict[str, Counter] = defaultdict(Counter)
+    for m in recording.messages:
+        kind = message_type(m.topic)
+        if kind is None:
+            continue
+        try:
+            CLASSES[kind].unpack(m.data)
+        except BadMessage as e:
+            bad[kind][e.reason] += 1
+    return {kind: dict(reasons) for kind, reasons in sorted(bad.items())}
 
 
 def trajectory(recording) -> Trajectory:
@@ -132,6 +150,7 @@ def analyze(path: str | Path, plots: Path | None = None) -> dict:
                              "max_rise": float(rises.max()) if len(rises) else 0.0,
                              "rising_ticks": int(np.sum(rises > 0))}
     report.update(message_stats(recording, len(traj.t) - 1, traj.q.shape[1]))
+    report["undecodable"] = undecodable(recording)
     if plots is not None:
         from tools.plots import recording_figures
         report["figures"] = [str(p) for p in recording_figures(scenario, traj, closest, hamiltonian, plots)]
@@ -160,4 +179,6 @@ def run(args: argparse.Namespace) -> int:
         print(f"{'sense->command':>22}: p50 {lat['p50']:.2f} ms, p99 {lat['p99']:.2f} ms")
     missing = sum(len(v) for v in report["missing_ticks"].values())
     print(f"{'robots missing ticks':>22}: {missing}")
+    bad = sum(sum(reasons.values()) for reasons in report["undecodable"].values())
+    print(f"{'undecodable messages':>22}: {bad}")
     return 0

@@ -110,6 +110,7 @@ class WorldServer:
         self.delayed: dict[int, Command] = {}   # realtime: the newest of an earlier tick's, late
         self.alive = np.zeros(self.n, dtype=bool)
         self.leader_alive = False
+        self.recorder_alive = False  # before the subscribers: their history callbacks set these
         self.leader: Leader | None = None
         self.last_velocity = np.zeros((self.n, 2))
         self.applied_tick = np.full(self.n, -1, dtype=np.int64)  # tick of the command each robot moves with
@@ -130,7 +131,6 @@ class WorldServer:
             session.liveliness().declare_subscriber(keys.alive("recorder", "*"), self._on_recorder_token,
                                                     history=True),
         ]
-        self.recorder_alive = False
         self.token = session.liveliness().declare_token(keys.alive("world", 0))
 
     # -- callbacks: file the message, signal a complete tick --
@@ -208,8 +208,10 @@ class WorldServer:
                 return True
             if stop.wait(0.1):
                 return False
-        log.error("only %d of %d robots%s appeared within %.0f s", self.alive.sum(), self.n,
-                  "" if self.leader_alive else " and no leader", start_timeout)
+        missing = [f"{self.n - int(self.alive.sum())} of {self.n} robots"] if not self.alive.all() else []
+        missing += [] if self.leader_alive else ["the leader"]
+        missing += ["the recorder"] if recorder and not self.recorder_alive else []
+        log.error("%s did not appear within %.0f s", " and ".join(missing), start_timeout)
         return False
 
     def publish(self, detections) -> None:
