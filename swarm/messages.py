@@ -317,5 +317,8 @@ class Event:
         kind = _check(o, "kind", str)
         if kind not in EVENT_KINDS:
             raise BadMessage("bad field", f"unknown event kind {kind!r}")
-        return cls(kind=kind, tick=_check(o, "tick", int), robot=_check(o, "robot", int),
+        robot = _check(o, "robot", int)
+        if robot < -1:
+            raise BadMessage("bad field", f"robot {robot}")
+        return cls(kind=kind, tick=_nonnegative(_check(o, "tick", int), "tick"), robot=robot,
                    detail=_check(o, "detail", dict, finite=False), stamp_ns=_check(o, "stamp_ns", int))

@@ -11,8 +11,8 @@ import numpy as np
 import pytest
 
 from processes import alive, observer, swarm_up
-from swarm.messages import Command, Event, Sense, WorldState, encode_array
-from swarm.transport import Keys
+from swarm.messages import Command, Event, Leader, Sense, WorldState, encode_array
+from swarm.transport import Drops, Keys, decoding_callback
 from world.engine import simulate
 
 pytestmark = pytest.mark.integration
@@ -26,15 +26,16 @@ class Watch:
         self.tick = -1
         self.events: list[Event] = []
         self.lock = threading.Lock()
-        session.declare_subscriber(KEYS.state, self._state)
-        session.declare_subscriber(KEYS.events, self._event)
+        drops = Drops("watch")
+        session.declare_subscriber(KEYS.state, decoding_callback(WorldState, drops, self._state))
+        session.declare_subscriber(KEYS.events, decoding_callback(Event, drops, self._event))
 
-    def _state(self, sample):
-        self.tick = max(self.tick, WorldState.unpack(sample.payload.to_bytes()).tick)
+    def _state(self, state, _key):
+        self.tick = max(self.tick, state.tick)
 
-    def _event(self, sample):
+    def _event(self, event, _key):
         with self.lock:
-            self.events.append(Event.unpack(sample.payload.to_bytes()))
+            self.events.append(event)
 
     def until_tick(self, tick: int, timeout: float = 120.0):
         deadline = time.monotonic() + timeout
@@ -121,6 +122,74 @@ def test_bad_input_is_dropped_and_counted_and_nothing_else_is_lost(tmp_path, dia
         assert robot_drops.get(reason, 0) >= 1, (reason, robot_drops)
     assert runtime["late_commands"] == 0
     # nothing that mattered was lost: the run is still the in-process run
+    _compare(out, simulate(diamond.with_duration(20.0)))
+
+
+def _garbage(message: dict, seed: int) -> list[bytes]:
+    """Bad payloads built from one valid message: random bytes, truncations,
+    wrong versions and types, NaN / Inf, a huge array, wrong containers."""
+    rng = np.random.default_rng(seed)
+    packed = msgpack.packb(message)
+    variants = [{**message, "v": 99}, {**message, "type": "nonsense"}, {**message, "tick": "five"},
+                {**message, "tick": -3}, [1, 2, 3], None, {}]
+    array = next((k for k, v in message.items() if isinstance(v, dict) and "shape" in v), None)
+    if array is not None:
+        shape = message[array]["shape"]
+        variants += [{**message, array: encode_array(np.full(shape, np.nan))},
+                     {**message, array: encode_array(np.full(shape, np.inf))},
+                     {**message, array: {"dtype": "<f8", "shape": [2_000_000_000, 2], "data": b""}}]
+    return ([rng.bytes(n) for n in (0, 1, 7, 300)] + [msgpack.packb(x) for x in variants]
+            + [packed[:len(packed) // 2], packed[:-1]])
+
+
+def test_every_subscriber_drops_and_counts_garbage_and_the_run_is_unchanged(tmp_path, diamond):
+    """Garbage on every key of the contract while a recorded lockstep run goes on:
+    world (cmd, leader), robot 3 (sense, leader), leader (state), swarm up and
+    the recorder (state, events). Each drop is counted once per subscriber."""
+    out, metrics_file, mcap = tmp_path / "up.npz", tmp_path / "metrics.json", tmp_path / "run.mcap"
+    with swarm_up(tmp_path, "scenarios/diamond.toml", "--duration", "20", "--timeout", "10", "--out", str(out),
+                  "--metrics", str(metrics_file), "--record", str(mcap)) as up:
+        pids = up.pids()
+        with observer(up) as session:
+            watch = Watch(session)
+            watch.until_tick(20)
+            valid = {
+                KEYS.cmd(0): Command(robot=0, tick=5, velocity=np.zeros(2)),
+                KEYS.sense(3): Sense(robot=3, tick=5, time=0.5, dt=0.1, pose=np.zeros(3), velocity=np.zeros(2),
+                                     points=np.zeros((1, 2))),
+                KEYS.leader: Leader(tick=5, time=0.5, q=np.zeros(2), p=np.zeros(2)),
+                KEYS.state: WorldState(tick=5, time=0.5, q=np.zeros((20, 2)), p=np.zeros((20, 2)),
+                                       alive=np.ones(20, np.uint8)),
+                KEYS.events: Event(kind="late", tick=5, robot=1),
+            }
+            sent = {}
+            for seed, (key, message) in enumerate(valid.items()):
+                garbage = _garbage(msgpack.unpackb(message.pack()), seed)
+                for payload in garbage:
+                    session.put(key, payload)
+                sent[key] = len(garbage)
+            # well-formed, but on another robot's key
+            session.put(KEYS.cmd(1), Command(robot=2, tick=watch.tick, velocity=np.ones(2)).pack())
+            session.put(KEYS.sense(3), Sense(robot=4, tick=10**6, time=0.5, dt=0.1, pose=np.zeros(3),
+                                             velocity=np.zeros(2), points=np.zeros((0, 2))).pack())
+            time.sleep(1.0)
+            assert all(alive(pid) for pid in pids.values()), "a subscriber died of garbage"
+            code, _, stderr = up.wait(timeout=300)
+        assert code == 0, stderr
+    world = json.loads(metrics_file.read_text())["runtime"]["drops"]
+    assert sum(world.values()) == sent[KEYS.cmd(0)] + sent[KEYS.leader] + 1, world
+    assert world["id mismatch"] == 1 and world["not finite"] == 4 and world["wrong version"] == 4
+    robot = json.loads(up.log("robot-3").strip().splitlines()[-1])["drops"]
+    assert sum(robot.values()) == sent[KEYS.sense(3)] + sent[KEYS.leader] + 1, robot
+    leader = json.loads(up.log("leader").strip().splitlines()[-1])["drops"]
+    assert sum(leader.values()) == sent[KEYS.state], leader
+    # the recorder keeps what was on the wire; analyze says what would not decode
+    from tools.analyze import analyze
+    report = analyze(mcap)
+    bad = {kind: sum(reasons.values()) for kind, reasons in report["undecodable"].items()}
+    assert bad == {"cmd": sent[KEYS.cmd(0)], "sense": sent[KEYS.sense(3)], "leader": sent[KEYS.leader],
+                   "state": sent[KEYS.state], "event": sent[KEYS.events]}
+    assert report["metrics"] == simulate(diamond.with_duration(20.0)).metrics
     _compare(out, simulate(diamond.with_duration(20.0)))
 
 
