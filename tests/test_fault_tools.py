@@ -44,6 +44,7 @@ def test_every_shipped_plan_loads():
     (PARTITION.replace('"partition"', '"degrade"') + "loss = 1.5\n", "fault[0].loss: must be at most 1"),
     (PARTITION + "colour = 1\n", "fault[0].colour: unknown key"),
     ("tolerance = 0.02\n", "fault: missing"),
+    ('[[fault]]\nkind = "kill"\ntarget = "router"\nat = 1.0\n', "fault[0].restart_after: a run cannot go on"),
 ])
 def test_bad_plans_name_the_key(tmp_path, text, message):
     with pytest.raises(ConfigError, match=message.replace("[", r"\[").replace("]", r"\]")):
@@ -118,6 +119,7 @@ def test_report_rows():
     assert [r["collisions"] for r in rows] == [0, 1]
     assert rows[0]["recovery_s"] == 0.0 and rows[1]["recovery_s"] == 0.0
     assert rows[1]["frames_dropped"] == 4 and rows[1]["states_seen"] == 50
+    assert rows[1]["speed_end"] == pytest.approx(0.1)
     assert rows[0]["min_distance"] is None   # robots 4.2 m apart: nothing within r
 
 

@@ -129,13 +129,13 @@ def _fault(t: Table) -> Fault:
     if kind in LINK_KINDS and not _ROBOT.match(target):
         raise t.error("target", f"a {kind} fault is on a robot's link; got {target!r}")
     at = t.get("at", float, minimum=0.0)
-    fault = Fault(kind, target, at)
+    duration, restart, loss, delay, jitter = 0.0, None, 0.0, 0.0, 0.0
     if kind == "kill":
         restart = t.get("restart_after", float, None, minimum=0.0)
-        fault = Fault(kind, target, at, restart_after=restart)
+        if restart is None and target in ("world", "router"):
+            raise t.error("restart_after", f"a run cannot go on without the {target}; give restart_after")
     else:
         duration = t.get("duration", float, positive=True)
-        fault = Fault(kind, target, at, duration=duration)
     if kind == "degrade":
         loss = t.get("loss", float, 0.0, minimum=0.0)
         if loss > 1.0:
@@ -144,6 +144,5 @@ def _fault(t: Table) -> Fault:
         jitter = t.get("jitter_ms", float, 0.0, minimum=0.0) / 1e3
         if jitter > delay:
             raise t.error("jitter_ms", "must not exceed delay_ms")
-        fault = Fault(kind, target, at, duration=fault.duration, loss=loss, delay_s=delay, jitter_s=jitter)
     t.done()
-    return fault
+    return Fault(kind, target, at, duration, restart, loss, delay, jitter)

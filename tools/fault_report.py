@@ -15,6 +15,9 @@ the observer's clock.
   robot that should be running (those alive before the fault, less a robot
   killed for good) is alive and within `tolerance` of their mean velocity.
   For the baseline: from t = 0, the swarm's first settling;
+* speed at end: the fastest running robot's speed at the window's end
+  (after the leader is lost for good it shows whether the robots came to
+  rest or drift);
 * commands lost: robot-ticks in which a live robot's command did not reach
   the world in time (its sense or its command was lost, or late), from the
   world's per-robot counts.
@@ -73,6 +76,7 @@ def report(samples: list[Sample], events: list[tuple[float, Event]], injected: l
             "collisions": sum(e.kind == "collision" for e in window_events),
             "recovery_s": None if recovery is None else round(recovery - item.end, 2),
             "commands_lost": _lost(before[-1:] + inside),
+            "speed_end": _speed(inside[-1].state, expected) if inside else None,
             "frames_dropped": item.frames_dropped,
             "states_seen": len(inside),
         })
@@ -107,6 +111,12 @@ def _recovery(samples: list[Sample], expected: np.ndarray, tolerance: float, hol
     return streak if streak is not None and last - streak >= hold else None
 
 
+def _speed(state: WorldState, expected: np.ndarray) -> float | None:
+    """The fastest running robot's speed (m/s), at the end of the window."""
+    running = expected & state.alive.astype(bool) if len(state.alive) == len(expected) else expected[:0]
+    return round(float(np.linalg.norm(state.p[running], axis=1).max()), 4) if running.any() else None
+
+
 def _min_distance(samples: list[Sample], scenario: Scenario, obstacles: ObstacleArrays) -> float | None:
     radius, r = scenario.robots.radius, scenario.controller.gains.r
     best = np.inf
@@ -132,7 +142,7 @@ def _lost(samples: list[Sample]) -> int:
 def table(rows: list[dict]) -> str:
     """The rows as a markdown table."""
     head = ("fault", "at (s)", "robots affected", "min distance (m)", "collisions",
-            "recovery (s)", "commands lost", "frames dropped")
+            "recovery (s)", "commands lost", "frames dropped", "speed at end (m/s)")
     lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
     for row in rows:
         cells = (row["fault"], f"{row['at_s']:.1f}",
@@ -140,6 +150,7 @@ def table(rows: list[dict]) -> str:
                  "-" if row["min_distance"] is None else f"{row['min_distance']:.3f}",
                  str(row["collisions"]),
                  "not recovered" if row["recovery_s"] is None else f"{row['recovery_s']:.1f}",
-                 str(row["commands_lost"]), str(row["frames_dropped"]))
+                 str(row["commands_lost"]), str(row["frames_dropped"]),
+                 "-" if row["speed_end"] is None else f"{row['speed_end']:.3f}")
         lines.append("| " + " | ".join(cells) + " |")
     return "\n".join(lines)

@@ -21,7 +21,6 @@ import argparse
 import json
 import os
 import signal
-import subprocess
 import sys
 import tempfile
 import threading
@@ -181,7 +180,7 @@ class Faults:
         return Injected(f, start - t0, time.monotonic() - t0, self.links.dropped(f.robot) - dropped)
 
     def restart(self, name: str) -> None:
-        argv = list(self.argvs.get(name, ["router", "--listen", self.links.listen]))
+        argv = list(self.argvs[name])
         if name == "recorder":  # a new file: the killed one keeps what it had
             self.restarts += 1
             out = argv.index("--out") + 1
@@ -219,13 +218,14 @@ def run(args: argparse.Namespace) -> int:
         links = Links(plan, hosts)
         stack.callback(links.close)
         stack.callback(children.stop_all)  # runs first: processes go before their namespaces
-        argvs = role_argvs(args, scenario, lambda name: ["--connect", links.endpoint(name)], metrics_path)
-        children.start("router", ["router", "--listen", links.listen], links.host("router"))
-        if not wait_for_port(links.port, 20.0, links.router[0]):
-            print(f"swarm faults: error: the router did not start\n{children.tail('router')}", file=sys.stderr)
-            return 1
+        argvs = {"router": ["router", "--listen", links.listen],
+                 **role_argvs(args, scenario, lambda name: ["--connect", links.endpoint(name)], metrics_path)}
         for name, argv in argvs.items():
             children.start(name, argv, links.host(name))
+            if name == "router" and not wait_for_port(links.port, 20.0, links.router[0]):
+                print(f"swarm faults: error: the router did not start\n{children.tail('router')}",
+                      file=sys.stderr)
+                return 1
         children.write_pids()
         session = stack.enter_context(open_session(client_args(links.observer)))
         observer = Observer(session, Keys())

@@ -177,8 +177,9 @@ class WorldServer:
             if present == self.alive[robot]:
                 return
             self.alive[robot] = present
-            if not present:
+            if not present:  # a lost robot is stopped; on its return it moves with its first command
                 self.last_velocity[robot] = 0.0
+                self.age[robot] = max(self.age[robot], HOLD_TICKS + 1)
             self._signal_if_complete()
         self.event("joined" if present else "lost", robot)
         log.info("robot %d %s", robot, "joined" if present else "lost: it stays as a motionless body")
