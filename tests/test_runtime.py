@@ -244,7 +244,10 @@ def test_when_the_leader_dies_the_robots_come_to_rest(tmp_path):
             watch.until_tick(80)
             os.kill(pids["leader"], signal.SIGKILL)
             killed_at = watch.tick
+            watch.until_tick(killed_at + 100)
+            assert all(alive(pid) for name, pid in pids.items() if name != "leader")   # no survivor crashed
             code, _, stderr = up.wait(timeout=300)
+            assert not watch.kinds("collision")
         assert code == 0, stderr
     p = np.load(out)["p"]
     speed = np.linalg.norm(p, axis=2)

@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 from processes import free_port
-from swarm.messages import Command
+from swarm.messages import Command, Event
 from swarm.transport import client_args, open_session
 from tools.launcher import wait_for_port
 
@@ -40,6 +40,9 @@ def test_robots_stop_when_the_world_dies_and_resume_when_it_is_back():
                 with lock:
                     commands.append((time.monotonic(), Command.unpack(sample.payload.to_bytes())))
             session.declare_subscriber("swarm/robot/*/cmd", on)
+            collisions = []
+            session.declare_subscriber("swarm/world/events", lambda sample: collisions.extend(
+                e for e in [Event.unpack(sample.payload.to_bytes())] if e.kind == "collision"))
             world = _start(world_argv)
             procs.append(world)
 
@@ -67,6 +70,8 @@ def test_robots_stop_when_the_world_dies_and_resume_when_it_is_back():
             restarted = time.monotonic()
             resumed = lambda c: {m.robot for t, m in c if t > restarted and 0 < m.tick < 20 and np.any(m.velocity)}
             assert wait_until(lambda c: resumed(c) == {0, 1, 2, 3}, 60)
+            assert all(proc.poll() is None for proc in procs[:6] + [world])   # router, leader, robots, new world
+            assert collisions == []
     finally:
         for proc in procs:
             if proc.poll() is None:

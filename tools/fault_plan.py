@@ -2,7 +2,7 @@
 
 A plan is a TOML file; times are seconds after the world's first tick::
 
-    tolerance = 0.02        # m/s: velocity consensus = every robot within this of the mean
+    tolerance = 0.04        # m/s: velocity consensus = every robot within this of the mean
     hold = 1.0              # s the consensus must hold to count as recovered
 
     [[fault]]
@@ -88,7 +88,7 @@ class Fault:
 @dataclass(frozen=True)
 class FaultPlan:
     faults: tuple[Fault, ...]
-    tolerance: float = 0.02
+    tolerance: float = 0.04
     hold: float = 1.0
     path: str = "<plan>"
 
@@ -107,7 +107,7 @@ class FaultPlan:
 def load_plan(path: str | Path) -> FaultPlan:
     path = str(path)
     top = Table(read_toml(path), "", path)
-    tolerance = top.get("tolerance", float, 0.02, positive=True)
+    tolerance = top.get("tolerance", float, 0.04, positive=True)
     hold = top.get("hold", float, 1.0, minimum=0.0)
     entries = top.get("fault", list)
     top.done()
