@@ -62,6 +62,15 @@ class Keys:
 # zenoh's default lease is 10 s; a hung process should be noticed in about a
 # second. Keep-alives go out 4 times per lease (zenoh's default ratio).
 LEASE_MS = 1000
+# A client that lost its router tries again after 0.25 s, then at most every
+# 1 s (zenoh's defaults: 1 s, growing to 4 s), so a robot whose link comes
+# back rejoins within about a second.
+RETRY = {"period_init_ms": 250, "period_max_ms": 1000, "period_increase_factor": 2.0}
+
+
+def link_settings(lease_ms: int = LEASE_MS) -> dict:
+    """The lease and reconnection settings, as zenoh configuration paths."""
+    return {"transport/link/tx/lease": lease_ms, "connect/retry": RETRY}
 
 def add_zenoh_arguments(parser: argparse.ArgumentParser, mode_flag: str = "--mode") -> None:
     """The zenoh options. Processes whose --mode is their run mode (world, up)
@@ -93,8 +102,9 @@ def zenoh_config(args: argparse.Namespace) -> zenoh.Config:
         config.insert_json5("listen/endpoints", json.dumps(args.listen))
     if not args.multicast_scouting:
         config.insert_json5("scouting/multicast/enabled", "false")
-    if not args.zenoh_config:
-        config.insert_json5("transport/link/tx/lease", str(getattr(args, "lease_ms", LEASE_MS)))
+    if not args.zenoh_config:  # a configuration file's own settings win
+        for path, value in link_settings(getattr(args, "lease_ms", LEASE_MS)).items():
+            config.insert_json5(path, json.dumps(value))
     return config
 
 

@@ -12,6 +12,7 @@ import pytest
 from conftest import ROOT
 from swarm.config import ConfigError
 from swarm.messages import Event, WorldState
+from tools import hosts
 from tools.fault_plan import load_plan
 from tools.fault_report import Injected, Sample, _lost, _recovery, report
 from tools.faultproxy import HANDSHAKE_FRAMES, FaultProxy, LinkFaults
@@ -227,3 +228,40 @@ def test_a_cut_holds_traffic_and_releases_it_in_order():
         assert _read_frames(sock, 5, 0.5) == []       # nothing crosses a cut
         proxy.set_faults(LinkFaults())
         assert [i for _, i in _read_frames(sock, 5, 2.0)] == [1, 2, 3, 4, 5]
+
+
+# ---- namespace hosts ----
+
+NO_HOSTS = hosts.unavailable()
+
+
+def _connects(host_argv, address, port):
+    probe = f"import socket; socket.create_connection(({address!r}, {port}), timeout=2).close()"
+    return subprocess.run([*host_argv, sys.executable, "-c", probe], capture_output=True).returncode == 0
+
+
+def _namespaces():
+    return subprocess.run(["ip", "netns", "list"], capture_output=True, text=True).stdout
+
+
+@pytest.mark.skipif(NO_HOSTS is not None, reason=f"no network namespaces: {NO_HOSTS}")
+def test_namespace_hosts_reach_the_hub_until_their_cable_is_pulled():
+    with hosts.Hosts(2) as h:
+        server = subprocess.Popen([*h.run_in_hub(), sys.executable, "-c",
+                                   "import socket, time; s = socket.create_server(('0.0.0.0', 7447)); "
+                                   "[s.accept() for _ in range(3)]; time.sleep(5)"])
+        try:
+            deadline = time.monotonic() + 10
+            while not _connects([], h.hub_ip, 7447):      # from this namespace, over the bridge
+                assert time.monotonic() < deadline
+                time.sleep(0.05)
+            assert _connects(h.run_in_robot(0), h.hub_ip, 7447)
+            h.set_link(1, up=False)
+            assert not _connects(h.run_in_robot(1), h.hub_ip, 7447)
+            h.set_link(1, up=True)
+            assert _connects(h.run_in_robot(1), h.hub_ip, 7447)
+            assert h.robot_ns(0) in _namespaces()
+        finally:
+            server.kill()
+            server.wait()
+    assert h.hub not in _namespaces() and h.robot_ns(0) not in _namespaces()

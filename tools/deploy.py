@@ -15,6 +15,8 @@ import secrets
 import sys
 from pathlib import Path
 
+from swarm.transport import LEASE_MS, RETRY
+
 # What each role may do, from the router's point of view: "ingress" is what
 # the process sends to the router, "egress" what the router forwards to it.
 # A publisher also needs to hear (egress) the subscriber declarations on its
@@ -99,7 +101,8 @@ def write_keys(robots: int, router: str, out: Path, prefix: str = "swarm") -> di
         "mode": "router",
         "listen": {"endpoints": [router]},
         "scouting": {"multicast": {"enabled": False}},
-        "transport": {"auth": {"usrpwd": {"user": "router", "password": router_password,
+        "transport": {"link": {"tx": {"lease": LEASE_MS}},
+                      "auth": {"usrpwd": {"user": "router", "password": router_password,
                                           "dictionary_file": str(dictionary.resolve())}}},
         "access_control": {"enabled": True, "default_permission": "deny",
                            "rules": rules, "subjects": subjects, "policies": policies},
@@ -108,9 +111,10 @@ def write_keys(robots: int, router: str, out: Path, prefix: str = "swarm") -> di
     written["router"].write_text(json.dumps(router_config, indent=2))
     for stem, _, _ in processes(robots):
         user, password = users[stem]
-        config = {"mode": "client", "connect": {"endpoints": [router]},
+        config = {"mode": "client", "connect": {"endpoints": [router], "retry": RETRY},
                   "scouting": {"multicast": {"enabled": False}},
-                  "transport": {"auth": {"usrpwd": {"user": user, "password": password}}}}
+                  "transport": {"link": {"tx": {"lease": LEASE_MS}},
+                                "auth": {"usrpwd": {"user": user, "password": password}}}}
         written[stem] = out / f"{stem}.json5"
         written[stem].write_text(json.dumps(config, indent=2))
         written[stem].chmod(0o600)

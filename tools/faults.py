@@ -22,7 +22,6 @@ import json
 import os
 import signal
 import sys
-import tempfile
 import threading
 import time
 from contextlib import ExitStack
@@ -35,7 +34,7 @@ from tools import hosts as hosts_module
 from tools.fault_plan import LINK_KINDS, Fault, FaultPlan, load_plan
 from tools.fault_report import Injected, Sample, report, table
 from tools.faultproxy import FaultProxy, LinkFaults
-from tools.launcher import Children, free_port, role_argvs, wait_for_port
+from tools.launcher import Children, free_port, prepare, role_argvs, wait_for_port
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -196,21 +195,11 @@ def run(args: argparse.Namespace) -> int:
     scenario = load_with_overrides(args)
     plan = load_plan(args.plan)
     plan.validate_for(scenario.robots.count, scenario.world.duration, bool(args.record))
-    if scenario.controller.law == "olfati-saber":
-        raise ConfigError(f"{scenario.path}: controller.law: 'olfati-saber' runs only in `swarm sim`")
     if args.hosts:
         reason = hosts_module.unavailable()
         if reason:
             raise ConfigError(f"--hosts: {reason}")
-    stop = {"signal": None}
-
-    def on_signal(signum, _frame):
-        stop["signal"] = signum
-
-    signal.signal(signal.SIGTERM, on_signal)
-    signal.signal(signal.SIGINT, on_signal)
-    log_dir = Path(args.logs) if args.logs else Path(tempfile.mkdtemp(prefix="swarm-faults-"))
-    log_dir.mkdir(parents=True, exist_ok=True)
+    stop, log_dir = prepare(scenario, args.logs, "swarm-faults-")
     args.out, metrics_path = None, log_dir / "metrics.json"
     children = Children(log_dir)
     with ExitStack() as stack:
@@ -232,7 +221,7 @@ def run(args: argparse.Namespace) -> int:
         outcome = _carry_out(plan, scenario, children, argvs, links, observer, stop)
         if outcome is None:
             print(f"swarm faults: stopped; logs in {log_dir}", file=sys.stderr)
-            return 128 + (stop["signal"] or 0) if stop["signal"] else 1
+            return 128 + stop["signal"] if stop["signal"] else 1
         injected, world_code = outcome
         killed = {f.target for f in plan.faults if f.kind == "kill" and f.restart_after is None}
         crashed = sorted(name for name, proc in children.procs.items()

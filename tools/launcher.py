@@ -109,9 +109,10 @@ class Children:
         return "\n".join(text[-lines:])
 
 
-def run(args: argparse.Namespace) -> int:
-    from world.scenario import load_with_overrides
-    scenario = load_with_overrides(args)  # fail here, in one line, on a bad file
+def prepare(scenario, logs: str | None, prefix: str) -> tuple[dict, Path]:
+    """What a run of processes sets up first: refuse a law robot processes
+    cannot run, note SIGTERM / SIGINT in stop["signal"] instead of dying,
+    and make the log directory."""
     if scenario.controller.law == "olfati-saber":
         from swarm.config import ConfigError
         raise ConfigError(f"{scenario.path}: controller.law: 'olfati-saber' needs neighbours' velocities, "
@@ -123,9 +124,15 @@ def run(args: argparse.Namespace) -> int:
 
     signal.signal(signal.SIGTERM, on_signal)
     signal.signal(signal.SIGINT, on_signal)
-
-    log_dir = Path(args.logs) if args.logs else Path(tempfile.mkdtemp(prefix="swarm-up-"))
+    log_dir = Path(logs) if logs else Path(tempfile.mkdtemp(prefix=prefix))
     log_dir.mkdir(parents=True, exist_ok=True)
+    return stop, log_dir
+
+
+def run(args: argparse.Namespace) -> int:
+    from world.scenario import load_with_overrides
+    scenario = load_with_overrides(args)  # fail here, in one line, on a bad file
+    stop, log_dir = prepare(scenario, args.logs, "swarm-up-")
     port = args.port or free_port()
     endpoint = f"tcp/127.0.0.1:{port}"
     if args.secure:
