@@ -121,6 +121,7 @@ def test_report_rows():
     assert rows[0]["recovery_s"] == 0.0 and rows[1]["recovery_s"] == 0.0
     assert rows[1]["frames_dropped"] == 4 and rows[1]["states_seen"] == 50
     assert rows[1]["speed_end"] == pytest.approx(0.1)
+    assert rows[1]["lost_after_s"] == 0.5 and rows[1]["rejoined_after_s"] == 1.0
     assert rows[0]["min_distance"] is None   # robots 4.2 m apart: nothing within r
 
 

@@ -15,6 +15,8 @@ the observer's clock.
   robot that should be running (those alive before the fault, less a robot
   killed for good) is alive and within `tolerance` of their mean velocity.
   For the baseline: from t = 0, the swarm's first settling;
+* lost after / rejoined after: the first "lost" event after the fault's
+  start, the last "joined" after its end (s; None if none was seen);
 * speed at end: the fastest running robot's speed at the window's end
   (after the leader is lost for good it shows whether the robots came to
   rest or drift);
@@ -72,6 +74,8 @@ def report(samples: list[Sample], events: list[tuple[float, Event]], injected: l
             "at_s": round(item.start, 2),
             "end_s": round(item.end, 2),
             "robots_affected": sorted({e.robot for e in window_events if e.kind in ("stopped", "lost", "joined")}),
+            "lost_after_s": _when(events, "lost", item.start, until),
+            "rejoined_after_s": _when(events, "joined", item.end, until, pick=max),
             "min_distance": _min_distance(inside, scenario, obstacles),
             "collisions": sum(e.kind == "collision" for e in window_events),
             "recovery_s": None if recovery is None else round(recovery - item.end, 2),
@@ -81,6 +85,12 @@ def report(samples: list[Sample], events: list[tuple[float, Event]], injected: l
             "states_seen": len(inside),
         })
     return rows
+
+
+def _when(events, kind: str, start: float, until: float, pick=min) -> float | None:
+    """pick (min or max) of the times of `kind` events in [start, until), less start."""
+    times = [t for t, e in events if e.kind == kind and start <= t < until]
+    return round(pick(times) - start, 2) if times else None
 
 
 def _expected(alive_before: np.ndarray | None, robots: int, fault: Fault | None) -> np.ndarray:

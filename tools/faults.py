@@ -131,10 +131,6 @@ class Observer:
         with self.lock:
             return self.samples[0][0] if self.samples else None
 
-    def finished(self) -> bool:
-        with self.lock:
-            return any(e.kind == "finished" for _, e in self.events)
-
 
 class Faults:
     """Carries out a plan on a running swarm."""
