@@ -9,6 +9,7 @@ import threading
 import time
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from processes import alive, free_port, observer, swarm_up
@@ -176,3 +177,22 @@ def test_foxglove_export_of_a_laser_run_has_a_laser_scan_per_robot(tmp_path):
     scans = {c.topic for c in recording.channels.values() if recording.schemas[c.schema_id].name == "foxglove.LaserScan"}
     assert scans == {f"/robot_{i}/scan" for i in range(8)}
     assert sum(m.topic == "/robot_0/scan" for m in recording.messages) == 21
+
+
+def test_a_recording_that_ends_on_a_state_without_its_leader_still_has_final_errors(tmp_path):
+    """A recorder killed between a state and the leader's answer: the final
+    errors come from the last state that has its leader, H from every tick that has one."""
+    from tools.recording import RecordingWriter, read_recording
+    golden = read_recording(DATA / "golden.mcap")
+    last_leader = max(i for i, m in enumerate(golden.messages) if m.topic.endswith("/leader"))
+    cut = tmp_path / "cut.mcap"
+    writer = RecordingWriter(cut, golden.metadata["swarm"])
+    for i, m in enumerate(golden.messages):
+        if i != last_leader:
+            writer.add(m.topic, m.data, m.log_time, m.publish_time)
+    writer.close()
+    report = analyze(cut)
+    full = analyze(DATA / "golden.mcap")
+    assert report["metrics"]["ticks"] == full["metrics"]["ticks"]
+    assert np.isfinite(report["metrics"]["final_velocity_error"]), report["metrics"]
+    assert report["hamiltonian"]["last"] is not None and np.isfinite(report["hamiltonian"]["last"])

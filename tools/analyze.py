@@ -95,7 +95,12 @@ def replay_metrics(scenario: Scenario, traj: Trajectory) -> tuple[dict, np.ndarr
         if len(det.distance):
             closest[k] = det.distance.min()
         hamiltonian[k] = hamiltonian_of(scenario, traj.q[k], traj.p[k], traj.q_gamma[k], traj.p_gamma[k], det)
-    return world.metrics.summary(traj.q[-1], traj.p[-1], traj.q_gamma[-1], traj.p_gamma[-1]), hamiltonian, closest
+    # the final errors need gamma: take the last state whose leader message was recorded too
+    # (a recording cut short may end on a state without one)
+    led = np.nonzero(np.isfinite(traj.q_gamma[:, 0]))[0]
+    last = led[-1] if len(led) else -1
+    metrics = world.metrics.summary(traj.q[last], traj.p[last], traj.q_gamma[last], traj.p_gamma[last])
+    return metrics, hamiltonian, closest
 
 
 def message_stats(recording, ticks: int, robots: int) -> dict:
@@ -145,8 +150,11 @@ def analyze(path: str | Path, plots: Path | None = None) -> dict:
         return report
     metrics, hamiltonian, closest = replay_metrics(scenario, traj)
     report["metrics"] = metrics
+    known = hamiltonian[np.isfinite(hamiltonian)]  # H needs gamma: ticks without a leader have none
     rises = np.diff(hamiltonian)
-    report["hamiltonian"] = {"first": float(hamiltonian[0]), "last": float(hamiltonian[-1]),
+    rises = rises[np.isfinite(rises)]
+    report["hamiltonian"] = {"first": float(known[0]) if len(known) else None,
+                             "last": float(known[-1]) if len(known) else None,
                              "max_rise": float(rises.max()) if len(rises) else 0.0,
                              "rising_ticks": int(np.sum(rises > 0))}
     report.update(message_stats(recording, len(traj.t) - 1, traj.q.shape[1]))
@@ -172,7 +180,8 @@ def run(args: argparse.Namespace) -> int:
     for key, value in report["metrics"].items():
         print(f"{key:>22}: {value}")
     h = report["hamiltonian"]
-    print(f"{'hamiltonian':>22}: {h['first']:.4g} -> {h['last']:.4g}, rose on {h['rising_ticks']} ticks")
+    if h["first"] is not None:
+        print(f"{'hamiltonian':>22}: {h['first']:.4g} -> {h['last']:.4g}, rose on {h['rising_ticks']} ticks")
     print(f"{'messages':>22}: {report['messages']} on {len(report['channels'])} channels")
     lat = report["sense_to_command_ms"]
     if lat:
