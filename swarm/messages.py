@@ -252,8 +252,10 @@ class WorldState:
     min_distance: the run's metric so far (m, or -1 before the first state);
     drops: messages the world dropped so far, by reason;
     late (N,): robot-ticks so far in which the robot was alive and its command
-    did not arrive in time (a fault report counts lost commands with it;
-    absent in recordings made before it existed, then zeros).
+    did not arrive in time; losses (N,): how often the world has lost the
+    robot's liveliness token so far. A fault report counts with these, since
+    an observer cut off with the robots misses events; recordings made
+    before they existed read as zeros.
     """
 
     TYPE: ClassVar[str] = "state"
@@ -266,14 +268,17 @@ class WorldState:
     drops: dict = field(default_factory=dict)
     stamp_ns: int = field(default_factory=now_ns)
     late: np.ndarray | None = None
+    losses: np.ndarray | None = None
 
     def pack(self) -> bytes:
-        late = np.zeros(len(self.q), np.uint32) if self.late is None else self.late.astype(np.uint32)
+        zeros = np.zeros(len(self.q), np.uint32)
+        late = zeros if self.late is None else self.late.astype(np.uint32)
+        losses = zeros if self.losses is None else self.losses.astype(np.uint32)
         return msgpack.packb({"v": VERSION, "type": self.TYPE, "stamp_ns": self.stamp_ns,
                               "tick": self.tick, "time": self.time, "q": encode_array(self.q),
                               "p": encode_array(self.p), "alive": encode_array(self.alive),
                               "min_distance": self.min_distance, "drops": self.drops,
-                              "late": encode_array(late)})
+                              "late": encode_array(late), "losses": encode_array(losses)})
 
     @classmethod
     def unpack(cls, payload: bytes) -> "WorldState":
@@ -287,8 +292,12 @@ class WorldState:
                    alive=decode_array(o.get("alive"), "alive", (len(q),), dtype="|u1"),
                    min_distance=_check(o, "min_distance", float), drops=drops,
                    stamp_ns=_check(o, "stamp_ns", int),
-                   late=(decode_array(o["late"], "late", (len(q),), dtype="<u4") if "late" in o
-                         else np.zeros(len(q), np.uint32)))
+                   late=_counts(o, "late", len(q)), losses=_counts(o, "losses", len(q)))
+
+
+def _counts(o: dict, name: str, n: int) -> np.ndarray:
+    """An optional per-robot counter array (zeros if the sender predates it)."""
+    return decode_array(o[name], name, (n,), dtype="<u4") if name in o else np.zeros(n, np.uint32)
 
 
 EVENT_KINDS = ("joined", "lost", "late", "stopped", "collision", "started", "finished")

@@ -75,12 +75,13 @@ def test_a_bad_plan_fails_the_command_in_one_line(tmp_path):
 
 # ---- the report ----
 
-def _state(tick, p, alive=None, late=None):
+def _state(tick, p, alive=None, late=None, losses=None):
     n = len(p)
+    counts = lambda c: np.zeros(n, np.uint32) if c is None else np.asarray(c, np.uint32)  # noqa: E731
     return WorldState(tick=tick, time=tick * 0.1, q=np.arange(2 * n, dtype=float).reshape(n, 2) * 3.0,
-                      p=np.asarray(p, float), alive=np.ones(n, np.uint8) if alive is None else np.asarray(
-                          alive, np.uint8), late=np.zeros(n, np.uint32) if late is None else np.asarray(
-                          late, np.uint32))
+                      p=np.asarray(p, float), alive=np.ones(n, np.uint8) if alive is None else np.asarray(alive, np.uint8),
+                      late=counts(late),
+                      losses=counts(losses))
 
 
 def test_recovery_is_when_the_lasting_consensus_began():
@@ -104,6 +105,19 @@ def test_lost_commands_are_the_increments_of_the_late_counts_across_a_world_rest
     ticks = [5, 6, 7, 0, 1]
     samples = [Sample(i, _state(t, [[0, 0], [0, 0]], late=c)) for i, (t, c) in enumerate(zip(ticks, counts))]
     assert _lost(samples) == 1 + 4 + 1 + 2
+
+
+def test_robots_lost_while_the_observer_was_cut_off_are_affected():
+    """A router restart: the observer sees no lost / joined events, only the world's loss counts rise."""
+    scenario = load_scenario(ROOT / "scenarios" / "faults.toml")
+    n = scenario.robots.count
+    moving = [[0.1, 0.0]] * n
+    before = [Sample(0.1 * k, _state(k, moving)) for k in range(50)]
+    after = [Sample(0.1 * k, _state(k, moving, losses=[1] * (n - 1) + [0])) for k in range(70, 100)]
+    router = load_plan(ROOT / "scenarios" / "plans" / "router.toml").faults[0]
+    rows = report(before + after, [], [Injected(None, 0.0, 0.0), Injected(router, 5.0, 6.0)], 9.95, scenario,
+                  tolerance=0.04, hold=1.0)
+    assert rows[0]["robots_affected"] == [] and rows[1]["robots_affected"] == list(range(n - 1))
 
 
 def test_report_rows():

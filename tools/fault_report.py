@@ -6,8 +6,9 @@ before the first fault. Times are seconds after the world's first tick, on
 the observer's clock.
 
 * robots affected: robots the world stopped (no command for HOLD_TICKS + 1
-  ticks), lost (liveliness gone) or saw join again in the window (an
-  observer cut off with them may miss the first two, not the third);
+  ticks), lost (liveliness gone, also counted in its states, since an
+  observer cut off with the robots misses the events) or saw join again
+  in the window;
 * min distance: from a robot centre to any other body or obstacle, m;
 * collisions: the world's collision events;
 * recovery: from the fault's end until the velocity consensus is back for
@@ -73,7 +74,8 @@ def report(samples: list[Sample], events: list[tuple[float, Event]], injected: l
             "fault": item.fault.describe() if item.fault else "none (baseline)",
             "at_s": round(item.start, 2),
             "end_s": round(item.end, 2),
-            "robots_affected": sorted({e.robot for e in window_events if e.kind in ("stopped", "lost", "joined")}),
+            "robots_affected": sorted({e.robot for e in window_events if e.kind in ("stopped", "lost", "joined")}
+                                      | _lost_robots(before[-1:] + inside)),
             "lost_after_s": _when(events, "lost", item.start, until),
             "rejoined_after_s": _when(events, "joined", item.end, until, pick=max),
             "min_distance": _min_distance(inside, scenario, obstacles),
@@ -137,16 +139,31 @@ def _min_distance(samples: list[Sample], scenario: Scenario, obstacles: Obstacle
     return round(best, 3) if np.isfinite(best) else None
 
 
-def _lost(samples: list[Sample]) -> int:
-    """Increments of the world's per-robot late counts (a restarted world counts from 0)."""
-    total = 0
+def _increments(samples: list[Sample], counts) -> np.ndarray:
+    """Per-robot increments of a cumulative counter over consecutive samples
+    (a restarted world counts from 0 again)."""
+    total = np.zeros(len(samples[-1].state.q) if samples else 0, np.int64)
+    def of(state: WorldState) -> np.ndarray:
+        c = counts(state)
+        return np.zeros(len(state.q), np.int64) if c is None else c.astype(np.int64)
+
     for a, b in zip(samples, samples[1:]):
-        old, new = a.state.late.astype(np.int64), b.state.late.astype(np.int64)
-        if len(old) != len(new) or np.any(new < old) or b.state.tick < a.state.tick:
-            total += int(new.sum())
-        else:
-            total += int((new - old).sum())
+        old, new = of(a.state), of(b.state)
+        if len(old) != len(new) or len(new) != len(total):
+            continue
+        total += new if np.any(new < old) or b.state.tick < a.state.tick else new - old
     return total
+
+
+def _lost(samples: list[Sample]) -> int:
+    """Commands that did not arrive in time, from the world's per-robot late counts."""
+    return int(_increments(samples, lambda s: s.late).sum())
+
+
+def _lost_robots(samples: list[Sample]) -> set[int]:
+    """Robots the world lost, from its per-robot loss counts (an observer
+    cut off with them, as in a router restart, misses the events)."""
+    return set(np.nonzero(_increments(samples, lambda s: s.losses))[0].tolist())
 
 
 def table(rows: list[dict]) -> str:

@@ -14,11 +14,13 @@ from world.sensing import Detections
 
 
 def state_message(world: WorldModel, alive: np.ndarray, drops: dict | None = None,
-                  stamp_ns: int | None = None, late: np.ndarray | None = None) -> WorldState:
+                  stamp_ns: int | None = None, late: np.ndarray | None = None,
+                  losses: np.ndarray | None = None) -> WorldState:
     tracked = world.metrics.min_distance
     return WorldState(tick=world.tick, time=world.time, q=world.q, p=world.p, alive=alive.astype(np.uint8),
                       min_distance=tracked if np.isfinite(tracked) else -1.0, drops=drops or {},
-                      stamp_ns=now_ns() if stamp_ns is None else stamp_ns, late=late)
+                      stamp_ns=now_ns() if stamp_ns is None else stamp_ns, late=late,
+                      losses=losses)
 
 
 def sense_messages(world: WorldModel, detections: Detections, ranges: np.ndarray | None,

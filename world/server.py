@@ -116,6 +116,7 @@ class WorldServer:
         self.applied_tick = np.full(self.n, -1, dtype=np.int64)  # tick of the command each robot moves with
         self.age = np.zeros(self.n, dtype=np.int64)  # ticks since then
         self.late = np.zeros(self.n, dtype=np.uint32)  # robot-ticks without a command, by robot
+        self.losses = np.zeros(self.n, dtype=np.uint32)  # times each robot's token went
         self.publishers = [session.declare_publisher(keys.sense(i), **qos(mode == "lockstep"))
                            for i in range(self.n)]
         self.state_pub = session.declare_publisher(keys.state)
@@ -180,6 +181,7 @@ class WorldServer:
             if not present:  # a lost robot is stopped; on its return it moves with its first command
                 self.last_velocity[robot] = 0.0
                 self.age[robot] = max(self.age[robot], HOLD_TICKS + 1)
+                self.losses[robot] += 1
             self._signal_if_complete()
         self.event("joined" if present else "lost", robot)
         log.info("robot %d %s", robot, "joined" if present else "lost: it stays as a motionless body")
@@ -218,7 +220,8 @@ class WorldServer:
     def publish(self, detections) -> None:
         m = self.model
         ranges = m.scan() if m.lidar is not None else None
-        self.state_pub.put(state_message(m, self.alive, self.drops.as_dict(), late=self.late).pack())
+        self.state_pub.put(state_message(m, self.alive, self.drops.as_dict(), late=self.late,
+                                         losses=self.losses).pack())
         for publisher, sense in zip(self.publishers, sense_messages(m, detections, ranges)):
             publisher.put(sense.pack())
 
