@@ -27,49 +27,41 @@ TOKEN = ["liveliness_token"]
 WATCH = ["declare_liveliness_subscriber", "liveliness_query"]
 
 
+def _rule(flow: str, messages: list[str], keys: list[str]) -> dict:
+    return {"flows": [flow], "messages": messages, "key_exprs": keys}
+
+
+def _publishes(keys: list[str], prefix: str) -> list[dict]:
+    """Put on keys, and hear the subscriber declarations a publisher waits for."""
+    return [_rule("ingress", DATA, keys), _rule("egress", SUBSCRIBE, [*keys, f"{prefix}/**"])]
+
+
+def _subscribes(keys: list[str]) -> list[dict]:
+    return [_rule("ingress", SUBSCRIBE, keys), _rule("egress", DATA, keys)]
+
+
+def _watches(prefix: str) -> list[dict]:
+    """Follow every liveliness token."""
+    return [_rule("ingress", WATCH, [f"{prefix}/alive/**"]), _rule("egress", TOKEN, [f"{prefix}/alive/**"])]
+
+
 def role_rules(role: str, ident: str, prefix: str, robots: int) -> list[dict]:
     p = prefix
     if role == "robot":
-        return [
-            {"flows": ["ingress"], "messages": DATA, "key_exprs": [f"{p}/robot/{ident}/cmd"]},
-            {"flows": ["egress"], "messages": SUBSCRIBE, "key_exprs": [f"{p}/robot/{ident}/cmd", f"{p}/**"]},
-            {"flows": ["ingress"], "messages": SUBSCRIBE, "key_exprs": [f"{p}/robot/{ident}/sense", f"{p}/leader"]},
-            {"flows": ["egress"], "messages": DATA, "key_exprs": [f"{p}/robot/{ident}/sense", f"{p}/leader"]},
-            {"flows": ["ingress"], "messages": TOKEN, "key_exprs": [f"{p}/alive/robot/{ident}"]},
-        ]
+        return [*_publishes([f"{p}/robot/{ident}/cmd"], p),
+                *_subscribes([f"{p}/robot/{ident}/sense", f"{p}/leader"]),
+                _rule("ingress", TOKEN, [f"{p}/alive/robot/{ident}"])]
     if role == "world":
-        return [
-            {"flows": ["ingress"], "messages": DATA,
-             "key_exprs": [f"{p}/robot/*/sense", f"{p}/world/state", f"{p}/world/events"]},
-            {"flows": ["egress"], "messages": SUBSCRIBE,
-             "key_exprs": [f"{p}/robot/*/sense", f"{p}/world/state", f"{p}/world/events", f"{p}/**"]},
-            {"flows": ["ingress"], "messages": SUBSCRIBE, "key_exprs": [f"{p}/robot/*/cmd", f"{p}/leader"]},
-            {"flows": ["egress"], "messages": DATA, "key_exprs": [f"{p}/robot/*/cmd", f"{p}/leader"]},
-            {"flows": ["ingress"], "messages": TOKEN, "key_exprs": [f"{p}/alive/world/0"]},
-            {"flows": ["ingress"], "messages": WATCH, "key_exprs": [f"{p}/alive/**"]},
-            {"flows": ["egress"], "messages": TOKEN, "key_exprs": [f"{p}/alive/**"]},
-        ]
+        return [*_publishes([f"{p}/robot/*/sense", f"{p}/world/state", f"{p}/world/events"], p),
+                *_subscribes([f"{p}/robot/*/cmd", f"{p}/leader"]),
+                _rule("ingress", TOKEN, [f"{p}/alive/world/0"]), *_watches(p)]
     if role == "leader":
-        return [
-            {"flows": ["ingress"], "messages": DATA, "key_exprs": [f"{p}/leader"]},
-            {"flows": ["egress"], "messages": SUBSCRIBE, "key_exprs": [f"{p}/leader", f"{p}/**"]},
-            {"flows": ["ingress"], "messages": SUBSCRIBE, "key_exprs": [f"{p}/world/state"]},
-            {"flows": ["egress"], "messages": DATA, "key_exprs": [f"{p}/world/state"]},
-            {"flows": ["ingress"], "messages": TOKEN, "key_exprs": [f"{p}/alive/leader/0"]},
-        ]
+        return [*_publishes([f"{p}/leader"], p), *_subscribes([f"{p}/world/state"]),
+                _rule("ingress", TOKEN, [f"{p}/alive/leader/0"])]
     if role == "recorder":
-        return [
-            {"flows": ["ingress"], "messages": SUBSCRIBE, "key_exprs": [f"{p}/**"]},
-            {"flows": ["egress"], "messages": DATA, "key_exprs": [f"{p}/**"]},
-            {"flows": ["ingress"], "messages": TOKEN, "key_exprs": [f"{p}/alive/recorder/0"]},
-        ]
+        return [*_subscribes([f"{p}/**"]), _rule("ingress", TOKEN, [f"{p}/alive/recorder/0"])]
     if role == "observer":  # `swarm up`'s progress display: world state and events only
-        return [
-            {"flows": ["ingress"], "messages": SUBSCRIBE, "key_exprs": [f"{p}/world/state", f"{p}/world/events"]},
-            {"flows": ["egress"], "messages": DATA, "key_exprs": [f"{p}/world/state", f"{p}/world/events"]},
-            {"flows": ["ingress"], "messages": WATCH, "key_exprs": [f"{p}/alive/**"]},
-            {"flows": ["egress"], "messages": TOKEN, "key_exprs": [f"{p}/alive/**"]},
-        ]
+        return [*_subscribes([f"{p}/world/state", f"{p}/world/events"]), *_watches(p)]
     raise ValueError(role)
 
 
