@@ -26,6 +26,7 @@ from world.engine_loop import step_loop
 from world.model import WorldModel
 from world.scenario import load_scenario
 from swarm.gamma import leader_state
+from tools import markdown
 
 BENCHES = ("engine", "runtime", "recorder", "raycast")
 
@@ -278,12 +279,10 @@ def run(args: argparse.Namespace) -> int:
         if args.json:
             print(json.dumps(rows))
             return 0
-        print("| robots | beams | raycaster rays/s | per-ray loop rays/s | speed-up | one scan of every robot "
-              "| ir-sim Lidar2D rays/s |")
-        print("|---:|---:|---:|---:|---:|---:|---:|")
-        for r in rows:
-            print(f"| {r['robots']} | {r['beams']} | {r['rays_per_s']:,} | {r['loop_rays_per_s']:,} | "
-                  f"{r['speedup']}x | {r['tick_ms']} ms | {r.get('irsim_rays_per_s', 'not run')} |")
+        print(markdown.table(("robots", "beams", "raycaster rays/s", "per-ray loop rays/s", "speed-up",
+                     "one scan of every robot", "ir-sim Lidar2D rays/s"),
+                    ((r["robots"], r["beams"], f"{r['rays_per_s']:,}", f"{r['loop_rays_per_s']:,}", f"{r['speedup']}x",
+                      f"{r['tick_ms']} ms", r.get("irsim_rays_per_s", "not run")) for r in rows), "rrrrrrr"))
         return 0
     if args.name == "recorder":
         rows = bench_recorder(args)
@@ -295,15 +294,15 @@ def run(args: argparse.Namespace) -> int:
             print(json.dumps(rows))
             return 0
         print(f"runtime, {args.scenario}, {args.duration:.0f} s simulated per run")
-        print("| robots | mode | ticks/s | late commands | sense->cmd p50 | p99 | robot RSS median (max) | robot PSS median |")
-        print("|---:|---|---:|---:|---:|---:|---:|---:|")
+        print(markdown.header(("robots", "mode", "ticks/s", "late commands", "sense->cmd p50", "p99",
+                      "robot RSS median (max)", "robot PSS median"), "rlrrrrrr"))
         for r in rows:
             if "late_fraction" not in r:
-                print(f"| {r['robots']} | {r['mode']} | {r['ticks_per_s']} | | | | | |")
+                print(markdown.row((r["robots"], r["mode"], r["ticks_per_s"], "", "", "", "", "")))
                 continue
-            print(f"| {r['robots']} | {r['mode']} | {r['ticks_per_s']} | {100 * r['late_fraction']:.2f}% | "
-                  f"{r['p50_ms']} ms | {r['p99_ms']} ms | {r['rss_mb_median']:.1f} ({r['rss_mb_max']:.1f}) MB | "
-                  f"{r['pss_mb_median']:.1f} MB |"
+            print(markdown.row((r["robots"], r["mode"], r["ticks_per_s"], f"{100 * r['late_fraction']:.2f}%",
+                       f"{r['p50_ms']} ms", f"{r['p99_ms']} ms",
+                       f"{r['rss_mb_median']:.1f} ({r['rss_mb_max']:.1f}) MB", f"{r['pss_mb_median']:.1f} MB"))
                   + (f" runs: {', '.join(f'{100 * x:.2f}%' for x in r['late_fractions'])}" if "late_fractions" in r else ""))
         return 0
     args.robots = args.robots or [20, 100, 1000]
@@ -312,8 +311,7 @@ def run(args: argparse.Namespace) -> int:
         print(json.dumps(rows))
         return 0
     print(f"engine vs per-robot loop twin, {args.scenario}, median of {args.repeats}")
-    print("| robots | engine steps/s | loop twin steps/s | speed-up |")
-    print("|---:|---:|---:|---:|")
-    for row in rows:
-        print(f"| {row['robots']} | {row['engine_steps_per_s']} | {row['loop_steps_per_s']} | {row['speedup']}x |")
+    print(markdown.table(("robots", "engine steps/s", "loop twin steps/s", "speed-up"),
+                ((r["robots"], r["engine_steps_per_s"], r["loop_steps_per_s"], f"{r['speedup']}x") for r in rows),
+                "rrrr"))
     return 0

@@ -20,6 +20,7 @@ from pathlib import Path
 import numpy as np
 from tqdm import tqdm
 
+from tools.markdown import table
 from world.engine import simulate
 from world.layouts import OBSTACLE_RADIUS, lattice, random_layout
 from world.scenario import Circle, Scenario, load_scenario
@@ -143,12 +144,13 @@ def run(args: argparse.Namespace) -> int:
         print(json.dumps(report))
         return 0
     print(f"{report['experiment']}, law {report['law']}, {report['duration']:.0f} s")
-    print("| delta | n | trials | pass rate | min distance (m) | collisions | max vel. error (m/s) | max pos. error (m) |")
-    print("|---:|---:|---:|---:|---:|---:|---:|---:|")
+    cells = []
     for r in report["results"]:
         md = f"{r['min_distance_mean']:.3f} ± {r['min_distance_std']:.3f}" if r["min_distance_mean"] is not None else "-"
         ve = f"{r['velocity_error_max']:.2e}" if r["velocity_error_max"] is not None else "-"
         pe = f"{r['position_error_max']:.2f}" if r["position_error_max"] is not None else "-"
-        print(f"| {r['delta']} | {r['robots']} | {r['trials']} | {r['pass_rate_mean']:.2f} ± {r['pass_rate_std']:.2f} "
-              f"| {md} | {r['collisions']} | {ve} | {pe} |")
+        cells.append((r["delta"], r["robots"], r["trials"], f"{r['pass_rate_mean']:.2f} ± {r['pass_rate_std']:.2f}",
+                      md, r["collisions"], ve, pe))
+    print(table(("delta", "n", "trials", "pass rate", "min distance (m)", "collisions", "max vel. error (m/s)",
+                 "max pos. error (m)"), cells, "rrrrrrrr"))
     return 0

@@ -33,6 +33,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from swarm.messages import Event, WorldState
+from tools import markdown
 from tools.fault_plan import Fault
 from world.obstacles import ObstacleArrays
 from world.scenario import Scenario
@@ -170,14 +171,8 @@ def table(rows: list[dict]) -> str:
     """The rows as a markdown table."""
     head = ("fault", "at (s)", "robots affected", "min distance (m)", "collisions",
             "recovery (s)", "commands lost", "frames dropped", "speed at end (m/s)")
-    lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
-    for row in rows:
-        cells = (row["fault"], f"{row['at_s']:.1f}",
-                 ", ".join(map(str, row["robots_affected"])) or "none",
-                 "-" if row["min_distance"] is None else f"{row['min_distance']:.3f}",
-                 str(row["collisions"]),
-                 "not recovered" if row["recovery_s"] is None else f"{row['recovery_s']:.1f}",
-                 str(row["commands_lost"]), str(row["frames_dropped"]),
-                 "-" if row["speed_end"] is None else f"{row['speed_end']:.3f}")
-        lines.append("| " + " | ".join(cells) + " |")
-    return "\n".join(lines)
+    return markdown.table(head, ((
+        r["fault"], f"{r['at_s']:.1f}", ", ".join(map(str, r["robots_affected"])) or "none",
+        "-" if r["min_distance"] is None else f"{r['min_distance']:.3f}", r["collisions"],
+        "not recovered" if r["recovery_s"] is None else f"{r['recovery_s']:.1f}", r["commands_lost"],
+        r["frames_dropped"], "-" if r["speed_end"] is None else f"{r['speed_end']:.3f}") for r in rows))
