@@ -14,20 +14,21 @@ from swarm.config import ConfigError
 
 # verb -> module with add_arguments(parser) and run(args) -> int
 VERBS = {
-    "sim": ("tools.sim_cli", "in-process run of a scenario"),
-    "up": ("tools.launcher", "start a router, the world, the leader and N robots on this machine"),
-    "world": ("world.server", "the world server process"),
+    "sim": ("swarm.tools.run.sim", "in-process run of a scenario"),
+    "scenarios": ("swarm.tools.run.scenarios", "list the built-in scenarios and fault plans"),
+    "up": ("swarm.tools.run.up", "start a router, the world, the leader and N robots on this machine"),
+    "world": ("swarm.world.server", "the world server process"),
     "robot": ("swarm.robot", "one robot process"),
     "leader": ("swarm.leader", "the leader (gamma agent) process"),
-    "router": ("tools.router", "a zenoh router"),
-    "record": ("tools.recorder", "record the swarm's key space into an MCAP file"),
-    "analyze": ("tools.analyze", "metrics, Hamiltonian, message statistics and figures from an MCAP file"),
-    "replay": ("tools.replay", "republish an MCAP recording into zenoh"),
-    "deploy": ("tools.deploy", "credentials and access control for real hosts"),
-    "export": ("tools.foxglove_export", "convert a recording to Foxglove's well-known schemas"),
-    "experiment": ("tools.experiment", "Monte-Carlo experiments of the paper's Sec. VI (Fig. 7-10)"),
-    "faults": ("tools.faults", "run a scenario under a fault plan and report what each fault did"),
-    "bench": ("tools.bench", "benchmarks quoted in docs/benchmarks.md"),
+    "router": ("swarm.tools.run.router", "a zenoh router"),
+    "record": ("swarm.tools.record.recorder", "record the swarm's key space into an MCAP file"),
+    "analyze": ("swarm.tools.record.analyze", "metrics, Hamiltonian, message statistics and figures from an MCAP file"),
+    "replay": ("swarm.tools.record.replay", "republish an MCAP recording into zenoh"),
+    "deploy": ("swarm.tools.deploy.keys", "credentials and access control for real hosts"),
+    "export": ("swarm.tools.record.foxglove_export", "convert a recording to Foxglove's well-known schemas"),
+    "experiment": ("swarm.tools.studies.experiment", "Monte-Carlo experiments of the paper's Sec. VI (Fig. 7-10)"),
+    "faults": ("swarm.tools.faults.run", "run a scenario under a fault plan and report what each fault did"),
+    "bench": ("swarm.tools.studies.bench", "benchmarks quoted in docs/benchmarks.md"),
 }
 
 

@@ -7,13 +7,19 @@ only the [controller] table of the same scenario file.
 from __future__ import annotations
 
 import math
+import re
 import tomllib
 from dataclasses import dataclass
+from importlib import resources
+from importlib.resources.abc import Traversable
 from pathlib import Path
 from typing import Any
 
 from swarm.gamma import LeaderParams
-from swarm.law import LAWS, LawParams
+from swarm.law import LawParams
+from swarm.laws import LAWS
+from swarm.messages import MODELS
+from swarm.step import RobotSpec
 
 
 class ConfigError(ValueError):
@@ -103,17 +109,55 @@ def parse_toml(text: str, name: str) -> dict:
         raise ConfigError(f"{name}: not valid TOML: {e}") from None
 
 
-def read_toml(path: str | Path) -> dict:
-    path = Path(path)
+# Where the built-in scenario files and fault plans ship (scenarios/ in the repository).
+SCENARIOS = "swarm.scenarios"
+PLANS = "swarm.scenarios.plans"
+
+
+@dataclass(frozen=True)
+class Source:
+    """A TOML file as read: its name (for error messages), its text and its tables."""
+
+    name: str
+    text: str
+    data: dict
+
+
+def builtins(package: str = SCENARIOS) -> dict[str, Traversable]:
+    """The built-in files of a package, by name (file name without .toml)."""
+    return {f.name[:-len(".toml")]: f for f in sorted(resources.files(package).iterdir(), key=lambda f: f.name)
+            if f.name.endswith(".toml")}
+
+
+# A full stop that ends a sentence: not that of an abbreviation such as "Fig. 4".
+_SENTENCE_END = re.compile(r"(?<!\bFig)(?<!\bSec)(?<!\beq)(?<!\bref)(?<!\be\.g)\.(\s|$)")
+
+
+def describe(text: str) -> str:
+    """The first sentence of a file's leading comment: its one-line description."""
+    lines = []
+    for line in text.splitlines():
+        if not line.startswith("#"):
+            break
+        lines.append(line.lstrip("#").strip())
+    words = " ".join(lines)
+    end = _SENTENCE_END.search(words)
+    return words if end is None else words[:end.start() + 1]
+
+
+def read_source(spec: str | Path, package: str = SCENARIOS, what: str = "scenario") -> Source:
+    """A file given by path, or else a built-in one by name (e.g. "diamond")."""
+    path = Path(spec)
+    if not path.exists() and str(spec) in builtins(package):
+        path = builtins(package)[str(spec)]
+    elif not path.exists():
+        names = ", ".join(builtins(package))
+        raise ConfigError(f"{spec}: no such file, and no built-in {what} of that name (built-in: {names})")
     try:
-        with path.open("rb") as f:
-            return tomllib.load(f)
-    except FileNotFoundError:
-        raise ConfigError(f"{path}: no such file") from None
-    except tomllib.TOMLDecodeError as e:
-        raise ConfigError(f"{path}: not valid TOML: {e}") from None
-    except OSError as e:
-        raise ConfigError(f"{path}: {e.strerror}") from None
+        text = path.read_text()
+    except (OSError, UnicodeDecodeError) as e:
+        raise ConfigError(f"{path}: {getattr(e, 'strerror', None) or e}") from None
+    return Source(str(path), text, parse_toml(text, str(path)))
 
 
 @dataclass(frozen=True)
@@ -123,7 +167,7 @@ class ControllerParams:
 
 
 def controller_from_table(t: Table) -> ControllerParams:
-    law = t.get("law", str, "sakai", choices=LAWS)
+    law = t.get("law", str, "sakai", choices=tuple(LAWS))
     eps0 = t.get("eps0", float, 0.001, positive=True)
     eps1 = t.get("eps1", float, 0.1, positive=True)
     eps2 = t.get("eps2", float, 0.01, positive=True)
@@ -144,15 +188,24 @@ def controller_from_table(t: Table) -> ControllerParams:
                                            c1_gamma=c1_gamma, c2_gamma=c2_gamma))
 
 
-def load_controller(path: str | Path) -> ControllerParams:
-    """The [controller] table of a scenario file, as a robot process needs it."""
-    return controller_from_table(Table(read_toml(path), "", str(path)).table("controller"))
+def drive_from_table(t: Table) -> tuple[str, float]:
+    """robots.model and robots.offset (m): what a robot drives."""
+    return t.get("model", str, "point", choices=MODELS), t.get("offset", float, 0.1, positive=True)
 
 
-def load_cluster_threshold(path: str | Path) -> float:
-    """sensing.cluster_threshold (m) of a scenario file: how a robot groups its scan."""
-    sensing = Table(read_toml(path), "", str(path)).table("sensing")
-    return sensing.get("cluster_threshold", float, 0.05, positive=True)
+def robot_spec_from_tables(top: Table) -> RobotSpec:
+    """What a robot reads of its scenario: [controller], robots.model/offset and
+    sensing.cluster_threshold (the world's tables say the rest)."""
+    controller = controller_from_table(top.table("controller"))
+    model, offset = drive_from_table(top.table("robots"))
+    threshold = top.table("sensing").get("cluster_threshold", float, 0.05, positive=True)
+    return RobotSpec(controller.law, controller.gains, model, offset, threshold)
+
+
+def load_robot_spec(spec: str | Path) -> RobotSpec:
+    """A robot process's view of a scenario file (or built-in scenario)."""
+    source = read_source(spec)
+    return robot_spec_from_tables(Table(source.data, "", source.name))
 
 
 def leader_from_table(t: Table) -> LeaderParams:
@@ -166,15 +219,9 @@ def leader_from_table(t: Table) -> LeaderParams:
     return leader
 
 
-def load_leader(path: str | Path) -> tuple[LeaderParams, float]:
-    """The [leader] table and world.dt of a scenario file, as the leader process needs them."""
-    top = Table(read_toml(path), "", str(path))
+def load_leader(spec: str | Path) -> tuple[LeaderParams, float]:
+    """The [leader] table and world.dt of a scenario, as the leader process needs them."""
+    source = read_source(spec)
+    top = Table(source.data, "", source.name)
     dt = top.table("world").get("dt", float, 0.1, positive=True)
     return leader_from_table(top.table("leader")), dt
-
-
-def load_robot_model(path: str | Path) -> tuple[str, float]:
-    """robots.model and robots.offset (m) of a scenario file: what a robot drives."""
-    robots = Table(read_toml(path), "", str(path)).table("robots")
-    return (robots.get("model", str, "point", choices=("point", "unicycle")),
-            robots.get("offset", float, 0.1, positive=True))

@@ -8,7 +8,8 @@ from __future__ import annotations
 import math
 from typing import Sequence
 
-from swarm.law import LawParams, OS_A, OS_B, OS_H_ALPHA, OS_H_BETA
+from swarm.law import LawParams
+from swarm.olfati_saber import OS_A, OS_B, OS_H_ALPHA, OS_H_BETA
 
 Vec = tuple[float, float]
 
@@ -32,6 +33,16 @@ def _gamma(q: Vec, p: Vec, q_gamma: Vec, p_gamma: Vec, prm: LawParams) -> Vec:
             -prm.c1_gamma * ey * k - prm.c2_gamma * (p[1] - p_gamma[1]))
 
 
+def _within_r(q: Vec, point: Vec, prm: LawParams) -> tuple[float, float, float, float, float] | None:
+    """Offset (dx, dy), distance, sigma-norm z and sqrt(eps2^2 + eps1 dist^2) of a
+    point closer than r to q, or None if it is not."""
+    dx, dy = point[0] - q[0], point[1] - q[1]
+    dist = math.hypot(dx, dy)
+    if not dist < prm.r:
+        return None
+    return dx, dy, dist, _sigma(dist, prm.eps1, prm.eps2), math.sqrt(prm.eps2 ** 2 + prm.eps1 * dist * dist)
+
+
 def sakai_one(q: Vec, p: Vec, q_gamma: Vec, p_gamma: Vec, points: Sequence[Vec],
               prm: LawParams, projection: bool = False) -> Vec:
     """u_i of eq. (17)-(18) for one robot at q with velocity p."""
@@ -39,12 +50,10 @@ def sakai_one(q: Vec, p: Vec, q_gamma: Vec, p_gamma: Vec, points: Sequence[Vec],
     r_sigma = _sigma(prm.r, prm.eps1, prm.eps2)
     ux, uy = 0.0, 0.0
     for qx, qy in points:
-        dx, dy = qx - q[0], qy - q[1]
-        dist = math.hypot(dx, dy)
-        if not dist < prm.r:
+        near = _within_r(q, (qx, qy), prm)
+        if near is None:
             continue
-        z = _sigma(dist, prm.eps1, prm.eps2)
-        scale = math.sqrt(prm.eps2 ** 2 + prm.eps1 * dist * dist)
+        dx, dy, dist, z, scale = near
         phi = _bump(z / d_sigma, prm.h) * (-1.0 / (z + prm.eps0))
         ux += prm.c1_beta * phi * dx / scale
         uy += prm.c1_beta * phi * dy / scale
@@ -70,12 +79,10 @@ def olfati_saber_one(q: Vec, p: Vec, q_gamma: Vec, p_gamma: Vec,
     c = abs(OS_A - OS_B) / math.sqrt(4.0 * OS_A * OS_B)
     ux, uy = 0.0, 0.0
     for (qx, qy), (px, py) in neighbours:
-        dx, dy = qx - q[0], qy - q[1]
-        dist = math.hypot(dx, dy)
-        if not dist < prm.r:
+        near = _within_r(q, (qx, qy), prm)
+        if near is None:
             continue
-        z = _sigma(dist, prm.eps1, prm.eps2)
-        scale = math.sqrt(prm.eps2 ** 2 + prm.eps1 * dist * dist)
+        dx, dy, dist, z, scale = near
         x = z - d_sigma + c
         action = 0.5 * ((OS_A + OS_B) * x / math.sqrt(1.0 + x * x) + (OS_A - OS_B))
         phi = _bump(z / r_sigma, OS_H_ALPHA) * action
@@ -83,12 +90,10 @@ def olfati_saber_one(q: Vec, p: Vec, q_gamma: Vec, p_gamma: Vec,
         ux += prm.c1_beta * phi * dx / scale + prm.c2_beta * a * (px - p[0])
         uy += prm.c1_beta * phi * dy / scale + prm.c2_beta * a * (py - p[1])
     for qx, qy in obstacle_points:
-        dx, dy = qx - q[0], qy - q[1]
-        dist = math.hypot(dx, dy)
-        if not dist < prm.r:
+        near = _within_r(q, (qx, qy), prm)
+        if near is None:
             continue
-        z = _sigma(dist, prm.eps1, prm.eps2)
-        scale = math.sqrt(prm.eps2 ** 2 + prm.eps1 * dist * dist)
+        dx, dy, dist, z, scale = near
         x = z - d_sigma
         phi = _bump(z / d_sigma, OS_H_BETA) * (x / math.sqrt(1.0 + x * x) - 1.0)
         sx, sy = (-dx / dist, -dy / dist) if dist > 0.0 else (0.0, 0.0)

@@ -16,14 +16,15 @@ import time
 from swarm.config import load_leader
 from swarm.gamma import LeaderParams, leader_state
 from swarm.messages import Leader, WorldState
-from swarm.transport import (Drops, Keys, StopFlag, add_zenoh_arguments, decoding_callback,
-                             open_session, qos, setup_logging)
+from swarm.keys import Keys
+from swarm.transport import (Drops, StopFlag, add_zenoh_arguments, decoding_callback, open_session, qos,
+                            setup_logging)
 
 log = logging.getLogger("swarm")
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("scenario", help="scenario file (its [leader] table and world.dt)")
+    parser.add_argument("scenario", help="scenario file or built-in name (its [leader] table and world.dt)")
     parser.add_argument("--clock", choices=("world", "wall"), default="world",
                         help="follow the world's ticks, or tick on the wall clock every dt")
     add_zenoh_arguments(parser)

@@ -17,14 +17,13 @@ import time
 
 import numpy as np
 
-from swarm import law
-from swarm.config import (ConfigError, ControllerParams, load_cluster_threshold, load_controller,
-                          load_robot_model)
-from swarm.kinematics import offset_point, wheel_command
+from swarm.config import ConfigError, load_robot_spec
+from swarm.laws import LAWS, Seen
 from swarm.messages import Command, Leader, Sense
-from swarm.perception import beta_points
-from swarm.transport import (Drops, Keys, StopFlag, add_zenoh_arguments, decoding_callback,
-                             open_session, qos, setup_logging)
+from swarm.step import RobotSpec, control_points, half_step, seen_in_scans
+from swarm.keys import Keys
+from swarm.transport import (Drops, StopFlag, add_zenoh_arguments, decoding_callback, open_session, qos,
+                            setup_logging)
 
 log = logging.getLogger("swarm")
 
@@ -39,49 +38,39 @@ SENSE_MISSING_TICKS = 3
 class Brain:
     """The robot's own state and law, free of transport: p_i and one step."""
 
-    def __init__(self, robot: int, controller: ControllerParams, cluster_threshold: float = 0.05,
-                 model: str = "point", offset: float = 0.1) -> None:
-        if controller.law == "olfati-saber":
-            raise ConfigError("controller.law: 'olfati-saber' needs the velocity of every neighbouring "
+    def __init__(self, robot: int, spec: RobotSpec) -> None:
+        if not LAWS[spec.law].robot_process:
+            raise ConfigError(f"controller.law: {spec.law!r} needs the velocity of every neighbouring "
                               "robot, which a robot process cannot sense; it runs only in `swarm sim`")
         self.robot = robot
-        self.controller = controller
-        self.cluster_threshold = cluster_threshold
-        self.model = model
-        self.offset = offset
+        self.spec = spec
         self.p = np.zeros(2)
 
-    def control_point(self, pose: np.ndarray) -> np.ndarray:
-        """q_i (2,): the body centre, or for a unicycle the point l ahead of the axle (eq. 31)."""
-        if self.model == "unicycle":
-            return offset_point(pose[:2], pose[2], self.offset)
-        return pose[:2]
+    @property
+    def model(self) -> str:
+        return self.spec.model
 
-    def beta_points(self, sense: Sense) -> np.ndarray:
-        """Closest points (K, 2) of what the robot detects: given (ideal sensing) or
-        found in its own laser scan, exactly as the in-process engine does."""
+    def seen(self, sense: Sense, q: np.ndarray) -> Seen:
+        """Closest points of what the robot detects: given (ideal sensing) or found
+        in its own laser scan, by the code the in-process engine runs."""
         scan = sense.scan
         if scan is None:
-            return sense.points
-        return beta_points(sense.pose, self.control_point(sense.pose), scan.start, scan.increment, scan.ranges,
-                           scan.range_max, self.cluster_threshold, self.controller.gains.r, scan.full_circle)
+            return Seen(owner=np.zeros(len(sense.points), dtype=np.int64), points=sense.points)
+        return seen_in_scans(self.spec, sense.pose[None, :2], sense.pose[None, 2], q, scan.start, scan.increment,
+                             scan.range_max, scan.full_circle, scan.ranges[None])
 
     def step(self, sense: Sense, leader: Leader | None) -> np.ndarray:
         """The command (2,) for one sense message: p_i (m/s), or for a unicycle
         the wheel command (v, omega) of eq. (32)."""
-        q = self.control_point(sense.pose)[None]
+        centre, heading = sense.pose[None, :2], sense.pose[None, 2]
+        q = control_points(self.spec, centre, heading)
         if leader is None or leader.tick + LEADER_STALE_TICKS < sense.tick:
             q_gamma, p_gamma = q[0], np.zeros(2)
         else:
             q_gamma, p_gamma = leader.q, leader.p
-        points = self.beta_points(sense)
-        owner = np.zeros(len(points), dtype=np.int64)
-        u = law.sakai(q, self.p[None], q_gamma, p_gamma, owner, points, self.controller.gains,
-                      projection=self.controller.law == "sakai-projection")
-        self.p = self.p + u[0] * sense.dt
-        if self.model == "unicycle":
-            return wheel_command(self.p, sense.pose[2], self.offset)
-        return self.p
+        p, command = half_step(self.spec, q, heading, self.p[None], q_gamma, p_gamma, self.seen(sense, q), sense.dt)
+        self.p = p[0]
+        return command[0]
 
     def stop(self) -> np.ndarray:
         self.p = np.zeros(2)
@@ -90,7 +79,9 @@ class Brain:
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--id", type=int, required=True, dest="robot", help="robot id, 0 … N-1")
-    parser.add_argument("--scenario", required=True, help="scenario file (its [controller] table is used)")
+    parser.add_argument("--scenario", required=True,
+                        help="scenario file or built-in name (its [controller], robots.model/offset and "
+                             "sensing.cluster_threshold are used)")
     parser.add_argument("--lockstep", action="store_true",
                         help="wait for the leader message of each sense message's tick")
     parser.add_argument("--sense-timeout", type=float, default=None, metavar="S",
@@ -101,9 +92,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 def run(args: argparse.Namespace) -> int:
     setup_logging(f"robot-{args.robot}")
-    model, offset = load_robot_model(args.scenario)
-    brain = Brain(args.robot, load_controller(args.scenario), load_cluster_threshold(args.scenario), model, offset)
-    return main(args, brain)
+    return main(args, Brain(args.robot, load_robot_spec(args.scenario)))
 
 
 class RobotNode:
@@ -190,7 +179,7 @@ def main(args: argparse.Namespace, brain: Brain) -> int:
         session.declare_subscriber(keys.leader, decoding_callback(Leader, drops, node.on_leader))
         session.declare_subscriber(keys.sense(brain.robot), decoding_callback(Sense, drops, node.on_sense, own_id))
         token = session.liveliness().declare_token(keys.alive("robot", brain.robot))
-        log.info("robot %d up, law %s", brain.robot, brain.controller.law)
+        log.info("robot %d up, law %s", brain.robot, brain.spec.law)
         while not stop.wait(node.dt or 0.1):
             node.watchdog(args.sense_timeout)
         token.undeclare()

@@ -1,4 +1,4 @@
-"""Zenoh plumbing shared by every process: options, session, keys, drop counts.
+"""Zenoh plumbing shared by every process: options, session, drop counts.
 
 The zenoh flags are defined once here (as zenoh-python's
 examples/common/common.py does) and added to every process's parser.
@@ -20,41 +20,6 @@ import zenoh
 from swarm.messages import BadMessage
 
 log = logging.getLogger("swarm")
-
-
-# ---- key expressions (design.md section 3) **contract** ----
-
-class Keys:
-    def __init__(self, prefix: str = "swarm") -> None:
-        self.prefix = prefix.rstrip("/")
-
-    def sense(self, robot: int | str) -> str:
-        return f"{self.prefix}/robot/{robot}/sense"
-
-    def cmd(self, robot: int | str) -> str:
-        return f"{self.prefix}/robot/{robot}/cmd"
-
-    @property
-    def leader(self) -> str:
-        return f"{self.prefix}/leader"
-
-    @property
-    def state(self) -> str:
-        return f"{self.prefix}/world/state"
-
-    @property
-    def events(self) -> str:
-        return f"{self.prefix}/world/events"
-
-    def alive(self, role: str, ident: int | str = 0) -> str:
-        return f"{self.prefix}/alive/{role}/{ident}"
-
-    def robot_of(self, key: str) -> int | None:
-        """The id in .../robot/{id}/..., or None if the key has none."""
-        parts = key[len(self.prefix) + 1:].split("/")
-        if len(parts) >= 2 and parts[0] == "robot" and parts[1].isdigit():
-            return int(parts[1])
-        return None
 
 
 # ---- options and session ----

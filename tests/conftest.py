@@ -3,7 +3,7 @@ from pathlib import Path
 
 import pytest
 
-from world.scenario import load_scenario
+from swarm.world.scenario import load_scenario
 
 ROOT = Path(__file__).resolve().parent.parent
 SCENARIOS = ROOT / "scenarios"

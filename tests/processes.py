@@ -16,7 +16,7 @@ from contextlib import contextmanager
 from pathlib import Path
 
 from swarm.transport import client_args, open_session
-from tools.launcher import free_port  # noqa: F401  (tests import it from here)
+from swarm.tools.run.children import free_port  # noqa: F401  (tests import it from here)
 
 
 def alive(pid: int) -> bool:

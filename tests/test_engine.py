@@ -4,9 +4,9 @@ import numpy as np
 import pytest
 
 from conftest import with_law
-from world.engine import simulate
-from world.engine_loop import simulate_loop
-from world.scenario import load_scenario
+from swarm.world.engine import simulate
+from swarm.world.engine_loop import simulate_loop
+from swarm.world.scenario import load_scenario
 
 
 def _velocity_error(result):

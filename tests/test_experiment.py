@@ -1,18 +1,13 @@
 """A small version of the paper's multi-obstacle study (Sec. VI, Fig. 8)."""
 
-import argparse
-
 import numpy as np
 
-from tools.experiment import BASE, run_experiment
-from world.layouts import OBSTACLE_RADIUS, lattice, min_gap, random_layout
+from swarm.tools.studies.experiment import Study, run_experiment
+from swarm.world.layouts import lattice, min_gap, random_layout
 
 
 def _args(**kw):
-    base = dict(name="lattice", delta=[1.0, 2.0], robots=[10], trials=3, law="sakai", workers=1,
-                seed=0, duration=None, scenario=str(BASE))
-    base.update(kw)
-    return argparse.Namespace(**base)
+    return Study(**{"name": "lattice", "deltas": (1.0, 2.0), "robots": (10,), "trials": 3, **kw})
 
 
 def test_lattice_gaps_are_delta():
@@ -34,6 +29,6 @@ def test_wide_gaps_let_far_more_robots_through_than_narrow_ones():
 
 
 def test_same_seed_same_numbers_whatever_the_pool():
-    one = run_experiment(_args(delta=[1.4], trials=2, workers=1))
-    two = run_experiment(_args(delta=[1.4], trials=2, workers=2))
+    one = run_experiment(_args(deltas=(1.4,), trials=2, workers=1))
+    two = run_experiment(_args(deltas=(1.4,), trials=2, workers=2))
     assert one == two

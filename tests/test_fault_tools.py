@@ -12,11 +12,11 @@ import pytest
 from conftest import ROOT
 from swarm.config import ConfigError
 from swarm.messages import Event, WorldState
-from tools import hosts
-from tools.fault_plan import load_plan
-from tools.fault_report import Injected, Sample, _lost, _recovery, report
-from tools.faultproxy import HANDSHAKE_FRAMES, FaultProxy, LinkFaults
-from world.scenario import load_scenario
+from swarm.tools.faults import hosts
+from swarm.tools.faults.plan import load_plan
+from swarm.tools.faults.report import Injected, Sample, _lost, _recovery, report
+from swarm.tools.faults.proxy import HANDSHAKE_FRAMES, FaultProxy, LinkFaults
+from swarm.world.scenario import load_scenario
 
 PARTITION = '[[fault]]\nkind = "partition"\ntarget = "robot-3"\nat = 15.0\nduration = 5.0\n'
 

@@ -7,7 +7,7 @@ import json
 import pytest
 
 from processes import swarm_verb
-from tools import hosts
+from swarm.tools.faults import hosts
 
 pytestmark = pytest.mark.integration
 SCENARIO = "scenarios/faults.toml"

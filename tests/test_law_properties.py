@@ -5,7 +5,8 @@ from hypothesis import assume, given, settings, strategies as st
 from hypothesis.extra.numpy import arrays
 
 from swarm.hamiltonian import hamiltonian
-from swarm.law import LawParams, bump, olfati_saber, sakai, sigma_norm, sigma_norm_scalar, unit_away
+from swarm.law import LawParams, bump, sakai, sigma_norm, sigma_norm_scalar, unit_away
+from swarm.olfati_saber import olfati_saber
 from swarm.law_loop import olfati_saber_one, sakai_one
 
 P = LawParams()

@@ -1,19 +1,25 @@
-"""Pure modules import numpy only; robot-side code never imports the world."""
+"""Pure modules import numpy only; robot-side code never imports the world or the tools;
+the installed distribution has one import package and no import cycle among the tools."""
 
 import ast
+import importlib.util
 from pathlib import Path
 
 import pytest
 
 ROOT = Path(__file__).resolve().parent.parent
-PURE = ["swarm/law.py", "swarm/law_loop.py", "swarm/hamiltonian.py", "swarm/gamma.py",
-        "world/geometry.py", "world/obstacles.py", "world/metrics.py", "world/layouts.py",
-        "swarm/perception.py", "swarm/kinematics.py", "world/raycast.py", "world/raycast_loop.py",
-        "world/dynamics.py"]
-ALLOWED = {"numpy", "math", "dataclasses", "typing", "__future__", "swarm", "world"}
+PURE = ["swarm.law", "swarm.olfati_saber", "swarm.laws", "swarm.step", "swarm.law_loop", "swarm.hamiltonian",
+        "swarm.gamma", "swarm.perception", "swarm.kinematics", "swarm.world.geometry", "swarm.world.obstacles",
+        "swarm.world.metrics", "swarm.world.layouts", "swarm.world.raycast", "swarm.world.raycast_loop",
+        "swarm.world.dynamics"]
+ALLOWED = {"numpy", "math", "dataclasses", "typing", "__future__"}
 
 
-def _imports(path):
+def _file(module: str) -> Path:
+    return Path(importlib.util.find_spec(module).origin)
+
+
+def _imports(path: Path):
     tree = ast.parse(path.read_text())
     for node in ast.walk(tree):
         if isinstance(node, ast.Import):
@@ -22,17 +28,52 @@ def _imports(path):
             yield node.module
 
 
+def _modules(folder: str, package: str):
+    for path in sorted((ROOT / folder).rglob("*.py")):
+        parts = path.relative_to(ROOT / folder).with_suffix("").parts
+        yield ".".join([package, *(p for p in parts if p != "__init__")]), path
+
+
 @pytest.mark.parametrize("module", PURE)
 def test_pure_modules_import_numpy_only(module):
-    for name in _imports(ROOT / module):
-        assert name.split(".")[0] in ALLOWED, f"{module} imports {name}"
-        if name.startswith(("swarm", "world")):
-            target = ROOT / (name.replace(".", "/") + ".py")
-            assert target.relative_to(ROOT).as_posix() in PURE, \
-                f"{module} imports the non-pure {name}"
+    for name in _imports(_file(module)):
+        if name.startswith("swarm."):
+            assert name in PURE, f"{module} imports the non-pure {name}"
+        else:
+            assert name.split(".")[0] in ALLOWED, f"{module} imports {name}"
 
 
-def test_swarm_package_never_imports_world():
+def test_robot_side_never_imports_the_world_or_the_tools():
     for path in (ROOT / "swarm").glob("*.py"):
         for name in _imports(path):
-            assert not name.startswith(("world", "tools")), f"{path.name} imports {name}"
+            assert not name.startswith(("swarm.world", "swarm.tools", "world", "tools")), f"{path.name} imports {name}"
+
+
+def test_the_tools_have_no_import_cycle():
+    graph = {module: {name for name in _imports(path) if name.startswith("swarm.tools")}
+             for module, path in _modules("tools", "swarm.tools")}
+    seen, done = set(), set()
+
+    def visit(module, trail):
+        assert module not in seen - done, f"import cycle: {' -> '.join([*trail, module])}"
+        if module in done:
+            return
+        seen.add(module)
+        for target in graph.get(module, ()):
+            visit(target, [*trail, module])
+        done.add(module)
+
+    for module in graph:
+        visit(module, [])
+
+
+def test_every_tools_room_says_what_it_is_for():
+    for init in (ROOT / "tools").glob("*/__init__.py"):
+        doc = ast.get_docstring(ast.parse(init.read_text()))
+        assert doc and len(doc.splitlines()) == 1, f"{init} needs a one-line docstring"
+
+
+def test_the_folders_install_as_one_package():
+    for folder, package in (("swarm", "swarm"), ("world", "swarm.world"), ("tools", "swarm.tools"),
+                            ("scenarios", "swarm.scenarios")):
+        assert _file(package) == ROOT / folder / "__init__.py"

@@ -4,8 +4,8 @@ import numpy as np
 from hypothesis import given, settings, strategies as st
 
 from swarm.perception import beta_points, group_labels
-from world.raycast import Scanner, Shapes, cast
-from world.raycast_loop import cast_loop
+from swarm.world.raycast import Scanner, Shapes, cast
+from swarm.world.raycast_loop import cast_loop
 
 FULL = Scanner(beams=360, start=-np.pi, increment=2 * np.pi / 360, range_min=0.02, range_max=4.0)
 PARTIAL = Scanner(beams=120, start=-2.0, increment=4.0 / 120, range_min=0.02, range_max=4.0)

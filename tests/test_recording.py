@@ -14,10 +14,10 @@ import pytest
 
 from processes import alive, free_port, observer, swarm_up
 from test_runtime import Watch
-from tools.analyze import analyze
-from tools.recording import read_recording
+from swarm.tools.record.analyze import analyze
+from swarm.tools.record.mcap_file import read_recording
 from swarm.messages import Command, Sense
-from world.engine import simulate
+from swarm.world.engine import simulate
 
 pytestmark = pytest.mark.integration
 DATA = Path(__file__).parent / "data"
@@ -90,7 +90,7 @@ def test_replay_delivers_the_same_payloads_in_the_same_order(tmp_path):
                               stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True)
     try:
         from swarm.transport import client_args, open_session
-        from tools.launcher import wait_for_port
+        from swarm.tools.run.children import wait_for_port
         got, lock = [], threading.Lock()
         assert wait_for_port(port, 20.0)
         with open_session(client_args(f"tcp/127.0.0.1:{port}")) as session:
@@ -140,7 +140,7 @@ def test_sigterm_finishes_the_file(tmp_path):
     out = tmp_path / "term.mcap"
     router = subprocess.Popen([sys.executable, "-m", "swarm.cli", "router", "--listen", endpoint],
                               stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True)
-    from tools.launcher import wait_for_port
+    from swarm.tools.run.children import wait_for_port
     assert wait_for_port(port, 20.0)   # a client cannot start before its router listens
     recorder = subprocess.Popen([sys.executable, "-m", "swarm.cli", "record", "--out", str(out),
                                  "--connect", endpoint], stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
@@ -182,7 +182,7 @@ def test_foxglove_export_of_a_laser_run_has_a_laser_scan_per_robot(tmp_path):
 def test_a_recording_that_ends_on_a_state_without_its_leader_still_has_final_errors(tmp_path):
     """A recorder killed between a state and the leader's answer: the final
     errors come from the last state that has its leader, H from every tick that has one."""
-    from tools.recording import RecordingWriter, read_recording
+    from swarm.tools.record.mcap_file import RecordingWriter, read_recording
     golden = read_recording(DATA / "golden.mcap")
     last_leader = max(i for i, m in enumerate(golden.messages) if m.topic.endswith("/leader"))
     cut = tmp_path / "cut.mcap"

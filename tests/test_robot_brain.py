@@ -3,7 +3,8 @@
 import numpy as np
 import pytest
 
-from swarm.config import ConfigError, ControllerParams
+from swarm.config import ConfigError
+from swarm.step import RobotSpec
 from swarm.law import LawParams, sakai
 from swarm.messages import Command, Leader, Sense
 from swarm.robot import Brain
@@ -15,7 +16,7 @@ def _sense(tick, points=np.zeros((0, 2)), pose=(0.0, 0.0)):
 
 
 def test_one_robot_step_is_the_batched_law_for_that_robot():
-    brain = Brain(0, ControllerParams("sakai", LawParams()))
+    brain = Brain(0, RobotSpec("sakai", LawParams()))
     brain.p = np.array([0.2, -0.1])
     points = np.array([[0.5, 0.1], [-0.3, 0.4]])
     leader = Leader(tick=4, time=0.4, q=np.array([1.0, 0.0]), p=np.array([0.1, 0.0]))
@@ -26,7 +27,7 @@ def test_one_robot_step_is_the_batched_law_for_that_robot():
 
 
 def test_without_a_leader_the_robot_brakes_to_rest():
-    brain = Brain(0, ControllerParams("sakai", LawParams()))
+    brain = Brain(0, RobotSpec("sakai", LawParams()))
     brain.p = np.array([0.3, 0.2])
     old = Leader(tick=0, time=0.0, q=np.array([50.0, 0.0]), p=np.array([1.0, 0.0]))
     for tick in range(10, 400):
@@ -36,7 +37,7 @@ def test_without_a_leader_the_robot_brakes_to_rest():
 
 def test_a_robot_refuses_the_law_that_needs_neighbours_velocities():
     with pytest.raises(ConfigError, match="olfati-saber"):
-        Brain(0, ControllerParams("olfati-saber", LawParams()))
+        Brain(0, RobotSpec("olfati-saber", LawParams()))
 
 
 class _Outbox:
@@ -53,7 +54,7 @@ def test_a_robot_stops_without_sense_and_follows_a_restarted_world():
     from swarm.robot import RobotNode
     from swarm.transport import Drops
     out = _Outbox()
-    node = RobotNode(Brain(0, ControllerParams("sakai", LawParams())), out, False, Drops("test"), "k")
+    node = RobotNode(Brain(0, RobotSpec("sakai", LawParams())), out, False, Drops("test"), "k")
     leader = Leader(tick=50, time=5.0, q=np.array([5.0, 0.0]), p=np.array([0.1, 0.0]))
     node.on_leader(leader, "k")
     for tick in range(50, 53):

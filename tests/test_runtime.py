@@ -12,8 +12,9 @@ import pytest
 
 from processes import alive, observer, swarm_up
 from swarm.messages import Command, Event, Leader, Sense, WorldState, encode_array
-from swarm.transport import Drops, Keys, decoding_callback
-from world.engine import simulate
+from swarm.keys import Keys
+from swarm.transport import Drops, decoding_callback
+from swarm.world.engine import simulate
 
 pytestmark = pytest.mark.integration
 KEYS = Keys()
@@ -184,7 +185,7 @@ def test_every_subscriber_drops_and_counts_garbage_and_the_run_is_unchanged(tmp_
     leader = json.loads(up.log("leader").strip().splitlines()[-1])["drops"]
     assert sum(leader.values()) == sent[KEYS.state], leader
     # the recorder keeps what was on the wire; analyze says what would not decode
-    from tools.analyze import analyze
+    from swarm.tools.record.analyze import analyze
     report = analyze(mcap)
     bad = {kind: sum(reasons.values()) for kind, reasons in report["undecodable"].items()}
     assert bad == {"cmd": sent[KEYS.cmd(0)], "sense": sent[KEYS.sense(3)], "leader": sent[KEYS.leader],
@@ -217,7 +218,7 @@ def test_lockstep_up_with_noisy_laser_scans_equals_sim(tmp_path):
                   "--out", str(out)) as up:
         code, stdout, stderr = up.wait(timeout=600)
         assert code == 0, stderr
-    from world.scenario import load_scenario
+    from swarm.world.scenario import load_scenario
     result = simulate(load_scenario(scenario_file).with_duration(40.0))
     _compare(out, result)
     assert json.loads(stdout) == result.metrics
@@ -229,7 +230,7 @@ def test_lockstep_up_with_kobuki_unicycles_equals_sim(tmp_path):
                   "--json", "--out", str(out)) as up:
         code, stdout, stderr = up.wait(timeout=600)
         assert code == 0, stderr
-    from world.scenario import load_scenario
+    from swarm.world.scenario import load_scenario
     result = simulate(load_scenario("scenarios/kobuki.toml").with_duration(40.0).with_seed(3))
     _compare(out, result)
     assert json.loads(stdout) == result.metrics

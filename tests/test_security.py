@@ -13,12 +13,12 @@ import pytest
 import zenoh
 
 from processes import free_port, swarm_up
-from tools.launcher import wait_for_port
+from swarm.tools.run.children import wait_for_port
 from swarm.messages import Command
 from swarm.transport import client_args, open_session
 from test_runtime import Watch, _compare
-from tools.deploy import write_keys
-from world.engine import simulate
+from swarm.tools.deploy.keys import write_keys
+from swarm.world.engine import simulate
 
 pytestmark = pytest.mark.integration
 

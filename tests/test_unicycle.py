@@ -7,9 +7,9 @@ from hypothesis.extra.numpy import arrays
 
 from conftest import SCENARIOS
 from swarm.kinematics import offset_point, offset_velocity, wheel_command
-from world.dynamics import integrate_unicycle, saturate
-from world.engine import simulate
-from world.scenario import load_scenario
+from swarm.world.dynamics import integrate_unicycle, saturate
+from swarm.world.engine import simulate
+from swarm.world.scenario import load_scenario
 
 L = 0.1
 

@@ -13,7 +13,7 @@ import pytest
 from processes import free_port
 from swarm.messages import Command, Event
 from swarm.transport import client_args, open_session
-from tools.launcher import wait_for_port
+from swarm.tools.run.children import wait_for_port
 
 pytestmark = pytest.mark.integration
 SCENARIO = "tests/data/golden.toml"   # 4 robots

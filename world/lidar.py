@@ -10,9 +10,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from world.obstacles import ObstacleArrays
-from world.raycast import Scanner, Shapes, cast
-from world.sensing import robot_pairs
+from swarm.world.obstacles import ObstacleArrays
+from swarm.world.raycast import Scanner, Shapes, cast
+from swarm.world.sensing import robot_pairs
 
 
 class LidarWorld:

@@ -1,21 +1,34 @@
 """The world's truth: robot states, obstacles, sensing and the integration step.
 
 Shared by the in-process engine and the world server, so both move robots
-and sense in exactly the same way (design.md section 2).
+and sense in exactly the same way (docs/contract.md, "Time").
 """
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import numpy as np
 
 from swarm.kinematics import offset_point
-from world.dynamics import integrate_unicycle, saturate
-from world.lidar import LidarWorld
-from world.metrics import MetricsTracker
-from world.obstacles import ObstacleArrays
-from world.scenario import Scenario
-from world.sensing import Detections, sense_ideal
-from world.spawn import spawn_positions
+from swarm.world.dynamics import integrate_unicycle, saturate
+from swarm.world.lidar import LidarWorld
+from swarm.world.metrics import MetricsTracker
+from swarm.world.obstacles import ObstacleArrays
+from swarm.world.scenario import Scenario
+from swarm.world.sensing import Detections, sense_ideal
+from swarm.world.spawn import spawn_positions
+
+
+@dataclass(frozen=True)
+class Snapshot:
+    """What the world knows of one state: the true closest points (what ideal
+    sensing gives and the metrics use) and, with lidar sensing, every robot's
+    float32 scan (N, beams) in m."""
+
+    tick: int
+    detections: Detections
+    ranges: np.ndarray | None
 
 
 class WorldModel:
@@ -63,6 +76,14 @@ class WorldModel:
     def scan(self) -> np.ndarray:
         """float32 laser ranges (N, beams) of the current state, m (lidar sensing)."""
         return self.lidar.scan(self.q, self.headings, self.tick)
+
+    def snapshot(self) -> "Snapshot":
+        """The world's half of a tick, before the robots act: sense every robot
+        from the current state (one snapshot for all), feed the metrics, and
+        cast the scans (lidar sensing)."""
+        detections = self.sense()
+        self.observe(detections)
+        return Snapshot(self.tick, detections, self.scan() if self.lidar is not None else None)
 
     def observe(self, detections: Detections) -> None:
         """Feed the metrics with the current state; the initial state is excluded."""

@@ -6,7 +6,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from world.geometry import closest_on_disks, closest_on_polygons, closest_on_segments, pad_polygons
+from swarm.world.geometry import closest_on_disks, closest_on_polygons, closest_on_segments, pad_polygons
 
 
 @dataclass(frozen=True)

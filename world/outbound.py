@@ -9,8 +9,8 @@ from __future__ import annotations
 import numpy as np
 
 from swarm.messages import Scan, Sense, WorldState, now_ns
-from world.model import WorldModel
-from world.sensing import Detections
+from swarm.world.model import WorldModel
+from swarm.world.sensing import Detections
 
 
 def state_message(world: WorldModel, alive: np.ndarray, drops: dict | None = None,

@@ -9,7 +9,7 @@ import math
 
 import numpy as np
 
-from world.raycast import MIN_HIT, Scanner, Shapes
+from swarm.world.raycast import MIN_HIT, Scanner, Shapes
 
 
 def ray_disk(ox: float, oy: float, dx: float, dy: float, cx: float, cy: float, r: float) -> float:

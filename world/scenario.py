@@ -1,4 +1,4 @@
-"""Scenario files (design.md section 5): TOML into frozen dataclasses.
+"""Scenario files (docs/contract.md): TOML into frozen dataclasses.
 
 Every error is a ConfigError whose one-line message names the file and key.
 """
@@ -11,15 +11,17 @@ from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
+import tomli_w
 
 from swarm.config import (ConfigError, ControllerParams, Table, controller_from_table,
-                          leader_from_table, parse_toml, read_toml)
+                          drive_from_table, leader_from_table, parse_toml, read_source)
+from swarm.laws import LAWS
+from swarm.step import RobotSpec
 from swarm.gamma import LeaderParams
-from world.geometry import is_convex_ccw
-from world.raycast import Scanner
+from swarm.world.geometry import is_convex_ccw
+from swarm.world.raycast import Scanner
 
 SENSING_MODES = ("ideal", "lidar")
-MODELS = ("point", "unicycle")
 
 
 @dataclass(frozen=True)
@@ -98,17 +100,45 @@ class Scenario:
     obstacles: tuple[Obstacle, ...] = field(default=())
     text: str = ""
 
+    @property
+    def robot_spec(self) -> RobotSpec:
+        """What each robot knows of itself (the tables a robot process reads)."""
+        return RobotSpec(self.controller.law, self.controller.gains, self.robots.model, self.robots.offset,
+                         self.sensing.cluster_threshold)
+
     def with_seed(self, seed: int) -> "Scenario":
         return replace(self, world=replace(self.world, seed=seed))
 
     def with_duration(self, duration: float) -> "Scenario":
         return replace(self, world=replace(self.world, duration=duration))
 
-    def with_count(self, count: int) -> "Scenario":
-        if self.robots.positions:
-            raise ConfigError(f"{self.path}: robots.positions lists {len(self.robots.positions)} "
-                              f"robots; --robots cannot change that")
-        return replace(self, robots=replace(self.robots, count=count))
+
+@dataclass(frozen=True)
+class Overrides:
+    """Command-line changes to a scenario (--seed, --duration, --robots). They are
+    applied to the file's tables before validation, so a bad value fails as it
+    would in the file, and the recorded text is that of the scenario that ran."""
+
+    seed: int | None = None
+    duration: float | None = None
+    robots: int | None = None
+
+    def apply(self, data: dict, name: str) -> dict:
+        changes = {("world", "seed"): self.seed, ("world", "duration"): self.duration,
+                   ("robots", "count"): self.robots}
+        out = {key: dict(value) if isinstance(value, dict) else value for key, value in data.items()}
+        for (table, key), value in changes.items():
+            if value is None:
+                continue
+            if not isinstance(out.get(table, {}), dict):
+                break  # validation names the bad table
+            if (table, key) == ("robots", "count") and "positions" in out.get("robots", {}):
+                raise ConfigError(f"{name}: robots.positions lists the robots; --robots cannot change that")
+            out.setdefault(table, {})[key] = value
+        return out
+
+    def __bool__(self) -> bool:
+        return any(v is not None for v in (self.seed, self.duration, self.robots))
 
 
 def _world(t: Table) -> WorldParams:
@@ -130,11 +160,11 @@ def _robots(t: Table) -> RobotParams:
             raise t.error("spawn_box", f"expected [[xmin, ymin], [xmax, ymax]] with min < max, got {t.data['spawn_box']!r}")
     if not positions and box is None:
         raise t.error("spawn_box", "missing (give spawn_box or positions)")
+    model, offset = drive_from_table(t)
     robots = RobotParams(count=count, spawn_box=box, positions=positions,
                          min_spacing=t.get("min_spacing", float, 0.6, minimum=0.0),
                          radius=t.get("radius", float, 0.0, minimum=0.0),
-                         model=t.get("model", str, "point", choices=MODELS),
-                         offset=t.get("offset", float, 0.1, positive=True),
+                         model=model, offset=offset,
                          v_max=t.get("v_max", float, 0.7, positive=True),
                          omega_max=t.get("omega_max", float, float(np.pi), positive=True))
     t.done()
@@ -176,10 +206,14 @@ def _obstacle(t: Table) -> Obstacle:
     return obstacle
 
 
-def load_scenario(path: str | Path) -> Scenario:
-    """Read and validate a scenario file; raises ConfigError with one line."""
-    path = Path(path)
-    return scenario_from_data(read_toml(path), str(path), path.read_text())
+def load_scenario(spec: str | Path, overrides: Overrides = Overrides()) -> Scenario:
+    """Read and validate a scenario file or built-in scenario; raises ConfigError with one line."""
+    source = read_source(spec)
+    if not overrides:
+        return scenario_from_data(source.data, source.name, source.text)
+    data = overrides.apply(source.data, source.name)
+    scenario = scenario_from_data(data, source.name, "")
+    return replace(scenario, text=tomli_w.dumps(data))
 
 
 def scenario_from_text(text: str, name: str) -> Scenario:
@@ -205,8 +239,8 @@ def scenario_from_data(data: dict, path: str, text: str) -> Scenario:
     if robots.model == "unicycle" and sensing.mode != "lidar":
         raise ConfigError(f"{path}: robots.model: the unicycle model runs with lidar sensing "
                           "(sensing.mode = \"lidar\"), as the paper's Kobuki experiment does")
-    if sensing.mode == "lidar" and controller.law == "olfati-saber":
-        raise ConfigError(f"{path}: controller.law: 'olfati-saber' tells robots from obstacles, "
+    if sensing.mode == "lidar" and not LAWS[controller.law].lidar:
+        raise ConfigError(f"{path}: controller.law: {controller.law!r} tells robots from obstacles, "
                           "which a laser scan cannot; use it with ideal sensing")
     if sensing.mode == "lidar" and robots.radius <= 0.0:
         raise ConfigError(f"{path}: robots.radius: a laser cannot see particles; lidar sensing needs radius > 0")
@@ -222,12 +256,9 @@ def add_scenario_overrides(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--robots", type=int, help="override robots.count")
 
 
+def overrides_of(args: argparse.Namespace) -> Overrides:
+    return Overrides(seed=args.seed, duration=args.duration, robots=args.robots)
+
+
 def load_with_overrides(args: argparse.Namespace) -> Scenario:
-    scenario = load_scenario(args.scenario)
-    if args.seed is not None:
-        scenario = scenario.with_seed(args.seed)
-    if args.duration is not None:
-        scenario = scenario.with_duration(args.duration)
-    if args.robots is not None:
-        scenario = scenario.with_count(args.robots)
-    return scenario
+    return load_scenario(args.scenario, overrides_of(args))

@@ -12,8 +12,8 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.spatial import cKDTree
 
-from world.geometry import closest_on_disk
-from world.obstacles import ObstacleArrays
+from swarm.world.geometry import closest_on_disk
+from swarm.world.obstacles import ObstacleArrays
 
 
 @dataclass(frozen=True)

@@ -2,7 +2,7 @@
 
 Each tick it senses every robot from one snapshot, publishes the world
 state and each robot's sense message, collects the robots' commands and
-moves every robot with q <- q + p dt (design.md section 2).
+moves every robot with q <- q + p dt (docs/contract.md, "Time").
 
 * lockstep: waits for tick k's command of every live robot (and for the
   leader of tick k), up to ``--timeout``; deterministic, so it reproduces
@@ -30,12 +30,13 @@ import numpy as np
 import zenoh
 
 from swarm.messages import Command, Event, Leader
-from swarm.transport import (Drops, Keys, StopFlag, add_zenoh_arguments, decoding_callback,
-                             open_session, qos, setup_logging)
-from world.engine import RunResult
-from world.model import WorldModel
-from world.outbound import sense_messages, state_message
-from world.scenario import Scenario
+from swarm.keys import Keys
+from swarm.transport import (Drops, StopFlag, add_zenoh_arguments, decoding_callback, open_session, qos,
+                            setup_logging)
+from swarm.world.engine import RunResult
+from swarm.world.model import Snapshot, WorldModel
+from swarm.world.outbound import sense_messages, state_message
+from swarm.world.scenario import Scenario
 
 log = logging.getLogger("swarm")
 
@@ -43,8 +44,8 @@ HOLD_TICKS = 3
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    from world.scenario import add_scenario_overrides
-    parser.add_argument("scenario", help="scenario TOML file")
+    from swarm.world.scenario import add_scenario_overrides
+    parser.add_argument("scenario", help="scenario file or built-in name (`swarm scenarios`)")
     parser.add_argument("--mode", dest="run_mode", choices=("lockstep", "realtime"),
                         default="lockstep", help="lockstep (deterministic) or realtime (wall clock)")
     parser.add_argument("--timeout", type=float, default=2.0, metavar="S",
@@ -60,7 +61,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from world.scenario import load_with_overrides
+    from swarm.world.scenario import load_with_overrides
     setup_logging("world")
     return main(args, load_with_overrides(args))
 
@@ -217,12 +218,11 @@ class WorldServer:
         log.error("%s did not appear within %.0f s", " and ".join(missing), start_timeout)
         return False
 
-    def publish(self, detections) -> None:
+    def publish(self, snapshot: Snapshot) -> None:
         m = self.model
-        ranges = m.scan() if m.lidar is not None else None
         self.state_pub.put(state_message(m, self.alive, self.drops.as_dict(), late=self.late,
                                          losses=self.losses).pack())
-        for publisher, sense in zip(self.publishers, sense_messages(m, detections, ranges)):
+        for publisher, sense in zip(self.publishers, sense_messages(m, snapshot.detections, snapshot.ranges)):
             publisher.put(sense.pack())
 
     def velocities(self, tick: int, pending: dict[int, Command], delayed: dict[int, Command],
@@ -259,8 +259,7 @@ class WorldServer:
             if stop:
                 log.warning("stopped at tick %d of %d", k, ticks)
                 return None
-            detections = m.sense()
-            m.observe(detections)
+            snapshot = m.snapshot()
             for robot, obj in m.metrics.new_contacts if k > 0 else ():
                 self.event("collision", robot, object=obj)
                 log.warning("collision at tick %d: robot %d and object %d", k, robot, obj)
@@ -268,7 +267,7 @@ class WorldServer:
             with self.lock:
                 self.current_tick, self.pending, self.delayed = k, {}, {}
                 self.tick_done.clear()
-            self.publish(detections)
+            self.publish(snapshot)
             if self.mode == "lockstep":
                 self.tick_done.wait(self.timeout)
             else:

@@ -5,8 +5,8 @@ from __future__ import annotations
 import numpy as np
 
 from swarm.config import ConfigError
-from world.obstacles import ObstacleArrays
-from world.scenario import Scenario
+from swarm.world.obstacles import ObstacleArrays
+from swarm.world.scenario import Scenario
 
 # Rejection sampling gives up after this many draws per robot: the box is
 # then too small for count robots at min_spacing.

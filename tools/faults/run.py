@@ -29,18 +29,21 @@ from pathlib import Path
 
 from swarm.config import ConfigError
 from swarm.messages import Event, WorldState
-from swarm.transport import Drops, Keys, client_args, decoding_callback, open_session
-from tools import hosts as hosts_module
-from tools.fault_plan import LINK_KINDS, Fault, FaultPlan, load_plan
-from tools.fault_report import Injected, Sample, report, table
-from tools.faultproxy import FaultProxy, LinkFaults
-from tools.launcher import Children, free_port, prepare, role_argvs, wait_for_port
+from swarm.keys import Keys
+from swarm.transport import Drops, client_args, decoding_callback, open_session
+from swarm.tools.faults import hosts as hosts_module
+from swarm.tools.faults.plan import LINK_KINDS, Fault, FaultPlan, load_plan
+from swarm.tools.faults.report import Injected, Sample, report, table
+from swarm.tools.faults.proxy import FaultProxy, LinkFaults
+from swarm.tools.run.children import Children, free_port, wait_for_port
+from swarm.tools.run.up import RunSpec, prepare, role_argvs
+from swarm.world.scenario import add_scenario_overrides, load_with_overrides
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    from world.scenario import add_scenario_overrides
-    parser.add_argument("scenario", help="scenario TOML file")
-    parser.add_argument("--plan", required=True, metavar="PLAN.toml", help="the faults and when")
+    parser.add_argument("scenario", help="scenario file or built-in name (`swarm scenarios`)")
+    parser.add_argument("--plan", required=True, metavar="PLAN",
+                        help="fault plan file, or a built-in plan's name (partition, degrade, router, world, suite)")
     parser.add_argument("--json", action="store_true", help="print the report as JSON instead of a table")
     parser.add_argument("--mode", choices=("lockstep", "realtime"), default="realtime")
     parser.add_argument("--timeout", type=float, default=2.0, metavar="S",
@@ -187,7 +190,6 @@ class Faults:
 
 
 def run(args: argparse.Namespace) -> int:
-    from world.scenario import load_with_overrides
     scenario = load_with_overrides(args)
     plan = load_plan(args.plan)
     plan.validate_for(scenario.robots.count, scenario.world.duration, bool(args.record))
@@ -195,8 +197,9 @@ def run(args: argparse.Namespace) -> int:
         reason = hosts_module.unavailable()
         if reason:
             raise ConfigError(f"--hosts: {reason}")
-    stop, log_dir = prepare(scenario, args.logs, "swarm-faults-")
-    args.out, metrics_path = None, log_dir / "metrics.json"
+    stop, log_dir, scenario_file = prepare(scenario, args.logs, "swarm-faults-")
+    spec = RunSpec(scenario_file, scenario.robots.count, log_dir / "metrics.json", args.mode, args.timeout,
+                   args.record)
     children = Children(log_dir)
     with ExitStack() as stack:
         hosts = stack.enter_context(hosts_module.Hosts(scenario.robots.count)) if args.hosts else None
@@ -204,7 +207,7 @@ def run(args: argparse.Namespace) -> int:
         stack.callback(links.close)
         stack.callback(children.stop_all)  # runs first: processes go before their namespaces
         argvs = {"router": ["router", "--listen", links.listen],
-                 **role_argvs(args, scenario, lambda name: ["--connect", links.endpoint(name)], metrics_path)}
+                 **role_argvs(spec, lambda name: ["--connect", links.endpoint(name)])}
         for name, argv in argvs.items():
             children.start(name, argv, links.host(name))
             if name == "router" and not wait_for_port(links.port, 20.0, links.router[0]):

@@ -21,12 +21,11 @@ from pathlib import Path
 
 import numpy as np
 
-from world.engine import control
-from world.engine_loop import step_loop
-from world.model import WorldModel
-from world.scenario import load_scenario
-from swarm.gamma import leader_state
-from tools import markdown
+from swarm.world.engine import Engine
+from swarm.world.engine_loop import step_loop
+from swarm.world.model import WorldModel
+from swarm.world.scenario import load_scenario
+from swarm.tools import markdown
 
 BENCHES = ("engine", "runtime", "recorder", "raycast")
 
@@ -56,17 +55,6 @@ def scaled(scenario, n: int):
                                                                       spawn_box=box))
 
 
-def _engine_steps(world: WorldModel, p: np.ndarray, steps: int) -> np.ndarray:
-    scenario = world.scenario
-    for _ in range(steps):
-        qg, pg = leader_state(scenario.leader, world.time)
-        det = world.sense()
-        world.observe(det)
-        p = p + control(scenario, world.q, p, qg, pg, det) * world.dt
-        world.step(p)
-    return p
-
-
 def _rate(fn, min_seconds: float) -> float:
     """Steps per second of fn(steps) -> None, growing steps until it runs min_seconds."""
     steps = 1
@@ -85,17 +73,18 @@ def bench_engine(args) -> list[dict]:
     rows = []
     for n in args.robots:
         scenario = scaled(base, n)
-        world = WorldModel(scenario)
-        p = np.zeros_like(world.q)
-        p = _engine_steps(world, p, 50)  # leave the initial transient out of the timing
-        q_loop, p_loop = [tuple(x) for x in world.q], [tuple(x) for x in p]
+        sim = Engine(scenario)
+        for _ in range(50):  # leave the initial transient out of the timing
+            sim.step()
+        q_loop, p_loop = [tuple(x) for x in sim.world.q], [tuple(x) for x in sim.p]
 
         def engine(steps):
-            _engine_steps(world, p.copy(), steps)
+            for _ in range(steps):
+                sim.step()
 
         def loop(steps):
             for _ in range(steps):
-                step_loop(scenario, q_loop, p_loop, world.time)
+                step_loop(scenario, q_loop, p_loop, sim.world.time)
 
         engine_rates, loop_rates = [], []
         for _ in range(args.repeats):
@@ -164,8 +153,8 @@ def bench_runtime(args) -> list[dict]:
     rows = []
     # Baseline in the same run: the in-process engine on the same scenario.
     scenario = load_scenario(args.scenario)
-    world = WorldModel(scenario)
-    engine_rate = _rate(lambda steps: _engine_steps(world, world.p.copy(), steps), 1.0)
+    sim = Engine(scenario)
+    engine_rate = _rate(lambda steps: [sim.step() for _ in range(steps)], 1.0)
     rows.append({"robots": scenario.robots.count, "mode": "in-process engine",
                  "ticks_per_s": round(engine_rate, 1)})
     rows.append(run_up(args.scenario, "lockstep", scenario.robots.count, args.duration))
@@ -187,8 +176,8 @@ def bench_recorder(args) -> list[dict]:
     """Messages/s that `swarm record` writes without loss, against the bare MCAP writer."""
     import msgpack
     from swarm.transport import client_args, open_session
-    from tools.launcher import Children, free_port, wait_for_port
-    from tools.recording import RecordingWriter, read_recording
+    from swarm.tools.run.children import Children, free_port, wait_for_port
+    from swarm.tools.record.mcap_file import RecordingWriter, read_recording
 
     count = 20000
     payloads = [msgpack.packb({"v": 1, "type": "sense", "stamp_ns": time.time_ns(), "robot": k % 100,
@@ -237,9 +226,9 @@ def bench_recorder(args) -> list[dict]:
 
 def bench_raycast(args) -> list[dict]:
     """Rays/s of the world's raycaster (culling included) against the per-ray loop twin."""
-    from world.lidar import LidarWorld
-    from world.raycast import Shapes
-    from world.raycast_loop import cast_loop
+    from swarm.world.lidar import LidarWorld
+    from swarm.world.raycast import Shapes
+    from swarm.world.raycast_loop import cast_loop
 
     base = load_scenario("scenarios/diamond_lidar.toml")
     rows = []

@@ -19,11 +19,12 @@ from pathlib import Path
 
 import numpy as np
 
-from swarm.messages import BadMessage, Command, Event, Leader, Sense, WorldState
-from tools.recording import message_type, read_recording
-from world.engine import hamiltonian_of
-from world.model import WorldModel
-from world.scenario import Scenario, scenario_from_text
+from swarm.messages import MESSAGES, BadMessage, Command, Leader, Sense, WorldState
+from swarm.keys import message_type
+from swarm.tools.record.mcap_file import read_recording
+from swarm.world.engine import hamiltonian_of
+from swarm.world.model import WorldModel
+from swarm.world.scenario import Scenario, scenario_from_text
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -54,9 +55,6 @@ def decode_all(recording, kind, cls) -> list:
     return out
 
 
-CLASSES = {"sense": Sense, "cmd": Command, "leader": Leader, "state": WorldState, "event": Event}
-
-
 def undecodable(recording) -> dict[str, dict[str, int]]:
     """Recorded messages that a receiver would drop, by type and reason (the
     recorder keeps what was on the wire, garbage included)."""
@@ -66,7 +64,7 @@ def undecodable(recording) -> dict[str, dict[str, int]]:
         if kind is None:
             continue
         try:
-            CLASSES[kind].unpack(m.data)
+            MESSAGES[kind].unpack(m.data)
         except BadMessage as e:
             bad[kind][e.reason] += 1
     return {kind: dict(reasons) for kind, reasons in sorted(bad.items())}
@@ -160,7 +158,7 @@ def analyze(path: str | Path, plots: Path | None = None) -> dict:
     report.update(message_stats(recording, len(traj.t) - 1, traj.q.shape[1]))
     report["undecodable"] = undecodable(recording)
     if plots is not None:
-        from tools.plots import recording_figures
+        from swarm.tools.figures import recording_figures
         report["figures"] = [str(p) for p in recording_figures(scenario, traj, closest, hamiltonian, plots)]
     return report
 

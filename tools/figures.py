@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import argparse
 from pathlib import Path
 
 import matplotlib
@@ -12,7 +11,7 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 from matplotlib.patches import Circle as CirclePatch, Polygon as PolygonPatch  # noqa: E402
 
-from world.scenario import Circle, Polygon, Scenario, Wall  # noqa: E402
+from swarm.world.scenario import Circle, Polygon, Scenario, Wall  # noqa: E402
 
 
 def draw_obstacles(ax, obstacles) -> None:
@@ -43,11 +42,11 @@ def paths(scenario: Scenario, q: np.ndarray, q_gamma: np.ndarray, path: Path, ti
     plt.close(fig)
 
 
-def experiment_figures(report: dict, args: argparse.Namespace, out: Path) -> list[Path]:
-    """Fig. 8 (pass rate), Fig. 9 (minimum distance) against delta, and Fig. 10 (paths)."""
-    from tools.experiment import Trial, trial_scenario
-    from world.engine import simulate
+def experiment_figures(report: dict, example, out: Path) -> list[Path]:
+    """Fig. 8 (pass rate), Fig. 9 (minimum distance) against delta, and Fig. 10 (paths).
 
+    example: (trial, scenario, result) of the run whose paths Fig. 10 shows.
+    """
     out.mkdir(parents=True, exist_ok=True)
     rows = report["results"]
     written = []
@@ -70,14 +69,10 @@ def experiment_figures(report: dict, args: argparse.Namespace, out: Path) -> lis
         fig.savefig(path, dpi=130)
         plt.close(fig)
         written.append(path)
-    delta = 1.4 if any(abs(r["delta"] - 1.4) < 1e-9 for r in rows) else rows[0]["delta"]
-    n = max(r["robots"] for r in rows)
-    trial = Trial(report["experiment"], delta, n, report["seed"], report["law"], report["duration"], args.scenario)
-    scenario = trial_scenario(trial)
-    result = simulate(scenario)
+    trial, scenario, result = example
     path = out / f"{report['experiment']}_fig10_paths.png"
     paths(scenario, result.q, result.q_gamma, path,
-          f"paths, δ = {delta} m, n = {n}, seed {trial.seed} ({report['law']})")
+          f"paths, δ = {trial.delta} m, n = {trial.robots}, seed {trial.seed} ({report['law']})")
     written.append(path)
     return written
 

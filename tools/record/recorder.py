@@ -16,9 +16,12 @@ from pathlib import Path
 
 import zenoh
 
+from swarm.config import read_source
 from swarm.messages import BadMessage, Event
-from swarm.transport import Keys, StopFlag, add_zenoh_arguments, open_session, setup_logging
-from tools.recording import RecordingWriter, message_type, metadata_for, stamp_of
+from swarm.keys import Keys
+from swarm.transport import StopFlag, add_zenoh_arguments, open_session, setup_logging
+from swarm.keys import message_type
+from swarm.tools.record.mcap_file import RecordingWriter, metadata_for, stamp_of
 
 log = logging.getLogger("swarm")
 
@@ -33,7 +36,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 def run(args: argparse.Namespace) -> int:
     setup_logging("recorder")
-    text = Path(args.scenario).read_text() if args.scenario else ""
+    text = read_source(args.scenario).text if args.scenario else ""
     return main(args, text)
 
 

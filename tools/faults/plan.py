@@ -42,7 +42,7 @@ import re
 from dataclasses import dataclass
 from pathlib import Path
 
-from swarm.config import ConfigError, Table, read_toml
+from swarm.config import PLANS, ConfigError, Table, read_source
 
 KINDS = ("partition", "degrade", "kill", "pause")
 LINK_KINDS = ("partition", "degrade")
@@ -104,9 +104,11 @@ class FaultPlan:
                 raise ConfigError(f"{where}: ends at {f.end:g} s, after the run ({duration:g} s)")
 
 
-def load_plan(path: str | Path) -> FaultPlan:
-    path = str(path)
-    top = Table(read_toml(path), "", path)
+def load_plan(spec: str | Path) -> FaultPlan:
+    """A plan file, or a built-in plan by name (scenarios/plans/)."""
+    source = read_source(spec, PLANS, "fault plan")
+    path = source.name
+    top = Table(source.data, "", path)
     tolerance = top.get("tolerance", float, 0.04, positive=True)
     hold = top.get("hold", float, 1.0, minimum=0.0)
     entries = top.get("fault", list)

@@ -23,9 +23,9 @@ from foxglove import messages as fm
 from foxglove.channels import FrameTransformsChannel, LaserScanChannel, SceneUpdateChannel
 
 from swarm.messages import BadMessage, Sense
-from tools.analyze import trajectory
-from tools.recording import read_recording
-from world.scenario import Circle, Polygon, Wall, scenario_from_text
+from swarm.tools.record.analyze import trajectory
+from swarm.tools.record.mcap_file import read_recording
+from swarm.world.scenario import Circle, Polygon, Wall, scenario_from_text
 
 ROBOT = fm.Color(r=0.12, g=0.47, b=0.71, a=1.0)
 LEADER = fm.Color(r=0.84, g=0.15, b=0.16, a=1.0)

@@ -1,37 +1,35 @@
 """`swarm up SCENARIO`: a zenoh router, the world, the leader and N robots,
 each its own OS process on this machine, supervised until the run ends.
 
-On the end of the run, Ctrl-C or SIGTERM every child gets SIGTERM, and
-SIGKILL if it has not gone within the grace period; children also get
-PR_SET_PDEATHSIG so none outlives a launcher that is itself killed.
+On the end of the run, Ctrl-C or SIGTERM every child is stopped
+(swarm/tools/run/children.py).
 """
 
 from __future__ import annotations
 
 import argparse
-import ctypes
 import json
 import signal
-import socket
 import subprocess
 import sys
 import tempfile
 import time
+from dataclasses import dataclass
 from pathlib import Path
 
 from tqdm import tqdm
 
+from swarm.config import ConfigError
+from swarm.keys import Keys
+from swarm.laws import LAWS
 from swarm.messages import WorldState
-from swarm.transport import Drops, Keys, Latest, client_args, decoding_callback, open_session
-
-# Every child must be gone this long after the run ends (the issue asks 5 s).
-GRACE_S = 3.0
-PR_SET_PDEATHSIG = 1
+from swarm.transport import Drops, Latest, client_args, decoding_callback, open_session
+from swarm.tools.run.children import Children, free_port, wait_for_port
+from swarm.world.scenario import Scenario, add_scenario_overrides, load_with_overrides
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    from world.scenario import add_scenario_overrides
-    parser.add_argument("scenario", help="scenario TOML file")
+    parser.add_argument("scenario", help="scenario file or built-in name (`swarm scenarios`)")
     parser.add_argument("--mode", choices=("lockstep", "realtime"), default="lockstep")
     parser.add_argument("--json", action="store_true", help="print the metrics object on stdout")
     parser.add_argument("--out", metavar="FILE.npz", help="write t, q, p, q_gamma, p_gamma")
@@ -47,76 +45,28 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     add_scenario_overrides(parser)
 
 
-def free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
+@dataclass(frozen=True)
+class RunSpec:
+    """What every process of one run is told: the scenario file that ran (overrides
+    applied), the run mode, and where the world writes its outputs."""
+
+    scenario: Path
+    robots: int
+    metrics: Path
+    mode: str = "lockstep"
+    timeout: float = 2.0
+    record: str | None = None
+    out: str | None = None
 
 
-def _die_with_parent() -> None:
-    libc = ctypes.CDLL("libc.so.6", use_errno=True)
-    libc.prctl(PR_SET_PDEATHSIG, signal.SIGTERM)
-
-
-def wait_for_port(port: int, timeout: float, host: str = "127.0.0.1") -> bool:
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        with socket.socket() as s:
-            if s.connect_ex((host, port)) == 0:
-                return True
-        time.sleep(0.05)
-    return False
-
-
-class Children:
-    """The processes of one run, with their logs."""
-
-    def __init__(self, log_dir: Path) -> None:
-        self.log_dir = log_dir
-        self.procs: dict[str, subprocess.Popen] = {}
-
-    def start(self, name: str, argv: list[str], host: list[str] = ()) -> subprocess.Popen:
-        """Start `swarm ARGV` as `name` (again, if it was started before: its log goes on).
-        host: a command prefix that runs it elsewhere, e.g. ["ip", "netns", "exec", NS]."""
-        log = open(self.log_dir / f"{name}.log", "ab")
-        proc = subprocess.Popen([*host, sys.executable, "-m", "swarm.cli", *argv], stdout=log,
-                                stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL,
-                                preexec_fn=_die_with_parent if sys.platform == "linux" else None)
-        log.close()
-        self.procs[name] = proc
-        return proc
-
-    def write_pids(self) -> None:
-        """pids.json in the log directory: who is who, for operators and fault tests."""
-        pids = self.log_dir / "pids.json.tmp"
-        pids.write_text(json.dumps({name: proc.pid for name, proc in self.procs.items()}))
-        pids.rename(self.log_dir / "pids.json")  # atomic: a reader never sees half a file
-
-    def stop_all(self) -> None:
-        for proc in self.procs.values():
-            if proc.poll() is None:
-                proc.send_signal(signal.SIGTERM)
-        deadline = time.monotonic() + GRACE_S
-        for proc in self.procs.values():
-            try:
-                proc.wait(timeout=max(0.0, deadline - time.monotonic()))
-            except subprocess.TimeoutExpired:
-                proc.kill()
-                proc.wait()
-
-    def tail(self, name: str, lines: int = 15) -> str:
-        text = (self.log_dir / f"{name}.log").read_text(errors="replace").splitlines()
-        return "\n".join(text[-lines:])
-
-
-def prepare(scenario, logs: str | None, prefix: str) -> tuple[dict, Path]:
+def prepare(scenario: Scenario, logs: str | None, prefix: str) -> tuple[dict, Path, Path]:
     """What a run of processes sets up first: refuse a law robot processes
     cannot run, note SIGTERM / SIGINT in stop["signal"] instead of dying,
-    and make the log directory."""
-    if scenario.controller.law == "olfati-saber":
-        from swarm.config import ConfigError
-        raise ConfigError(f"{scenario.path}: controller.law: 'olfati-saber' needs neighbours' velocities, "
-                          "which robot processes cannot sense; use `swarm sim`")
+    make the log directory and write the scenario that runs into it (every
+    process reads that file, so overrides reach them all)."""
+    if not LAWS[scenario.controller.law].robot_process:
+        raise ConfigError(f"{scenario.path}: controller.law: {scenario.controller.law!r} needs neighbours' "
+                          "velocities, which robot processes cannot sense; use `swarm sim`")
     stop = {"signal": None}
 
     def on_signal(signum, _frame):
@@ -126,17 +76,18 @@ def prepare(scenario, logs: str | None, prefix: str) -> tuple[dict, Path]:
     signal.signal(signal.SIGINT, on_signal)
     log_dir = Path(logs) if logs else Path(tempfile.mkdtemp(prefix=prefix))
     log_dir.mkdir(parents=True, exist_ok=True)
-    return stop, log_dir
+    path = log_dir / "scenario.toml"
+    path.write_text(scenario.text)
+    return stop, log_dir, path
 
 
 def run(args: argparse.Namespace) -> int:
-    from world.scenario import load_with_overrides
     scenario = load_with_overrides(args)  # fail here, in one line, on a bad file
-    stop, log_dir = prepare(scenario, args.logs, "swarm-up-")
+    stop, log_dir, scenario_file = prepare(scenario, args.logs, "swarm-up-")
     port = args.port or free_port()
     endpoint = f"tcp/127.0.0.1:{port}"
     if args.secure:
-        from tools.deploy import write_keys
+        from swarm.tools.deploy.keys import write_keys
         configs = write_keys(scenario.robots.count, endpoint, log_dir / "keys")
 
         def client(stem: str) -> list[str]:
@@ -149,7 +100,8 @@ def run(args: argparse.Namespace) -> int:
         router_argv = ["router", "--listen", endpoint]
         observer = None
     metrics_path = Path(args.metrics) if args.metrics else log_dir / "metrics.json"
-    argvs = role_argvs(args, scenario, client, metrics_path)
+    spec = RunSpec(scenario_file, scenario.robots.count, metrics_path, args.mode, args.timeout, args.record, args.out)
+    argvs = role_argvs(spec, client)
     children = Children(log_dir)
     try:
         children.start("router", router_argv)
@@ -186,29 +138,25 @@ def run(args: argparse.Namespace) -> int:
     return 0
 
 
-def role_argvs(args: argparse.Namespace, scenario, client, metrics_path: Path) -> dict[str, list[str]]:
-    """The `swarm` argv of every process but the router, by name, in start order.
-
-    client(name) gives the zenoh options of that process; args carries the
-    run options of `swarm up` (scenario, mode, timeout, record, out, overrides).
-    """
-    overrides = [flag for key, flag in (("seed", "--seed"), ("duration", "--duration"), ("robots", "--robots"))
-                 for flag in ([flag, str(getattr(args, key))] if getattr(args, key) is not None else [])]
+def role_argvs(spec: RunSpec, client) -> dict[str, list[str]]:
+    """The `swarm` argv of every process but the router, by name, in start order;
+    client(name) gives the zenoh options of that process."""
+    scenario = str(spec.scenario)
     argvs = {}
-    world = ["world", args.scenario, "--mode", args.mode, "--timeout", str(args.timeout),
-             "--metrics", str(metrics_path), *overrides, *client("world")]
-    if args.out:
-        world += ["--out", args.out]
-    if args.record:
-        argvs["recorder"] = ["record", "--out", args.record, "--scenario", args.scenario, "--until-finished",
+    world = ["world", scenario, "--mode", spec.mode, "--timeout", str(spec.timeout),
+             "--metrics", str(spec.metrics), *client("world")]
+    if spec.out:
+        world += ["--out", spec.out]
+    if spec.record:
+        argvs["recorder"] = ["record", "--out", spec.record, "--scenario", scenario, "--until-finished",
                              *client("recorder")]
         world += ["--wait-for-recorder"]
     argvs["world"] = world
-    argvs["leader"] = ["leader", args.scenario, *client("leader")]
-    robot = ["--scenario", args.scenario]
-    if args.mode == "lockstep":
-        robot += ["--lockstep", "--sense-timeout", str(3 * args.timeout)]
-    for i in range(scenario.robots.count):
+    argvs["leader"] = ["leader", scenario, *client("leader")]
+    robot = ["--scenario", scenario]
+    if spec.mode == "lockstep":
+        robot += ["--lockstep", "--sense-timeout", str(3 * spec.timeout)]
+    for i in range(spec.robots):
         argvs[f"robot-{i}"] = ["robot", "--id", str(i), *robot, *client(f"robot-{i}")]
     return argvs
 

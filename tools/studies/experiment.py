@@ -20,14 +20,16 @@ from pathlib import Path
 import numpy as np
 from tqdm import tqdm
 
-from tools.markdown import table
-from world.engine import simulate
-from world.layouts import OBSTACLE_RADIUS, lattice, random_layout
-from world.scenario import Circle, Scenario, load_scenario
+from swarm.laws import LAWS
+from swarm.tools.markdown import table
+from swarm.world.engine import simulate
+from swarm.world.layouts import OBSTACLE_RADIUS, lattice, random_layout
+from swarm.world.scenario import Circle, Scenario, load_scenario
 
 # The paper's durations: 300 s for the lattice, 500 s for random layouts.
 DURATION = {"lattice": 300.0, "random-layout": 500.0}
-BASE = Path(__file__).resolve().parent.parent / "scenarios" / "diamond.toml"
+# The base scenario (leader, controller, spawn box): the built-in diamond run.
+BASE = "diamond"
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -37,14 +39,15 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                              "random-layout default 1.4")
     parser.add_argument("--robots", type=int, nargs="+", default=[1, 10, 20])
     parser.add_argument("--trials", type=int, default=100)
-    parser.add_argument("--law", choices=("sakai", "sakai-projection", "olfati-saber"), default="sakai")
+    parser.add_argument("--law", choices=tuple(LAWS), default="sakai")
     parser.add_argument("--workers", type=int, default=os.cpu_count() or 1)
     parser.add_argument("--seed", type=int, default=0, help="first trial seed")
     parser.add_argument("--duration", type=float, help="override the paper's duration (s)")
     parser.add_argument("--json", action="store_true", help="print one JSON object on stdout")
     parser.add_argument("--plots", metavar="DIR", help="write Fig. 8-10 style PNGs here")
-    parser.add_argument("--scenario", default=str(BASE),
-                        help="base scenario: leader, controller, spawn box (obstacles are replaced)")
+    parser.add_argument("--scenario", default=BASE,
+                        help="base scenario file or built-in name: leader, controller, spawn box "
+                             "(obstacles are replaced; default: diamond)")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -111,16 +114,36 @@ def summarise(rows: list[dict]) -> dict:
             "position_error_max": float(np.max(position)) if position else None}
 
 
-def run_experiment(args: argparse.Namespace) -> dict:
-    deltas = args.delta or ([round(1.0 + 0.1 * k, 1) for k in range(11)] if args.name == "lattice" else [1.4])
-    duration = args.duration or DURATION[args.name]
-    trials = [Trial(args.name, d, n, args.seed + k, args.law, duration, args.scenario)
-              for d in deltas for n in args.robots for k in range(args.trials)]
-    bar = tqdm(total=len(trials), unit="trial", disable=not sys.stderr.isatty(), desc=args.name)
+@dataclasses.dataclass(frozen=True)
+class Study:
+    """One `swarm experiment`: every (delta, n) cell gets ``trials`` seeded trials."""
+
+    name: str
+    robots: tuple[int, ...] = (1, 10, 20)
+    trials: int = 100
+    deltas: tuple[float, ...] | None = None   # None: the paper's
+    law: str = "sakai"
+    workers: int = 1
+    seed: int = 0
+    duration: float | None = None             # None: the paper's
+    base: str = BASE
+
+    @classmethod
+    def from_args(cls, args: argparse.Namespace) -> "Study":
+        return cls(args.name, tuple(args.robots), args.trials, tuple(args.delta) if args.delta else None,
+                   args.law, args.workers, args.seed, args.duration, args.scenario)
+
+
+def run_experiment(study: Study) -> dict:
+    deltas = study.deltas or ([round(1.0 + 0.1 * k, 1) for k in range(11)] if study.name == "lattice" else [1.4])
+    duration = study.duration or DURATION[study.name]
+    trials = [Trial(study.name, d, n, study.seed + k, study.law, duration, study.base)
+              for d in deltas for n in study.robots for k in range(study.trials)]
+    bar = tqdm(total=len(trials), unit="trial", disable=not sys.stderr.isatty(), desc=study.name)
     rows = []
-    if args.workers > 1:
-        with ProcessPoolExecutor(args.workers) as pool:
-            for row in pool.map(run_trial, trials, chunksize=max(1, len(trials) // (args.workers * 16))):
+    if study.workers > 1:
+        with ProcessPoolExecutor(study.workers) as pool:
+            for row in pool.map(run_trial, trials, chunksize=max(1, len(trials) // (study.workers * 16))):
                 rows.append(row)
                 bar.update(1)
     else:
@@ -131,15 +154,26 @@ def run_experiment(args: argparse.Namespace) -> dict:
     groups: dict[tuple, list] = {}
     for row in rows:
         groups.setdefault((row["delta"], row["robots"]), []).append(row)
-    return {"experiment": args.name, "law": args.law, "duration": duration, "seed": args.seed,
+    return {"experiment": study.name, "law": study.law, "duration": duration, "seed": study.seed,
             "results": [summarise(groups[key]) for key in sorted(groups)]}
 
 
+def example_paths(report: dict, base: str):
+    """The run that Fig. 10 shows: delta 1.4 m (or the first delta studied), the
+    largest swarm, the first seed. (scenario, RunResult)."""
+    rows = report["results"]
+    delta = 1.4 if any(abs(r["delta"] - 1.4) < 1e-9 for r in rows) else rows[0]["delta"]
+    trial = Trial(report["experiment"], delta, max(r["robots"] for r in rows), report["seed"], report["law"],
+                  report["duration"], base)
+    scenario = trial_scenario(trial)
+    return trial, scenario, simulate(scenario)
+
+
 def run(args: argparse.Namespace) -> int:
-    report = run_experiment(args)
+    report = run_experiment(Study.from_args(args))
     if args.plots:
-        from tools.plots import experiment_figures
-        experiment_figures(report, args, Path(args.plots))
+        from swarm.tools.figures import experiment_figures
+        experiment_figures(report, example_paths(report, args.scenario), Path(args.plots))
     if args.json:
         print(json.dumps(report))
         return 0

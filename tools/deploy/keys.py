@@ -15,6 +15,7 @@ import secrets
 import sys
 from pathlib import Path
 
+from swarm.keys import ROLES, Keys
 from swarm.transport import LEASE_MS, RETRY
 
 # What each role may do, from the router's point of view: "ingress" is what
@@ -40,29 +41,20 @@ def _subscribes(keys: list[str]) -> list[dict]:
     return [_rule("ingress", SUBSCRIBE, keys), _rule("egress", DATA, keys)]
 
 
-def _watches(prefix: str) -> list[dict]:
-    """Follow every liveliness token."""
-    return [_rule("ingress", WATCH, [f"{prefix}/alive/**"]), _rule("egress", TOKEN, [f"{prefix}/alive/**"])]
-
-
-def role_rules(role: str, ident: str, prefix: str, robots: int) -> list[dict]:
-    p = prefix
-    if role == "robot":
-        return [*_publishes([f"{p}/robot/{ident}/cmd"], p),
-                *_subscribes([f"{p}/robot/{ident}/sense", f"{p}/leader"]),
-                _rule("ingress", TOKEN, [f"{p}/alive/robot/{ident}"])]
-    if role == "world":
-        return [*_publishes([f"{p}/robot/*/sense", f"{p}/world/state", f"{p}/world/events"], p),
-                *_subscribes([f"{p}/robot/*/cmd", f"{p}/leader"]),
-                _rule("ingress", TOKEN, [f"{p}/alive/world/0"]), *_watches(p)]
-    if role == "leader":
-        return [*_publishes([f"{p}/leader"], p), *_subscribes([f"{p}/world/state"]),
-                _rule("ingress", TOKEN, [f"{p}/alive/leader/0"])]
-    if role == "recorder":
-        return [*_subscribes([f"{p}/**"]), _rule("ingress", TOKEN, [f"{p}/alive/recorder/0"])]
-    if role == "observer":  # `swarm up`'s progress display: world state and events only
-        return [*_subscribes([f"{p}/world/state", f"{p}/world/events"]), *_watches(p)]
-    raise ValueError(role)
+def role_rules(role: str, ident: str, prefix: str) -> list[dict]:
+    """A process's rules, from the key table (swarm/keys.py): what its role writes and
+    reads, its own liveliness token, and everyone's tokens if it watches them."""
+    keys, spec = Keys(prefix), ROLES[role]
+    rules = []
+    writes = keys.writes(role, ident)
+    if writes:
+        rules += _publishes(writes, keys.prefix)
+    rules += _subscribes(keys.reads(role, ident))
+    if spec.token:
+        rules.append(_rule("ingress", TOKEN, [keys.alive(role, ident)]))
+    if spec.watches:
+        rules += [_rule("ingress", WATCH, [keys.all_alive]), _rule("egress", TOKEN, [keys.all_alive])]
+    return rules
 
 
 def processes(robots: int) -> list[tuple[str, str, str]]:
@@ -81,7 +73,7 @@ def write_keys(robots: int, router: str, out: Path, prefix: str = "swarm") -> di
     rules, subjects, policies = [], [], []
     for stem, role, ident in processes(robots):
         ids = []
-        for k, rule in enumerate(role_rules(role, ident, prefix, robots)):
+        for k, rule in enumerate(role_rules(role, ident, prefix)):
             rule_id = f"{stem}-{k}"
             rules.append({"id": rule_id, "permission": "allow", **rule})
             ids.append(rule_id)

@@ -1,7 +1,8 @@
 """MCAP files of the swarm's key space: writing, and reading even without a footer.
 
 One channel per key, message_encoding "msgpack", one registered schema per
-message type whose data is the JSON schema of the msgpack map. log_time is
+message type whose data is the JSON schema of the message's JSON view
+(swarm/wire.py). log_time is
 when the message was received (or, from `swarm sim`, its simulated stamp),
 publish_time is the message's own stamp_ns, and every channel counts its
 own sequence. Chunks are small (64 KiB, zstd) so a crash loses at most one.
@@ -20,63 +21,15 @@ from mcap.records import Channel, Footer, Message, Metadata, Schema
 from mcap.stream_reader import StreamReader
 from mcap.writer import CompressionType, Writer
 
+from swarm.keys import message_type
+from swarm.messages import MESSAGES
+
 CHUNK_SIZE = 64 * 1024
 PROFILE = "swarm"
 VERSION = "0.1.0"
 
-_ARRAY = {"type": "object", "description": "numeric array as raw little-endian bytes",
-          "properties": {"dtype": {"type": "string", "enum": ["<f8", "<f4", "|u1", "<i8"]},
-                         "shape": {"type": "array", "items": {"type": "integer"}},
-                         "data": {"type": "string", "contentEncoding": "binary"}}}
-_COMMON = {"v": {"type": "integer", "const": 1, "description": "schema version"},
-           "stamp_ns": {"type": "integer", "description": "sender's wall clock, ns since the epoch"}}
-
-
-def _schema(name: str, description: str, fields: dict) -> dict:
-    return {"$schema": "https://json-schema.org/draft/2020-12/schema", "title": name,
-            "description": description + " (a msgpack map)", "type": "object",
-            "properties": {"type": {"const": name.split(".")[-1].lower()}, **_COMMON, **fields},
-            "required": ["v", "type", "stamp_ns", *fields]}
-
-
-SCHEMAS = {
-    "sense": _schema("swarm.Sense", "world -> robot: odometry and ideal closest points, world frame", {
-        "robot": {"type": "integer"}, "tick": {"type": "integer"}, "time": {"type": "number", "description": "s"},
-        "dt": {"type": "number", "description": "s"},
-        "pose": {**_ARRAY, "description": "(3,) x m, y m, heading rad"},
-        "velocity": {**_ARRAY, "description": "(2,) m/s"},
-        "points": {**_ARRAY, "description": "(K, 2) closest points of detected objects, m"}}),
-    "cmd": _schema("swarm.Cmd", "robot -> world: velocity command p_i for the echoed tick", {
-        "robot": {"type": "integer"}, "tick": {"type": "integer"},
-        "velocity": {**_ARRAY, "description": "(2,) m/s, world frame"},
-        "sense_stamp_ns": {"type": "integer", "description": "stamp of the sense message answered"}}),
-    "leader": _schema("swarm.Leader", "leader -> all: the gamma agent", {
-        "tick": {"type": "integer"}, "time": {"type": "number"},
-        "q": {**_ARRAY, "description": "(2,) m"}, "p": {**_ARRAY, "description": "(2,) m/s"}}),
-    "state": _schema("swarm.State", "world -> observers: the truth at a tick", {
-        "tick": {"type": "integer"}, "time": {"type": "number"},
-        "q": {**_ARRAY, "description": "(N, 2) m"}, "p": {**_ARRAY, "description": "(N, 2) m/s"},
-        "alive": {**_ARRAY, "description": "(N,) 1 = process present"},
-        "min_distance": {"type": "number", "description": "m so far, -1 before any"},
-        "drops": {"type": "object", "description": "messages the world dropped, by reason"}}),
-    "event": _schema("swarm.Event", "world -> observers: collisions, robots joined/lost/late, start and end", {
-        "kind": {"type": "string"}, "tick": {"type": "integer"}, "robot": {"type": "integer"},
-        "detail": {"type": "object"}}),
-}
-
-
-def message_type(key: str) -> str | None:
-    """The message type carried on a key of the swarm's key space (design.md section 3)."""
-    parts = key.split("/")
-    if len(parts) >= 4 and parts[-3] == "robot" and parts[-1] in ("sense", "cmd"):
-        return parts[-1]
-    if parts[-1] == "leader":
-        return "leader"
-    if parts[-2:] == ["world", "state"]:
-        return "state"
-    if parts[-2:] == ["world", "events"]:
-        return "event"
-    return None
+# One schema per message type, derived from its declaration (swarm/messages.py).
+SCHEMAS = {kind: cls.json_schema() for kind, cls in MESSAGES.items()}
 
 
 def stamp_of(payload: bytes) -> int | None:

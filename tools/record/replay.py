@@ -14,7 +14,7 @@ import time
 import zenoh
 
 from swarm.transport import StopFlag, add_zenoh_arguments, open_session, setup_logging
-from tools.recording import read_recording
+from swarm.tools.record.mcap_file import read_recording
 
 log = logging.getLogger("swarm")
 

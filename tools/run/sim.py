@@ -8,12 +8,12 @@ import sys
 
 from tqdm import tqdm
 
-from world.engine import simulate
-from world.scenario import add_scenario_overrides, load_with_overrides
+from swarm.world.engine import simulate
+from swarm.world.scenario import add_scenario_overrides, load_with_overrides
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("scenario", help="scenario TOML file")
+    parser.add_argument("scenario", help="scenario file or built-in name (`swarm scenarios`)")
     parser.add_argument("--out", metavar="FILE.npz", help="write t, q, p, q_gamma, p_gamma")
     parser.add_argument("--json", action="store_true", help="print the metrics object on stdout")
     parser.add_argument("--record", metavar="FILE.mcap",
@@ -31,7 +31,7 @@ def run(args: argparse.Namespace) -> int:
 
     recorder = None
     if args.record:
-        from tools.sim_record import SimRecorder
+        from swarm.tools.record.sim_record import SimRecorder
         recorder = SimRecorder(args.record, scenario)
     try:
         result = simulate(scenario, on_tick=on_tick, recorder=recorder)

@@ -33,11 +33,11 @@ from dataclasses import dataclass
 import numpy as np
 
 from swarm.messages import Event, WorldState
-from tools import markdown
-from tools.fault_plan import Fault
-from world.obstacles import ObstacleArrays
-from world.scenario import Scenario
-from world.sensing import sense_ideal
+from swarm.tools import markdown
+from swarm.tools.faults.plan import Fault
+from swarm.world.obstacles import ObstacleArrays
+from swarm.world.scenario import Scenario
+from swarm.world.sensing import sense_ideal
 
 # A gap in the observer's states longer than this breaks a consensus streak:
 # nothing is known about it.

@@ -12,11 +12,11 @@ import time
 import numpy as np
 
 from swarm.messages import Command, Event, Leader
-from swarm.transport import Keys
-from tools.recording import RecordingWriter, metadata_for
-from world.model import WorldModel
-from world.outbound import sense_messages, state_message
-from world.scenario import Scenario
+from swarm.keys import Keys
+from swarm.tools.record.mcap_file import RecordingWriter, metadata_for
+from swarm.world.model import Snapshot, WorldModel
+from swarm.world.outbound import sense_messages, state_message
+from swarm.world.scenario import Scenario
 
 
 class SimRecorder:
@@ -28,23 +28,25 @@ class SimRecorder:
         self.tick_ns = self.start_ns
         self.last_tick = 0
         self.n = scenario.robots.count
+        self.model = scenario.robots.model
 
     def _put(self, key: str, message) -> None:
         self.writer.add(key, message.pack(), message.stamp_ns, message.stamp_ns)
 
-    def tick(self, k: int, world: WorldModel, q_gamma, p_gamma, det, p_next, ranges=None) -> None:
+    def tick(self, k: int, world: WorldModel, q_gamma, p_gamma, snapshot: Snapshot, command) -> None:
         stamp = self.start_ns + k * self.dt_ns
         self.tick_ns, self.last_tick = stamp, k
         if k == 0:
             self._put(self.keys.events, Event(kind="started", tick=0, detail={"mode": "sim"}, stamp_ns=stamp))
         self._put(self.keys.state, state_message(world, np.ones(self.n, bool), stamp_ns=stamp))
         self._put(self.keys.leader, Leader(tick=k, time=world.time, q=q_gamma, p=p_gamma, stamp_ns=stamp))
-        for i, sense in enumerate(sense_messages(world, det, ranges, stamp)):
+        for i, sense in enumerate(sense_messages(world, snapshot.detections, snapshot.ranges, stamp)):
             self._put(self.keys.sense(i), sense)
-        if p_next is not None:
+        if command is not None:
             for i in range(self.n):
                 # sense_stamp_ns = 0: a simulated run has no latency to report
-                self._put(self.keys.cmd(i), Command(robot=i, tick=k, velocity=p_next[i], stamp_ns=stamp))
+                self._put(self.keys.cmd(i), Command(robot=i, tick=k, velocity=command[i], stamp_ns=stamp,
+                                                    model=self.model))
 
     def finished(self, metrics: dict) -> None:
         self._put(self.keys.events, Event(kind="finished", tick=self.last_tick, detail={"metrics": metrics},
