@@ -1,4 +1,4 @@
-"""The `swarm` console script: one verb per process or tool (design.md section 6).
+"""The `swarm` console script: one verb per process or tool (docs/contract.md).
 
 Each verb's module is imported only when the verb runs, so a robot process
 never loads the world, scipy or matplotlib.
@@ -29,6 +29,7 @@ VERBS = {
     "experiment": ("swarm.tools.studies.experiment", "Monte-Carlo experiments of the paper's Sec. VI (Fig. 7-10)"),
     "faults": ("swarm.tools.faults.run", "run a scenario under a fault plan and report what each fault did"),
     "bench": ("swarm.tools.studies.bench", "benchmarks quoted in docs/benchmarks.md"),
+    "contract": ("swarm.tools.contract", "the key space and every message's fields (docs/contract.md)"),
 }
 
 

@@ -63,7 +63,8 @@ class Sense(Message):
     velocity: np.ndarray = wire(Array("<f8", (2,), unit="m/s"), "body centre's velocity, world frame")
     points: np.ndarray = wire(Array("<f8", (None, 2), unit="m"), "closest point of each detected object, world frame")
     stamp_ns: int = wire(Int(), "sender's wall clock, ns since the epoch", default_factory=now_ns)
-    scan: Scan | None = wire(Nested(Scan), "the laser scan (lidar sensing), else nil", default=None)
+    scan: Scan | None = wire(Nested(Scan), "the laser scan (lidar sensing), else nil; absent in recordings "
+                             "older than laser sensing", default=None, absent=None)
 
 
 @dataclass(frozen=True)

@@ -13,6 +13,7 @@ import numpy as np
 import pytest
 
 from processes import alive, free_port, observer, swarm_up
+from contract_check import check_against_recorded_schemas
 from test_runtime import Watch
 from swarm.tools.record.analyze import analyze
 from swarm.tools.record.mcap_file import read_recording
@@ -37,6 +38,8 @@ def test_recorded_lockstep_run_has_every_message_and_analyses_like_up_and_sim(tm
     up_metrics = json.loads(stdout)
     recording = read_recording(mcap)
     assert recording.complete
+    checked = check_against_recorded_schemas(mcap)   # real processes' messages, events included
+    assert checked["swarm.Event"] >= 20 + 2 and checked["swarm.Cmd"] >= 20 * 200
     seen = {("sense", i): set() for i in range(20)} | {("cmd", i): set() for i in range(20)}
     for m in recording.messages:
         if m.topic.endswith("/sense"):

@@ -1,6 +1,6 @@
 """How the world moves robots within one tick. Pure numpy.
 
-Point robots: q <- q + p dt (design.md section 2). Unicycles (eq. 30): the
+Point robots: q <- q + p dt (docs/contract.md, "Time"). Unicycles (eq. 30): the
 wheel command (v, omega) is clipped to the robot's limits and held for the
 tick, and the axle centre follows the exact arc it draws.
 """

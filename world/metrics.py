@@ -1,4 +1,4 @@
-"""Run metrics of design.md section 6. Pure numpy.
+"""Run metrics (docs/contract.md, "Output files"). Pure numpy.
 
 ``MetricsTracker.observe`` is fed the detections of every state after the
 initial one, whether they come from the in-process engine or the world server.
@@ -9,7 +9,7 @@ from __future__ import annotations
 import numpy as np
 
 # A particle has no body: two of them "collide" when their centres come
-# closer than this (design.md section 6).
+# closer than this (docs/contract.md).
 PARTICLE_CONTACT = 1e-3
 
 

@@ -1,6 +1,6 @@
 """`swarm analyze FILE.mcap [--json] [--plots DIR]`: what a recording says.
 
-The metrics object of design.md section 6 is recomputed from the recorded
+The metrics object (docs/contract.md) is recomputed from the recorded
 world states with the scenario kept in the file's metadata, by the same
 code the world uses, so a recorded lockstep run gives exactly the metrics
 `swarm up --json` printed. Also: the Hamiltonian over time, message counts
@@ -19,9 +19,10 @@ from pathlib import Path
 
 import numpy as np
 
-from swarm.messages import MESSAGES, BadMessage, Command, Leader, Sense, WorldState
+from swarm.config import ConfigError
 from swarm.keys import message_type
-from swarm.tools.record.mcap_file import read_recording
+from swarm.messages import MESSAGES, BadMessage, Command, Leader, Sense, WorldState
+from swarm.tools.record.mcap_file import Recording, read_recording
 from swarm.world.engine import hamiltonian_of
 from swarm.world.model import WorldModel
 from swarm.world.scenario import Scenario, scenario_from_text
@@ -35,8 +36,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 @dataclass
 class Trajectory:
-    """The recorded truth, one row per tick: t (T,), q, p (T, N, 2), q_gamma, p_gamma (T, 2)."""
+    """The recorded truth, one row per recorded state in tick order: tick (T,),
+    t (T,) s, q, p (T, N, 2), q_gamma, p_gamma (T, 2) (NaN where no leader
+    message of that tick was recorded)."""
 
+    tick: np.ndarray
     t: np.ndarray
     q: np.ndarray
     p: np.ndarray
@@ -75,7 +79,7 @@ def trajectory(recording) -> Trajectory:
     leaders = {m.tick: m for m in decode_all(recording, "leader", Leader)}
     ticks = sorted(states)
     nan2 = np.full(2, np.nan)
-    return Trajectory(t=np.array([states[k].time for k in ticks]),
+    return Trajectory(tick=np.array(ticks, dtype=np.int64), t=np.array([states[k].time for k in ticks]),
                       q=np.array([states[k].q for k in ticks]), p=np.array([states[k].p for k in ticks]),
                       q_gamma=np.array([leaders[k].q if k in leaders else nan2 for k in ticks]),
                       p_gamma=np.array([leaders[k].p if k in leaders else nan2 for k in ticks]))
@@ -87,7 +91,7 @@ def replay_metrics(scenario: Scenario, traj: Trajectory) -> tuple[dict, np.ndarr
     hamiltonian = np.empty(len(traj.t))
     closest = np.full(len(traj.t), np.nan)
     for k in range(len(traj.t)):
-        world.q, world.p, world.tick = traj.q[k], traj.p[k], k
+        world.q, world.p, world.tick = traj.q[k], traj.p[k], int(traj.tick[k])
         det = world.sense()
         world.observe(det)
         if len(det.distance):
@@ -132,16 +136,21 @@ def message_stats(recording, ticks: int, robots: int) -> dict:
                                      "count": len(lat)} if len(lat) else {})}
 
 
+def recorded_scenario(recording: Recording, path: str | Path) -> Scenario:
+    """The scenario that ran, as the recording's metadata keeps it."""
+    text = recording.metadata.get("swarm", {}).get("scenario", "")
+    if not text:
+        raise ConfigError(f"{path}: the recording has no scenario in its swarm metadata "
+                          "(it was not written by swarm record or swarm sim --record)")
+    return scenario_from_text(text, f"{path}#metadata")
+
+
 def analyze(path: str | Path, plots: Path | None = None) -> dict:
     recording = read_recording(path)
     report: dict = {"file": str(path), "complete": recording.complete, "messages": len(recording.messages)}
     if not recording.complete:
         report["recovered"] = {"messages": len(recording.messages), "stopped_by": recording.error or "end of file"}
-    text = recording.metadata.get("swarm", {}).get("scenario", "")
-    if not text:
-        report["error"] = "the recording has no scenario in its metadata"
-        return report
-    scenario = scenario_from_text(text, f"{path}#metadata")
+    scenario = recorded_scenario(recording, path)
     traj = trajectory(recording)
     if len(traj.t) == 0:
         report["error"] = "no world state was recorded"

@@ -22,10 +22,11 @@ import numpy as np
 from foxglove import messages as fm
 from foxglove.channels import FrameTransformsChannel, LaserScanChannel, SceneUpdateChannel
 
-from swarm.messages import BadMessage, Sense
-from swarm.tools.record.analyze import trajectory
+from swarm.keys import message_type
+from swarm.messages import BadMessage, Sense, WorldState
+from swarm.tools.record.analyze import recorded_scenario, trajectory
 from swarm.tools.record.mcap_file import read_recording
-from swarm.world.scenario import Circle, Polygon, Wall, scenario_from_text
+from swarm.world.scenario import Circle, Polygon, Wall
 
 ROBOT = fm.Color(r=0.12, g=0.47, b=0.71, a=1.0)
 LEADER = fm.Color(r=0.84, g=0.15, b=0.16, a=1.0)
@@ -68,19 +69,20 @@ def obstacle_entity(scenario, stamp: fm.Timestamp) -> fm.SceneEntity:
 
 def export(source: str, target: str) -> int:
     recording = read_recording(source)
-    scenario = scenario_from_text(recording.metadata["swarm"]["scenario"], f"{source}#metadata")
+    scenario = recorded_scenario(recording, source)
     traj = trajectory(recording)
-    stamps = {}
+    stamps: dict[int, int] = {}   # tick -> when its state was recorded
     senses: dict[tuple[int, int], Sense] = {}
     for m in recording.messages:
-        if m.topic.endswith("/world/state"):
-            stamps.setdefault(len(stamps), m.log_time)
-        elif m.topic.endswith("/sense"):
-            try:
+        kind = message_type(m.topic)
+        try:
+            if kind == "state":
+                stamps.setdefault(WorldState.unpack(m.data).tick, m.log_time)
+            elif kind == "sense":
                 sense = Sense.unpack(m.data)
-            except BadMessage:
-                continue
-            senses[sense.robot, sense.tick] = sense
+                senses[sense.robot, sense.tick] = sense
+        except BadMessage:
+            continue  # recorded as it came; not part of the truth
     size = max(2 * scenario.robots.radius, PARTICLE_SIZE)
     r = scenario.controller.gains.r
     context = foxglove.Context()
@@ -88,8 +90,8 @@ def export(source: str, target: str) -> int:
         scene = SceneUpdateChannel("/swarm/scene", context=context)
         tf = FrameTransformsChannel("/tf", context=context)
         scans = {}
-        for k in range(len(traj.t)):
-            log_time = stamps.get(k, int(traj.t[k] * 1e9))
+        for k, tick in enumerate(traj.tick.tolist()):
+            log_time = stamps[tick]
             stamp = fm.Timestamp(sec=log_time // 10**9, nsec=log_time % 10**9)
             q = traj.q[k]
             near = np.linalg.norm(q[:, None] - q[None], axis=2) < r
@@ -111,7 +113,7 @@ def export(source: str, target: str) -> int:
             if k == 0:
                 entities.append(obstacle_entity(scenario, stamp))
             scene.log(fm.SceneUpdate(entities=entities), log_time=log_time)
-            heading = [float(senses[n, k].pose[2]) if (n, k) in senses else 0.0 for n in range(len(q))]
+            heading = [float(senses[n, tick].pose[2]) if (n, tick) in senses else 0.0 for n in range(len(q))]
             tf.log(fm.FrameTransforms(transforms=[
                 fm.FrameTransform(timestamp=stamp, parent_frame_id="world", child_frame_id=f"robot_{n}",
                                   translation=fm.Vector3(x=float(x), y=float(y), z=0.0),
@@ -119,7 +121,7 @@ def export(source: str, target: str) -> int:
                                                          w=float(np.cos(heading[n] / 2))))
                 for n, (x, y) in enumerate(q)]), log_time=log_time)
             for n in range(len(q)):
-                sense = senses.get((n, k))
+                sense = senses.get((n, tick))
                 if sense is None or sense.scan is None:
                     continue
                 if n not in scans:

@@ -21,10 +21,12 @@ from mcap.records import Channel, Footer, Message, Metadata, Schema
 from mcap.stream_reader import StreamReader
 from mcap.writer import CompressionType, Writer
 
+from swarm.config import ConfigError
 from swarm.keys import message_type
 from swarm.messages import MESSAGES
 
 CHUNK_SIZE = 64 * 1024
+MCAP_MAGIC = b"\x89MCAP0\r\n"
 PROFILE = "swarm"
 VERSION = "0.1.0"
 
@@ -106,9 +108,13 @@ class Recording:
 
 def read_recording(path: str | Path) -> Recording:
     """Read a file sequentially (no seeking), so a file cut short by a crash
-    still yields every message up to its last complete chunk."""
+    still yields every message up to its last complete chunk. A file that does
+    not start as MCAP does is a ConfigError."""
     rec = Recording()
     with open(path, "rb") as f:
+        if f.read(len(MCAP_MAGIC)) != MCAP_MAGIC:
+            raise ConfigError(f"{path}: not an MCAP file")
+        f.seek(0)
         try:
             for record in StreamReader(f, record_size_limit=1 << 30).records:
                 if isinstance(record, Schema):
