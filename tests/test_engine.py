@@ -49,14 +49,30 @@ def test_projection_variant_eq12_does_not_match_velocity(free_runs):
     assert _velocity_error(projection)[-1] > 100 * _velocity_error(sakai)[-1]
 
 
+# The paper's Fig. 4-6 run (diamond.toml) as this engine computes it, per seed:
+# (min_distance m, final_velocity_error m/s, final_position_error m). Measured
+# once; another law or other gains give other numbers (olfati-saber, seed 0:
+# 0.645 m, 1.6e-14 m/s, 1.92 m; c1_beta halved: 0.475 m, 3.5e-5 m/s, 1.58 m).
+DIAMOND = {0: (0.5619522874474171, 2.567861923766981e-05, 1.9416827333921833),
+           1: (0.5693339911836295, 1.870069271446129e-05, 1.814128011926905),
+           2: (0.575378224484461, 1.7932216666739597e-05, 1.889582957792383)}
+
+
 @pytest.mark.parametrize("seed", [0, 1, 2])
 def test_diamond_reproduces_the_paper(diamond, seed):
     metrics = simulate(diamond.with_seed(seed)).metrics
+    # What the paper reports for Fig. 4-6: no collision, robots keep well clear
+    # of each other and the diamond, and reach the leader's velocity.
     assert metrics["collisions"] == 0
     assert metrics["min_distance"] > 0.44
     assert metrics["final_velocity_error"] < 4.0e-2
-    assert metrics["final_position_error"] < 2.9
     assert metrics["ticks"] == 3000 and metrics["robots"] == 20
+    # And exactly this law with these gains: the run's own numbers (a different
+    # numpy build may differ in the last bits, not in the sixth digit).
+    min_distance, velocity_error, position_error = DIAMOND[seed]
+    assert metrics["min_distance"] == pytest.approx(min_distance, rel=1e-6)
+    assert metrics["final_velocity_error"] == pytest.approx(velocity_error, rel=1e-3)
+    assert metrics["final_position_error"] == pytest.approx(position_error, rel=1e-6)
 
 
 MIXED = """

@@ -122,6 +122,8 @@ def test_theorem1_hamiltonian_never_increases_along_the_flow(state):
     s = unit_away(q[i], q[j])
     eq42 = (-P.c2_beta * np.sum(a * np.einsum("ki,ki->k", s, p_tilde[i]) ** 2)
             - P.c2_gamma * np.sum(p_tilde ** 2))
-    assert eq42 <= 0.0
     scale = 1.0 + abs(eq42) + float(np.sum(np.abs(u)))
+    # The rate measured on H itself (not the formula, which is <= 0 by its form) never rises...
+    assert rate <= 1e-5 * scale
+    # ...and it is the paper's eq. (42): a wrong gain or sign in the law breaks this.
     assert abs(rate - eq42) <= 1e-5 * scale

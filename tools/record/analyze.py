@@ -23,6 +23,7 @@ from swarm.config import ConfigError
 from swarm.keys import message_type
 from swarm.messages import MESSAGES, BadMessage, Command, Leader, Sense, WorldState
 from swarm.tools.record.mcap_file import Recording, read_recording
+from swarm.world.dynamics import saturate
 from swarm.world.engine import hamiltonian_of
 from swarm.world.model import WorldModel
 from swarm.world.scenario import Scenario, scenario_from_text
@@ -85,8 +86,21 @@ def trajectory(recording) -> Trajectory:
                       p_gamma=np.array([leaders[k].p if k in leaders else nan2 for k in ticks]))
 
 
-def replay_metrics(scenario: Scenario, traj: Trajectory) -> tuple[dict, np.ndarray, np.ndarray]:
-    """Metrics, the Hamiltonian (T,) and the per-tick minimum distance (T,) of a trajectory."""
+def saturation(recording, scenario: Scenario, ticks: int) -> dict[str, int]:
+    """Robot-ticks whose unicycle command was clipped at the wheel limits: the first
+    recorded command of each robot for each tick that moved robots (0 … ticks - 1)."""
+    first: dict[tuple[int, int], np.ndarray] = {}
+    for c in decode_all(recording, "cmd", Command):
+        if c.tick < ticks:
+            first.setdefault((c.robot, c.tick), c.velocity)
+    w = np.array(list(first.values())).reshape(-1, 2)
+    _, v_hit, omega_hit = saturate(w, scenario.robots.v_max, scenario.robots.omega_max)
+    return {"v": int(v_hit.sum()), "omega": int(omega_hit.sum())}
+
+
+def replay_metrics(scenario: Scenario, traj: Trajectory, recording=None) -> tuple[dict, np.ndarray, np.ndarray]:
+    """Metrics, the Hamiltonian (T,) and the per-tick minimum distance (T,) of a trajectory
+    (and, for unicycles, the saturation counts of the recording's commands)."""
     world = WorldModel(scenario)
     hamiltonian = np.empty(len(traj.t))
     closest = np.full(len(traj.t), np.nan)
@@ -101,8 +115,10 @@ def replay_metrics(scenario: Scenario, traj: Trajectory) -> tuple[dict, np.ndarr
     # (a recording cut short may end on a state without one)
     led = np.nonzero(np.isfinite(traj.q_gamma[:, 0]))[0]
     last = led[-1] if len(led) else -1
-    metrics = world.metrics.summary(traj.q[last], traj.p[last], traj.q_gamma[last], traj.p_gamma[last])
-    return metrics, hamiltonian, closest
+    if world.unicycle and recording is not None:
+        world.saturated = saturation(recording, scenario, int(traj.tick[-1]))
+    world.q, world.p = traj.q[last], traj.p[last]
+    return world.summary(traj.q_gamma[last], traj.p_gamma[last]), hamiltonian, closest
 
 
 def message_stats(recording, ticks: int, robots: int) -> dict:
@@ -155,7 +171,7 @@ def analyze(path: str | Path, plots: Path | None = None) -> dict:
     if len(traj.t) == 0:
         report["error"] = "no world state was recorded"
         return report
-    metrics, hamiltonian, closest = replay_metrics(scenario, traj)
+    metrics, hamiltonian, closest = replay_metrics(scenario, traj, recording)
     report["metrics"] = metrics
     known = hamiltonian[np.isfinite(hamiltonian)]  # H needs gamma: ticks without a leader have none
     rises = np.diff(hamiltonian)

@@ -21,6 +21,7 @@ from pathlib import Path
 
 import numpy as np
 
+from swarm.config import read_source
 from swarm.world.engine import Engine
 from swarm.world.engine_loop import step_loop
 from swarm.world.model import WorldModel
@@ -38,7 +39,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--duration", type=float, default=30.0,
                         help="runtime: simulated seconds per run (default 30)")
     parser.add_argument("--repeats", type=int, default=5)
-    parser.add_argument("--scenario", default="scenarios/diamond.toml")
+    parser.add_argument("--scenario", default="diamond", help="scenario file or built-in name (default: diamond)")
     parser.add_argument("--irsim-python", metavar="PY",
                         help="raycast: also time ir-sim's Lidar2D on the same scene with this Python "
                              "(one that has `pip install ir-sim`)")
@@ -121,7 +122,7 @@ def _sample_rss(log_dir: Path, proc: subprocess.Popen) -> dict:
 def scaled_file(path: str, n: int, out: Path) -> Path:
     """A copy of the scenario file with n robots in a spawn box scaled as ``scaled`` does."""
     (x0, y0), (x1, y1) = scaled(load_scenario(path), n).robots.spawn_box
-    text = re.sub(r"(?m)^count\s*=.*$", f"count = {n}", Path(path).read_text())
+    text = re.sub(r"(?m)^count\s*=.*$", f"count = {n}", read_source(path).text)
     text = re.sub(r"(?m)^spawn_box\s*=.*$", f"spawn_box = [[{x0}, {y0}], [{x1}, {y1}]]", text)
     out.write_text(text)
     return out
@@ -230,7 +231,7 @@ def bench_raycast(args) -> list[dict]:
     from swarm.world.raycast import Shapes
     from swarm.world.raycast_loop import cast_loop
 
-    base = load_scenario("scenarios/diamond_lidar.toml")
+    base = load_scenario("diamond_lidar")
     rows = []
     for n in args.robots or [20, 100, 500]:
         scenario = scaled(base, n)

@@ -1,0 +1,67 @@
+"""The `swarm` console script: one verb per process or tool (docs/contract.md).
+
+Each verb's module is imported only when the verb runs, so a robot process
+never loads the world, scipy or matplotlib.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import sys
+
+from swarm.config import ConfigError
+
+# verb -> module with add_arguments(parser) and run(args) -> int
+VERBS = {
+    "sim": ("swarm.tools.run.sim", "in-process run of a scenario"),
+    "scenarios": ("swarm.tools.run.scenarios", "list the built-in scenarios and fault plans"),
+    "up": ("swarm.tools.run.up", "start a router, the world, the leader and N robots on this machine"),
+    "world": ("swarm.world.server", "the world server process"),
+    "robot": ("swarm.robot", "one robot process"),
+    "leader": ("swarm.leader", "the leader (gamma agent) process"),
+    "router": ("swarm.tools.run.router", "a zenoh router"),
+    "record": ("swarm.tools.record.recorder", "record the swarm's key space into an MCAP file"),
+    "analyze": ("swarm.tools.record.analyze", "metrics, Hamiltonian, message statistics and figures from an MCAP file"),
+    "replay": ("swarm.tools.record.replay", "republish an MCAP recording into zenoh"),
+    "deploy": ("swarm.tools.deploy.keys", "credentials and access control for real hosts"),
+    "export": ("swarm.tools.record.foxglove_export", "convert a recording to Foxglove's well-known schemas"),
+    "experiment": ("swarm.tools.studies.experiment", "Monte-Carlo experiments of the paper's Sec. VI (Fig. 7-10)"),
+    "faults": ("swarm.tools.faults.run", "run a scenario under a fault plan and report what each fault did"),
+    "bench": ("swarm.tools.studies.bench", "benchmarks quoted in docs/benchmarks.md"),
+    "contract": ("swarm.tools.contract", "the key space and every message's fields (docs/contract.md)"),
+}
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(prog="swarm", description=__doc__.splitlines()[0])
+    verbs = parser.add_subparsers(dest="verb", required=True, metavar="VERB")
+    modules = {}
+    for verb, (module_name, help_text) in VERBS.items():
+        sub = verbs.add_parser(verb, help=help_text, description=help_text)
+        module = importlib.import_module(module_name) if _wanted(verb, argv) else None
+        if module is not None:
+            module.add_arguments(sub)
+            modules[verb] = module
+    args = parser.parse_args(argv)
+    try:
+        return int(modules[args.verb].run(args) or 0)
+    except ConfigError as e:
+        print(f"swarm {args.verb}: error: {e}", file=sys.stderr)
+        return 2
+    except OSError as e:  # a file that is not there, not readable, not writable
+        print(f"swarm {args.verb}: error: {e.filename or ''}: {e.strerror or e}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        return 130
+
+
+def _wanted(verb: str, argv: list[str] | None) -> bool:
+    """Import a verb's module only if it is the verb being run (or for --help)."""
+    args = sys.argv[1:] if argv is None else argv
+    first = next((a for a in args if not a.startswith("-")), None)
+    return first == verb
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,227 @@
+"""Reading TOML tables into frozen dataclasses with errors that name the key.
+
+Shared by the world's scenario loader and by a robot process, which reads
+only the [controller] table of the same scenario file.
+"""
+
+from __future__ import annotations
+
+import math
+import re
+import tomllib
+from dataclasses import dataclass
+from importlib import resources
+from importlib.resources.abc import Traversable
+from pathlib import Path
+from typing import Any
+
+from swarm.gamma import LeaderParams
+from swarm.law import LawParams
+from swarm.laws import LAWS
+from swarm.messages import MODELS
+from swarm.step import RobotSpec
+
+
+class ConfigError(ValueError):
+    """A bad configuration file; the message is one line naming file and key."""
+
+
+_TYPE_NAMES = {float: "a number", int: "an integer", str: "a string", bool: "true or false",
+               list: "an array", dict: "a table"}
+
+
+class Table:
+    """One TOML table being read: typed access, and unknown keys are an error."""
+
+    def __init__(self, data: Any, where: str, file: str) -> None:
+        if not isinstance(data, dict):
+            raise ConfigError(f"{file}: [{where}] must be a table")
+        self.data = data
+        self.where = where
+        self.file = file
+        self.used: set[str] = set()
+
+    def error(self, key: str, message: str) -> ConfigError:
+        name = f"{self.where}.{key}" if self.where else key
+        return ConfigError(f"{self.file}: {name}: {message}")
+
+    def get(self, key: str, kind: type, default: Any = ..., *, minimum: float | None = None,
+            positive: bool = False, choices: tuple[str, ...] | None = None) -> Any:
+        self.used.add(key)
+        if key not in self.data:
+            if default is ...:
+                raise self.error(key, "missing")
+            return default
+        value = self.data[key]
+        if kind is float and isinstance(value, int) and not isinstance(value, bool):
+            value = float(value)
+        if not isinstance(value, kind) or (kind is not bool and isinstance(value, bool)):
+            raise self.error(key, f"expected {_TYPE_NAMES[kind]}, got {value!r}")
+        if kind is float and not math.isfinite(value):
+            raise self.error(key, f"must be finite, got {value!r}")
+        if positive and not value > 0:
+            raise self.error(key, f"must be positive, got {value!r}")
+        if minimum is not None and value < minimum:
+            raise self.error(key, f"must be at least {minimum}, got {value!r}")
+        if choices is not None and value not in choices:
+            raise self.error(key, f"must be one of {', '.join(choices)}; got {value!r}")
+        return value
+
+    def point(self, key: str, default: Any = ...) -> tuple[float, float]:
+        value = self.get(key, list, default)
+        if value is default:
+            return value
+        return as_point(value, lambda message: self.error(key, message))
+
+    def points(self, key: str, default: Any = ...) -> tuple[tuple[float, float], ...]:
+        value = self.get(key, list, default)
+        if value is default:
+            return value
+        return tuple(as_point(v, lambda message, i=i: self.error(f"{key}[{i}]", message))
+                     for i, v in enumerate(value))
+
+    def table(self, key: str) -> "Table":
+        self.used.add(key)
+        return Table(self.data.get(key, {}), key if self.where == "" else f"{self.where}.{key}",
+                     self.file)
+
+    def done(self) -> None:
+        unknown = sorted(set(self.data) - self.used)
+        if unknown:
+            raise self.error(unknown[0], "unknown key")
+
+
+def as_point(value: Any, error) -> tuple[float, float]:
+    if (not isinstance(value, list) or len(value) != 2
+            or not all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in value)):
+        raise error(f"expected [x, y], got {value!r}")
+    x, y = float(value[0]), float(value[1])
+    if not (math.isfinite(x) and math.isfinite(y)):
+        raise error(f"must be finite, got {value!r}")
+    return x, y
+
+
+def parse_toml(text: str, name: str) -> dict:
+    """TOML text that came from somewhere other than a file (e.g. a recording's metadata)."""
+    try:
+        return tomllib.loads(text)
+    except tomllib.TOMLDecodeError as e:
+        raise ConfigError(f"{name}: not valid TOML: {e}") from None
+
+
+# Where the built-in scenario files and fault plans ship (scenarios/ in the repository).
+SCENARIOS = "swarm.scenarios"
+PLANS = "swarm.scenarios.plans"
+
+
+@dataclass(frozen=True)
+class Source:
+    """A TOML file as read: its name (for error messages), its text and its tables."""
+
+    name: str
+    text: str
+    data: dict
+
+
+def builtins(package: str = SCENARIOS) -> dict[str, Traversable]:
+    """The built-in files of a package, by name (file name without .toml)."""
+    return {f.name[:-len(".toml")]: f for f in sorted(resources.files(package).iterdir(), key=lambda f: f.name)
+            if f.name.endswith(".toml")}
+
+
+# A full stop that ends a sentence: not that of an abbreviation such as "Fig. 4".
+_SENTENCE_END = re.compile(r"(?<!\bFig)(?<!\bSec)(?<!\beq)(?<!\bref)(?<!\be\.g)\.(\s|$)")
+
+
+def describe(text: str) -> str:
+    """The first sentence of a file's leading comment: its one-line description."""
+    lines = []
+    for line in text.splitlines():
+        if not line.startswith("#"):
+            break
+        lines.append(line.lstrip("#").strip())
+    words = " ".join(lines)
+    end = _SENTENCE_END.search(words)
+    return words if end is None else words[:end.start() + 1]
+
+
+def read_source(spec: str | Path, package: str = SCENARIOS, what: str = "scenario") -> Source:
+    """A file given by path, or else a built-in one by name (e.g. "diamond")."""
+    path = Path(spec)
+    if not path.exists() and str(spec) in builtins(package):
+        path = builtins(package)[str(spec)]
+    elif not path.exists():
+        names = ", ".join(builtins(package))
+        raise ConfigError(f"{spec}: no such file, and no built-in {what} of that name (built-in: {names})")
+    try:
+        text = path.read_text()
+    except (OSError, UnicodeDecodeError) as e:
+        raise ConfigError(f"{path}: {getattr(e, 'strerror', None) or e}") from None
+    return Source(str(path), text, parse_toml(text, str(path)))
+
+
+@dataclass(frozen=True)
+class ControllerParams:
+    law: str
+    gains: LawParams
+
+
+def controller_from_table(t: Table) -> ControllerParams:
+    law = t.get("law", str, "sakai", choices=tuple(LAWS))
+    eps0 = t.get("eps0", float, 0.001, positive=True)
+    eps1 = t.get("eps1", float, 0.1, positive=True)
+    eps2 = t.get("eps2", float, 0.01, positive=True)
+    h = t.get("h", float, 0.2, positive=True)
+    if not h < 1.0:
+        raise t.error("h", f"must be in (0, 1), got {h!r}")
+    r = t.get("r", float, 1.0, positive=True)
+    d = t.get("d", float, 0.8, positive=True)
+    if not d < r:
+        raise t.error("d", f"must be smaller than r = {r}, got {d!r}")
+    c1_beta = t.get("c1_beta", float, 2.5, positive=True)
+    c1_gamma = t.get("c1_gamma", float, 0.2, positive=True)
+    c2_beta = t.get("c2_beta", float, 2.0 * math.sqrt(c1_beta), positive=True)
+    c2_gamma = t.get("c2_gamma", float, math.sqrt(c1_gamma), positive=True)
+    t.done()
+    return ControllerParams(law, LawParams(eps0=eps0, eps1=eps1, eps2=eps2, h=h, d=d, r=r,
+                                           c1_beta=c1_beta, c2_beta=c2_beta,
+                                           c1_gamma=c1_gamma, c2_gamma=c2_gamma))
+
+
+def drive_from_table(t: Table) -> tuple[str, float]:
+    """robots.model and robots.offset (m): what a robot drives."""
+    return t.get("model", str, "point", choices=MODELS), t.get("offset", float, 0.1, positive=True)
+
+
+def robot_spec_from_tables(top: Table) -> RobotSpec:
+    """What a robot reads of its scenario: [controller], robots.model/offset and
+    sensing.cluster_threshold (the world's tables say the rest)."""
+    controller = controller_from_table(top.table("controller"))
+    model, offset = drive_from_table(top.table("robots"))
+    threshold = top.table("sensing").get("cluster_threshold", float, 0.05, positive=True)
+    return RobotSpec(controller.law, controller.gains, model, offset, threshold)
+
+
+def load_robot_spec(spec: str | Path) -> RobotSpec:
+    """A robot process's view of a scenario file (or built-in scenario)."""
+    source = read_source(spec)
+    return robot_spec_from_tables(Table(source.data, "", source.name))
+
+
+def leader_from_table(t: Table) -> LeaderParams:
+    leader = LeaderParams(position=t.point("position", (0.0, 0.0)),
+                          velocity=t.point("velocity", (0.1, 0.0)),
+                          waypoints=t.points("waypoints", ()),
+                          speed=t.get("speed", float, 0.1, positive=True))
+    if leader.waypoints and "velocity" in t.data:
+        raise t.error("velocity", "give either velocity or waypoints, not both")
+    t.done()
+    return leader
+
+
+def load_leader(spec: str | Path) -> tuple[LeaderParams, float]:
+    """The [leader] table and world.dt of a scenario, as the leader process needs them."""
+    source = read_source(spec)
+    top = Table(source.data, "", source.name)
+    dt = top.table("world").get("dt", float, 0.1, positive=True)
+    return leader_from_table(top.table("leader")), dt

@@ -1,0 +1,142 @@
+"""The swarm's key space, written once: every channel, who writes it, who reads it.
+
+The runtime builds its keys here (``Keys``), the recorder finds a key's
+message type here (``message_type``), and `swarm deploy keys` derives every
+role's access rules from the same table. Keys are below a prefix (default
+``swarm``); robot ids are 0 … N-1 in scenario order. **contract**
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+ROBOT = "{robot}"
+
+
+@dataclass(frozen=True)
+class Channel:
+    """One key (below the prefix) and its message type; ``{robot}`` stands for a robot id.
+    A robot reads and writes only the keys of its own id."""
+
+    name: str
+    key: str
+    message: str          # swarm.messages.MESSAGES key
+    writer: str           # the role that publishes it
+    readers: tuple[str, ...]
+    what: str
+
+
+CHANNELS = (
+    Channel("sense", f"robot/{ROBOT}/sense", "sense", "world", ("robot",),
+            "tick, time, own odometry pose and velocity, laser scan or ideal closest points"),
+    Channel("cmd", f"robot/{ROBOT}/cmd", "cmd", "robot", ("world",), "tick echoed, velocity command"),
+    Channel("leader", "leader", "leader", "leader", ("robot", "world"), "time, q_gamma, p_gamma"),
+    Channel("state", "world/state", "state", "world", ("leader", "observer"),
+            "tick, time, every robot's pose and velocity, run counters"),
+    Channel("events", "world/events", "event", "world", ("observer",),
+            "collisions, robots joined / lost / late / stopped, start and finish"),
+)
+
+
+@dataclass(frozen=True)
+class Role:
+    """A kind of process: whether it holds a liveliness token and whether it
+    watches everyone's (``alive/{role}/{id}``), and whether it reads every key."""
+
+    name: str
+    token: bool
+    watches: bool = False
+    reads_all: bool = False
+
+
+ROLES = {r.name: r for r in (
+    Role("world", token=True, watches=True),
+    Role("leader", token=True),
+    Role("recorder", token=True, reads_all=True),
+    Role("observer", token=False, watches=True),
+    Role("robot", token=True),
+)}
+
+
+class Keys:
+    """Key expressions under one prefix."""
+
+    def __init__(self, prefix: str = "swarm") -> None:
+        self.prefix = prefix.rstrip("/")
+        self.channels = {c.name: c for c in CHANNELS}
+
+    def of(self, channel: str, robot: int | str = "*") -> str:
+        """The key of a channel; for per-robot channels, of one robot or "*" (all)."""
+        return f"{self.prefix}/{self.channels[channel].key.replace(ROBOT, str(robot))}"
+
+    def sense(self, robot: int | str) -> str:
+        return self.of("sense", robot)
+
+    def cmd(self, robot: int | str) -> str:
+        return self.of("cmd", robot)
+
+    @property
+    def leader(self) -> str:
+        return self.of("leader")
+
+    @property
+    def state(self) -> str:
+        return self.of("state")
+
+    @property
+    def events(self) -> str:
+        return self.of("events")
+
+    @property
+    def everything(self) -> str:
+        return f"{self.prefix}/**"
+
+    def alive(self, role: str, ident: int | str = 0) -> str:
+        """A process's liveliness token; ident "*" matches every process of the role."""
+        return f"{self.prefix}/alive/{role}/{ident}"
+
+    @property
+    def all_alive(self) -> str:
+        return f"{self.prefix}/alive/**"
+
+    def robot_of(self, key: str) -> int | None:
+        """The id in .../robot/{id}/..., or None if the key has none."""
+        parts = key[len(self.prefix) + 1:].split("/")
+        if len(parts) >= 2 and parts[0] == "robot" and parts[1].isdigit():
+            return int(parts[1])
+        return None
+
+    def alive_robot(self, key: str) -> int | None:
+        """The id of a robot's liveliness token key, or None."""
+        parts = key[len(self.prefix) + 1:].split("/")
+        if len(parts) == 3 and parts[:2] == ["alive", "robot"] and parts[2].isdigit():
+            return int(parts[2])
+        return None
+
+    def channel_of(self, key: str) -> Channel | None:
+        """The channel a key belongs to (any prefix), or None."""
+        parts = key.split("/")
+        for channel in CHANNELS:
+            pattern = channel.key.split("/")
+            tail = parts[len(parts) - len(pattern):] if len(parts) >= len(pattern) else None
+            if tail is not None and all(p == t or (p == ROBOT and t.isdigit()) for p, t in zip(pattern, tail)):
+                return channel
+        return None
+
+    def writes(self, role: str, ident: int | str) -> list[str]:
+        """The keys a process of this role publishes (a robot: its own)."""
+        robot = ident if role == "robot" else "*"
+        return [self.of(c.name, robot) for c in CHANNELS if c.writer == role]
+
+    def reads(self, role: str, ident: int | str) -> list[str]:
+        """The keys a process of this role subscribes to (a robot: its own, and the leader)."""
+        if ROLES[role].reads_all:
+            return [self.everything]
+        robot = ident if role == "robot" else "*"
+        return [self.of(c.name, robot) for c in CHANNELS if role in c.readers]
+
+
+def message_type(key: str) -> str | None:
+    """The message type carried on a key of the swarm's key space, whatever its prefix."""
+    channel = Keys("").channel_of(key)
+    return channel.message if channel else None

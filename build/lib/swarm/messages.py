@@ -1,0 +1,157 @@
+"""The wire messages, each declared once (swarm/wire.py derives the rest).
+
+Each is a frozen dataclass with ``pack() -> bytes`` and ``unpack(bytes)``;
+``unpack`` validates everything a receiver relies on and raises
+``BadMessage`` with a short reason that receivers use as the drop counter's
+name. docs/contract.md lists every field (it is checked against these
+declarations by a test).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import ClassVar
+
+import numpy as np
+
+from swarm.wire import (MAX_ELEMENTS, Array, BadMessage, Counts, Int, Message, Nested, Real, Struct, Table,
+                        Text, now_ns, wire)
+
+__all__ = ["MAX_ELEMENTS", "BadMessage", "Scan", "Sense", "Command", "Leader", "WorldState", "Event",
+           "EVENT_KINDS", "MESSAGES", "MODELS", "encode_array", "now_ns"]
+
+# The robot models a command can be for.
+MODELS = ("point", "unicycle")
+EVENT_KINDS = ("joined", "lost", "late", "stopped", "collision", "started", "finished")
+
+
+@dataclass(frozen=True)
+class Scan(Struct):
+    """A laser scan in the robot frame: beam k points at heading + start + k * increment;
+    a beam that hit nothing reads range_max."""
+
+    start: float = wire(Real(unit="rad"), "angle of beam 0 from the heading")
+    increment: float = wire(Real(unit="rad", positive=True), "angle between beams")
+    range_min: float = wire(Real(unit="m"), "shortest range the scanner reports")
+    range_max: float = wire(Real(unit="m", positive=True), "longest range; a miss reads this")
+    ranges: np.ndarray = wire(Array("<f4", (None,), unit="m"), "range of each beam")
+
+    @property
+    def full_circle(self) -> bool:
+        return abs(len(self.ranges) * self.increment - 2.0 * np.pi) < 1e-9
+
+    def problem(self) -> str | None:
+        return None if 0.0 <= self.range_min < self.range_max else "scan geometry"
+
+
+@dataclass(frozen=True)
+class Sense(Message):
+    """World -> robot: one tick's odometry and what the robot senses.
+
+    points: closest points of detected objects, world frame (ideal sensing),
+    in the world's detection order; empty with lidar sensing, which sends
+    ``scan`` instead.
+    """
+
+    TYPE: ClassVar[str] = "sense"
+    TITLE: ClassVar[str] = "swarm.Sense"
+    robot: int = wire(Int(), "robot id, as in the key")
+    tick: int = wire(Int(), "the world's tick")
+    time: float = wire(Real(unit="s"), "tick × dt")
+    dt: float = wire(Real(unit="s", positive=True), "tick period")
+    pose: np.ndarray = wire(Array("<f8", (3,)), "x (m), y (m), heading (rad) of the body centre, world frame")
+    velocity: np.ndarray = wire(Array("<f8", (2,), unit="m/s"), "body centre's velocity, world frame")
+    points: np.ndarray = wire(Array("<f8", (None, 2), unit="m"), "closest point of each detected object, world frame")
+    stamp_ns: int = wire(Int(), "sender's wall clock, ns since the epoch", default_factory=now_ns)
+    scan: Scan | None = wire(Nested(Scan), "the laser scan (lidar sensing), else nil; absent in recordings "
+                             "older than laser sensing", default=None, absent=None)
+
+
+@dataclass(frozen=True)
+class Command(Message):
+    """Robot -> world: the command for the tick it echoes.
+
+    model "point": velocity is p_i (m/s, world frame); model "unicycle":
+    velocity is the wheel command (v m/s, omega rad/s) of eq. (32).
+    """
+
+    TYPE: ClassVar[str] = "cmd"
+    TITLE: ClassVar[str] = "swarm.Cmd"
+    robot: int = wire(Int(), "robot id, as in the key")
+    tick: int = wire(Int(), "tick of the sense message answered")
+    velocity: np.ndarray = wire(Array("<f8", (2,)), "p_i in m/s (point), or (v m/s, omega rad/s) (unicycle)")
+    stamp_ns: int = wire(Int(), "sender's wall clock, ns since the epoch", default_factory=now_ns)
+    sense_stamp_ns: int = wire(Int(), "stamp_ns of the sense message answered (0: none)", default=0)
+    model: str = wire(Text(MODELS), "what velocity means; absent in recordings older than the unicycle",
+                      default="point", absent="point")
+
+
+@dataclass(frozen=True)
+class Leader(Message):
+    """Leader -> all: the gamma agent at a tick, world frame."""
+
+    TYPE: ClassVar[str] = "leader"
+    TITLE: ClassVar[str] = "swarm.Leader"
+    tick: int = wire(Int(), "the tick gamma is for")
+    time: float = wire(Real(unit="s"), "tick × dt")
+    q: np.ndarray = wire(Array("<f8", (2,), unit="m"), "q_gamma")
+    p: np.ndarray = wire(Array("<f8", (2,), unit="m/s"), "p_gamma")
+    stamp_ns: int = wire(Int(), "sender's wall clock, ns since the epoch", default_factory=now_ns)
+
+
+def _zeros_per_robot(dims: dict[str, int]) -> np.ndarray:
+    return np.zeros(dims.get("N", 0), np.uint32)
+
+
+@dataclass(frozen=True)
+class WorldState(Message):
+    """World -> observers: the truth at a tick.
+
+    late and losses count per robot, so that an observer cut off with the
+    robots (whose events are then lost) still learns what happened;
+    recordings made before they existed read as zeros.
+    """
+
+    TYPE: ClassVar[str] = "state"
+    TITLE: ClassVar[str] = "swarm.State"
+    tick: int = wire(Int(), "the world's tick")
+    time: float = wire(Real(unit="s"), "tick × dt")
+    q: np.ndarray = wire(Array("<f8", ("N", 2), unit="m"), "body centres, world frame")
+    p: np.ndarray = wire(Array("<f8", ("N", 2), unit="m/s"), "body centres' velocities, world frame")
+    alive: np.ndarray = wire(Array("|u1", ("N",)), "1 where the robot's process is present")
+    min_distance: float = wire(Real(unit="m"), "the run's min_distance so far, -1 before there is one", default=-1.0)
+    drops: dict = wire(Counts(), "messages the world dropped so far, by reason", default_factory=dict)
+    stamp_ns: int = wire(Int(), "sender's wall clock, ns since the epoch", default_factory=now_ns)
+    late: np.ndarray | None = wire(Array("<u4", ("N",)), "robot-ticks so far in which the robot was alive "
+                                   "and its command did not arrive in time", default=None, absent=_zeros_per_robot)
+    losses: np.ndarray | None = wire(Array("<u4", ("N",)), "times the world lost the robot's liveliness token",
+                                     default=None, absent=_zeros_per_robot)
+
+    def __post_init__(self) -> None:
+        for name in ("late", "losses"):
+            if getattr(self, name) is None:
+                object.__setattr__(self, name, np.zeros(len(self.q), np.uint32))
+
+
+@dataclass(frozen=True)
+class Event(Message):
+    """World -> observers: something happened at a tick."""
+
+    TYPE: ClassVar[str] = "event"
+    TITLE: ClassVar[str] = "swarm.Event"
+    kind: str = wire(Text(EVENT_KINDS), "what happened")
+    tick: int = wire(Int(), "the world's tick")
+    robot: int = wire(Int(minimum=-1), "the robot concerned, -1 if none", default=-1)
+    detail: dict = wire(Table(), "a small map; for finished: metrics and runtime counts", default_factory=dict)
+    stamp_ns: int = wire(Int(), "sender's wall clock, ns since the epoch", default_factory=now_ns)
+
+
+# Every message type, by its TYPE. **contract**
+MESSAGES: dict[str, type[Message]] = {cls.TYPE: cls for cls in (Sense, Command, Leader, WorldState, Event)}
+
+
+def encode_array(a: np.ndarray) -> dict:
+    """An array as the wire carries it, in its own dtype (for tests that build raw maps)."""
+    a = np.ascontiguousarray(a)
+    return Array(a.dtype.newbyteorder("<").str if a.dtype.byteorder == ">" else a.dtype.str,
+                 (None,) * a.ndim).encode(a)

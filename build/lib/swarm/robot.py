@@ -1,0 +1,190 @@
+"""`swarm robot --id I`: one robot, one OS process.
+
+It subscribes to its own sense message and to the leader, runs the flocking
+law on what it senses (every detected point is an obstacle; it never learns
+another robot's velocity), integrates its own velocity p <- p + u dt and
+publishes only its own command.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import logging
+import sys
+import threading
+import time
+
+import numpy as np
+
+from swarm.config import ConfigError, load_robot_spec
+from swarm.laws import LAWS, Seen
+from swarm.messages import Command, Leader, Sense
+from swarm.step import RobotSpec, control_points, half_step, seen_in_scans
+from swarm.keys import Keys
+from swarm.transport import (Drops, StopFlag, add_zenoh_arguments, decoding_callback, open_session, qos,
+                            setup_logging)
+
+log = logging.getLogger("swarm")
+
+# A leader message more than this many ticks older than the sense message is
+# stale: the robot stops tracking gamma and brakes to rest (u_gamma with
+# q_gamma = q_i, p_gamma = 0) instead of chasing an old target.
+LEADER_STALE_TICKS = 3
+# The robot stops itself after hearing no sense message for this many ticks.
+SENSE_MISSING_TICKS = 3
+
+
+class Brain:
+    """The robot's own state and law, free of transport: p_i and one step."""
+
+    def __init__(self, robot: int, spec: RobotSpec) -> None:
+        if not LAWS[spec.law].robot_process:
+            raise ConfigError(f"controller.law: {spec.law!r} needs the velocity of every neighbouring "
+                              "robot, which a robot process cannot sense; it runs only in `swarm sim`")
+        self.robot = robot
+        self.spec = spec
+        self.p = np.zeros(2)
+
+    @property
+    def model(self) -> str:
+        return self.spec.model
+
+    def seen(self, sense: Sense, q: np.ndarray) -> Seen:
+        """Closest points of what the robot detects: given (ideal sensing) or found
+        in its own laser scan, by the code the in-process engine runs."""
+        scan = sense.scan
+        if scan is None:
+            return Seen(owner=np.zeros(len(sense.points), dtype=np.int64), points=sense.points)
+        return seen_in_scans(self.spec, sense.pose[None, :2], sense.pose[None, 2], q, scan.start, scan.increment,
+                             scan.range_max, scan.full_circle, scan.ranges[None])
+
+    def step(self, sense: Sense, leader: Leader | None) -> np.ndarray:
+        """The command (2,) for one sense message: p_i (m/s), or for a unicycle
+        the wheel command (v, omega) of eq. (32)."""
+        centre, heading = sense.pose[None, :2], sense.pose[None, 2]
+        q = control_points(self.spec, centre, heading)
+        if leader is None or leader.tick + LEADER_STALE_TICKS < sense.tick:
+            q_gamma, p_gamma = q[0], np.zeros(2)
+        else:
+            q_gamma, p_gamma = leader.q, leader.p
+        p, command = half_step(self.spec, q, heading, self.p[None], q_gamma, p_gamma, self.seen(sense, q), sense.dt)
+        self.p = p[0]
+        return command[0]
+
+    def stop(self) -> np.ndarray:
+        self.p = np.zeros(2)
+        return self.p
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--id", type=int, required=True, dest="robot", help="robot id, 0 … N-1")
+    parser.add_argument("--scenario", required=True,
+                        help="scenario file or built-in name (its [controller], robots.model/offset and "
+                             "sensing.cluster_threshold are used)")
+    parser.add_argument("--lockstep", action="store_true",
+                        help="wait for the leader message of each sense message's tick")
+    parser.add_argument("--sense-timeout", type=float, default=None, metavar="S",
+                        help="stop after this long without a sense message "
+                             f"(default: {SENSE_MISSING_TICKS} ticks of the last dt)")
+    add_zenoh_arguments(parser)
+
+
+def run(args: argparse.Namespace) -> int:
+    setup_logging(f"robot-{args.robot}")
+    return main(args, Brain(args.robot, load_robot_spec(args.scenario)))
+
+
+class RobotNode:
+    """Wires a Brain to zenoh, event-driven.
+
+    Each step runs in the zenoh callback of the message that completes it
+    (the sense message, or in lockstep the leader of the same tick if it
+    comes second): on this machine every thread hand-off costs a wake-up of
+    0.1-1 ms (docs/benchmarks.md), more than the law itself. A lock keeps
+    steps one at a time, so the node behaves as a single thread.
+    """
+
+    def __init__(self, brain: Brain, publisher, lockstep: bool, drops: Drops, cmd_key: str) -> None:
+        self.brain = brain
+        self.publisher = publisher
+        self.lockstep = lockstep
+        self.drops = drops
+        self.cmd_key = cmd_key
+        self.lock = threading.Lock()
+        self.leader: Leader | None = None
+        self.waiting: Sense | None = None   # lockstep: a sense message whose leader is not in yet
+        self.last_tick = -1
+        self.dt: float | None = None
+        self.heard = time.monotonic()
+        self.stopped = False
+
+    def on_sense(self, sense: Sense, key: str) -> None:
+        with self.lock:
+            self.heard = time.monotonic()
+            if self.stopped and sense.tick <= self.last_tick:
+                # the world went away and came back (restarted): follow its new clock
+                log.info("robot %d: the world restarted at tick %d", self.brain.robot, sense.tick)
+                self.last_tick = sense.tick - 1
+            if sense.tick <= self.last_tick:
+                self.drops.add("stale tick", key, f"tick {sense.tick} after {self.last_tick}")
+                return
+            self.waiting = sense
+            self._step()
+
+    def on_leader(self, leader: Leader, _key: str) -> None:
+        with self.lock:
+            self.leader = leader
+            self._step()
+
+    def _step(self) -> None:
+        sense = self.waiting
+        if sense is None or (self.lockstep and (self.leader is None or self.leader.tick < sense.tick)):
+            return
+        self.waiting = None
+        if self.stopped:
+            log.info("robot %d: sense messages are back at tick %d", self.brain.robot, sense.tick)
+            self.stopped = False
+        command = self.brain.step(sense, self.leader)
+        self.publisher.put(Command(self.brain.robot, sense.tick, command, sense_stamp_ns=sense.stamp_ns,
+                                   model=self.brain.model).pack())
+        self.last_tick, self.dt = sense.tick, sense.dt
+
+    def watchdog(self, timeout: float | None) -> None:
+        """Stop the robot if no sense message came for timeout (s), default 3 ticks."""
+        with self.lock:
+            timeout = timeout or (SENSE_MISSING_TICKS * self.dt if self.dt else None)
+            if timeout and not self.stopped and time.monotonic() - self.heard > timeout:
+                log.warning("robot %d: no sense message for %.2f s; commanding zero velocity",
+                            self.brain.robot, timeout)
+                stop = self.brain.stop()
+                if self.last_tick >= 0:  # a robot that never sensed has nothing to stop (and no tick)
+                    self.publisher.put(Command(self.brain.robot, self.last_tick, stop,
+                                               model=self.brain.model).pack())
+                self.stopped = True
+
+
+def main(args: argparse.Namespace, brain: Brain) -> int:
+    keys = Keys(args.prefix)
+    stop = StopFlag()
+    drops = Drops(f"robot {brain.robot}")
+
+    def own_id(message: Sense, key: str) -> str | None:
+        return None if message.robot == brain.robot else "id mismatch"
+
+    session = open_session(args)
+    try:
+        publisher = session.declare_publisher(keys.cmd(brain.robot), **qos(args.lockstep))
+        node = RobotNode(brain, publisher, args.lockstep, drops, keys.cmd(brain.robot))
+        session.declare_subscriber(keys.leader, decoding_callback(Leader, drops, node.on_leader))
+        session.declare_subscriber(keys.sense(brain.robot), decoding_callback(Sense, drops, node.on_sense, own_id))
+        token = session.liveliness().declare_token(keys.alive("robot", brain.robot))
+        log.info("robot %d up, law %s", brain.robot, brain.spec.law)
+        while not stop.wait(node.dt or 0.1):
+            node.watchdog(args.sense_timeout)
+        token.undeclare()
+    finally:
+        session.close()
+        # The last line of the log: what this robot dropped, for operators and tests.
+        print(json.dumps({"robot": brain.robot, "drops": drops.as_dict()}), file=sys.stderr, flush=True)
+    return 0

@@ -1,0 +1,1 @@
+"""Built-in scenario files (installed as swarm.scenarios); `swarm scenarios` lists them."""

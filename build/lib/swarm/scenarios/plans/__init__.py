@@ -1,0 +1,1 @@
+"""Built-in fault plans for `swarm faults --plan NAME`."""

@@ -1,0 +1,67 @@
+"""The robot's half of a tick, batched over robots. Pure numpy.
+
+A robot process calls these with N = 1 on its own sense message; the
+in-process engine calls them once for every robot. Both run the same code,
+which is why a lockstep run of robot processes equals `swarm sim` to the
+last bit (per-robot sums keep their order, see swarm/law.py).
+
+One tick of a robot: find its closest points (given, or from its own laser
+scan), run its law, integrate its own velocity p <- p + u dt, and turn p into
+the command its drive takes (p itself, or the unicycle's wheels, eq. 32).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from swarm.kinematics import offset_point, wheel_command
+from swarm.law import LawParams
+from swarm.laws import LAWS, Seen
+from swarm.perception import beta_points
+
+
+@dataclass(frozen=True)
+class RobotSpec:
+    """What a robot knows of itself, from its scenario: its law and gains
+    ([controller]), its drive (robots.model, robots.offset in m) and how it
+    groups a scan (sensing.cluster_threshold, m)."""
+
+    law: str
+    gains: LawParams
+    model: str = "point"
+    offset: float = 0.1
+    cluster_threshold: float = 0.05
+
+
+def control_points(spec: RobotSpec, centres: np.ndarray, headings: np.ndarray) -> np.ndarray:
+    """q_i (N, 2) m: the body centres (N, 2), or for unicycles the point l ahead of the axle (eq. 31)."""
+    if spec.model == "unicycle":
+        return offset_point(centres, headings, spec.offset)
+    return centres
+
+
+def seen_in_scans(spec: RobotSpec, centres: np.ndarray, headings: np.ndarray, q: np.ndarray, start: float,
+                  increment: float, range_max: float, full_circle: bool, ranges: np.ndarray) -> Seen:
+    """Each robot's beta points from its own scan (N, beams) float32 m, taken by a
+    scanner at its body centre (N, 2) with heading (N,) rad; closest to q (N, 2)."""
+    per_robot = [beta_points(np.array([centres[i, 0], centres[i, 1], headings[i]]), q[i], start, increment,
+                             ranges[i], range_max, spec.cluster_threshold, spec.gains.r, full_circle)
+                 for i in range(len(q))]
+    owner = np.repeat(np.arange(len(q)), [len(points) for points in per_robot])
+    return Seen(owner=owner, points=np.concatenate(per_robot).reshape(-1, 2))
+
+
+def half_step(spec: RobotSpec, q: np.ndarray, headings: np.ndarray, p: np.ndarray, q_gamma: np.ndarray,
+              p_gamma: np.ndarray, seen: Seen, dt: float) -> tuple[np.ndarray, np.ndarray]:
+    """The robots' new velocities p + u dt (N, 2) m/s and the commands (N, 2) they send.
+
+    q (N, 2) m: control points; headings (N,) rad; p (N, 2) m/s: each
+    robot's own velocity; q_gamma, p_gamma (2,) or (N, 2): the gamma agent.
+    """
+    u = LAWS[spec.law].control(q, p, q_gamma, p_gamma, seen, spec.gains)
+    p_next = p + u * dt
+    if spec.model == "unicycle":
+        return p_next, wheel_command(p_next, headings, spec.offset)
+    return p_next, p_next

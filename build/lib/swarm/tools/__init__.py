@@ -1,0 +1,1 @@
+"""Operator tooling (installed as swarm.tools): running, recording, faults, studies, deployment."""

@@ -1,0 +1,56 @@
+"""`swarm contract`: the key space and every message's fields, as the tables of docs/contract.md.
+
+Rendered from the declarations themselves (swarm/keys.py, swarm/messages.py),
+so the document cannot drift from the code: a test compares them.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+
+from swarm.keys import CHANNELS, ROLES
+from swarm.messages import MESSAGES, Scan
+from swarm.tools.markdown import table
+from swarm.wire import Struct
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--schemas", action="store_true", help="print every message's JSON schema instead")
+
+
+def keys_table() -> str:
+    rows = [(f"`swarm/{c.key.replace('{robot}', '{id}')}`", f"`{c.message}`", c.writer, ", ".join(c.readers),
+             c.what) for c in CHANNELS]
+    rows.append(("`swarm/alive/{role}/{id}`", "liveliness token", ", ".join(r for r in ROLES if ROLES[r].token),
+                 ", ".join(r for r in ROLES if ROLES[r].watches), "presence of every process"))
+    return table(("key", "message", "written by", "read by", "content"), rows)
+
+
+def fields_table(struct: type[Struct]) -> str:
+    rows = []
+    for f in dataclasses.fields(struct):
+        if "kind" not in f.metadata:
+            continue
+        required = "required" if f.metadata["absent"] is dataclasses.MISSING else "optional"
+        # a | inside a table cell would end the cell
+        rows.append((f"`{f.name}`", f.metadata["kind"].describe().replace("|", "\\|"), required, f.metadata["doc"]))
+    return table(("field", "type", "", "meaning"), rows)
+
+
+def messages_section() -> str:
+    parts = []
+    for struct in (*MESSAGES.values(), Scan):
+        name = f"`{struct.TYPE}` ({struct.TITLE}, version {struct.VERSION})" if struct in MESSAGES.values() \
+            else "`Scan` (the `scan` field of `sense`)"
+        parts.append(f"### {name}\n\n{fields_table(struct)}")
+    return "\n\n".join(parts)
+
+
+def run(args: argparse.Namespace) -> int:
+    if args.schemas:
+        print(json.dumps({kind: cls.json_schema() for kind, cls in MESSAGES.items()}, indent=1))
+        return 0
+    print(f"## Keys\n\n{keys_table()}\n\n## Messages\n\n{messages_section()}")
+    return 0

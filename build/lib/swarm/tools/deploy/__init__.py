@@ -1,0 +1,1 @@
+"""Real hosts: `swarm deploy keys`, per-process credentials and the router's access control."""

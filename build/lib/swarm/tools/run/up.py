@@ -1,0 +1,183 @@
+"""`swarm up SCENARIO`: a zenoh router, the world, the leader and N robots,
+each its own OS process on this machine, supervised until the run ends.
+
+On the end of the run, Ctrl-C or SIGTERM every child is stopped
+(swarm/tools/run/children.py).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import signal
+import subprocess
+import sys
+import tempfile
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+from tqdm import tqdm
+
+from swarm.config import ConfigError
+from swarm.keys import Keys
+from swarm.laws import LAWS
+from swarm.messages import WorldState
+from swarm.transport import Drops, Latest, client_args, decoding_callback, open_session
+from swarm.tools.run.children import Children, free_port, wait_for_port
+from swarm.world.scenario import Scenario, add_scenario_overrides, load_with_overrides
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("scenario", help="scenario file or built-in name (`swarm scenarios`)")
+    parser.add_argument("--mode", choices=("lockstep", "realtime"), default="lockstep")
+    parser.add_argument("--json", action="store_true", help="print the metrics object on stdout")
+    parser.add_argument("--out", metavar="FILE.npz", help="write t, q, p, q_gamma, p_gamma")
+    parser.add_argument("--metrics", metavar="FILE.json", help="also write metrics and runtime counts")
+    parser.add_argument("--record", metavar="FILE.mcap", help="record every message into an MCAP file")
+    parser.add_argument("--secure", action="store_true",
+                        help="user/password authentication and per-process access control "
+                             "(`swarm deploy keys`, written into the log directory)")
+    parser.add_argument("--timeout", type=float, default=2.0, metavar="S",
+                        help="lockstep: how long the world waits for a tick's commands")
+    parser.add_argument("--port", type=int, default=0, help="router port on 127.0.0.1 (default: a free one)")
+    parser.add_argument("--logs", metavar="DIR", help="keep each process's log here")
+    add_scenario_overrides(parser)
+
+
+@dataclass(frozen=True)
+class RunSpec:
+    """What every process of one run is told: the scenario file that ran (overrides
+    applied), the run mode, and where the world writes its outputs."""
+
+    scenario: Path
+    robots: int
+    metrics: Path
+    mode: str = "lockstep"
+    timeout: float = 2.0
+    record: str | None = None
+    out: str | None = None
+
+
+def prepare(scenario: Scenario, logs: str | None, prefix: str) -> tuple[dict, Path, Path]:
+    """What a run of processes sets up first: refuse a law robot processes
+    cannot run, note SIGTERM / SIGINT in stop["signal"] instead of dying,
+    make the log directory and write the scenario that runs into it (every
+    process reads that file, so overrides reach them all)."""
+    if not LAWS[scenario.controller.law].robot_process:
+        raise ConfigError(f"{scenario.path}: controller.law: {scenario.controller.law!r} needs neighbours' "
+                          "velocities, which robot processes cannot sense; use `swarm sim`")
+    stop = {"signal": None}
+
+    def on_signal(signum, _frame):
+        stop["signal"] = signum
+
+    signal.signal(signal.SIGTERM, on_signal)
+    signal.signal(signal.SIGINT, on_signal)
+    log_dir = Path(logs) if logs else Path(tempfile.mkdtemp(prefix=prefix))
+    log_dir.mkdir(parents=True, exist_ok=True)
+    path = log_dir / "scenario.toml"
+    path.write_text(scenario.text)
+    return stop, log_dir, path
+
+
+def run(args: argparse.Namespace) -> int:
+    scenario = load_with_overrides(args)  # fail here, in one line, on a bad file
+    stop, log_dir, scenario_file = prepare(scenario, args.logs, "swarm-up-")
+    port = args.port or free_port()
+    endpoint = f"tcp/127.0.0.1:{port}"
+    if args.secure:
+        from swarm.tools.deploy.keys import write_keys
+        configs = write_keys(scenario.robots.count, endpoint, log_dir / "keys")
+
+        def client(stem: str) -> list[str]:
+            return ["--zenoh-config", str(configs[stem])]
+        router_argv = ["router", "--zenoh-config", str(configs["router"])]
+        observer = configs["observer"]
+    else:
+        def client(stem: str) -> list[str]:
+            return ["--connect", endpoint]
+        router_argv = ["router", "--listen", endpoint]
+        observer = None
+    metrics_path = Path(args.metrics) if args.metrics else log_dir / "metrics.json"
+    spec = RunSpec(scenario_file, scenario.robots.count, metrics_path, args.mode, args.timeout, args.record, args.out)
+    argvs = role_argvs(spec, client)
+    children = Children(log_dir)
+    try:
+        children.start("router", router_argv)
+        if not wait_for_port(port, 20.0):
+            print(f"swarm up: error: the router did not open {endpoint}\n{children.tail('router')}",
+                  file=sys.stderr)
+            return 1
+        for name, argv in argvs.items():
+            children.start(name, argv)
+        world, recorder = children.procs["world"], children.procs.get("recorder")
+        children.write_pids()
+        code = supervise(world, scenario, endpoint, stop, observer)
+        if recorder is not None and code == 0:
+            try:  # it leaves by itself once the 'finished' event is in the file
+                recorder.wait(timeout=10.0)
+            except subprocess.TimeoutExpired:
+                pass
+    finally:
+        children.stop_all()
+    if stop["signal"] is not None:
+        print(f"swarm up: stopped by signal {stop['signal']}; logs in {log_dir}", file=sys.stderr)
+        return 128 + stop["signal"]
+    if code != 0:
+        print(f"swarm up: error: the world exited with {code}; logs in {log_dir}\n{children.tail('world')}",
+              file=sys.stderr)
+        return 1
+    report = json.loads(metrics_path.read_text())
+    if args.json:
+        print(json.dumps(report["metrics"]))
+    else:
+        for key, value in report["metrics"].items():
+            print(f"{key:>22}: {value}")
+    print(f"swarm up: runtime {json.dumps(report['runtime'])}; logs in {log_dir}", file=sys.stderr)
+    return 0
+
+
+def role_argvs(spec: RunSpec, client) -> dict[str, list[str]]:
+    """The `swarm` argv of every process but the router, by name, in start order;
+    client(name) gives the zenoh options of that process."""
+    scenario = str(spec.scenario)
+    argvs = {}
+    world = ["world", scenario, "--mode", spec.mode, "--timeout", str(spec.timeout),
+             "--metrics", str(spec.metrics), *client("world")]
+    if spec.out:
+        world += ["--out", spec.out]
+    if spec.record:
+        argvs["recorder"] = ["record", "--out", spec.record, "--scenario", scenario, "--until-finished",
+                             *client("recorder")]
+        world += ["--wait-for-recorder"]
+    argvs["world"] = world
+    argvs["leader"] = ["leader", scenario, *client("leader")]
+    robot = ["--scenario", scenario]
+    if spec.mode == "lockstep":
+        robot += ["--lockstep", "--sense-timeout", str(3 * spec.timeout)]
+    for i in range(spec.robots):
+        argvs[f"robot-{i}"] = ["robot", "--id", str(i), *robot, *client(f"robot-{i}")]
+    return argvs
+
+
+def supervise(world: subprocess.Popen, scenario, endpoint: str, stop: dict, config: Path | None = None) -> int:
+    """Show progress until the world exits or a signal arrives; the world's exit code."""
+    latest = Latest()
+    options = client_args(endpoint)
+    if config is not None:  # --secure: the observer's credentials and rights
+        options.connect, options.zenoh_config = [], str(config)
+    session = open_session(options)
+    try:
+        session.declare_subscriber(Keys().state, decoding_callback(WorldState, Drops("up"), latest.put))
+        bar = tqdm(total=scenario.world.ticks, unit="tick", disable=not sys.stderr.isatty(), desc="up")
+        while world.poll() is None and stop["signal"] is None:
+            time.sleep(0.1)
+            state = latest.get()
+            if state is not None:
+                bar.n = state.tick
+                bar.set_postfix_str(f"t={state.time:.1f}s min_dist={state.min_distance:.3f}m", refresh=True)
+        bar.close()
+    finally:
+        session.close()
+    return world.wait() if stop["signal"] is None else -1

@@ -1,0 +1,306 @@
+"""`swarm bench [NAME]`: the benchmarks quoted in docs/benchmarks.md.
+
+Each benchmark runs the fast path and its baseline side by side in the same
+run and reports medians over repeats and their ratio, since absolute times on
+a shared 2-core machine are noisy.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import math
+import re
+import statistics
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+from swarm.world.engine import Engine
+from swarm.world.engine_loop import step_loop
+from swarm.world.model import WorldModel
+from swarm.world.scenario import load_scenario
+from swarm.tools import markdown
+
+BENCHES = ("engine", "runtime", "recorder", "raycast")
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("name", nargs="?", choices=BENCHES, default="engine")
+    parser.add_argument("--robots", type=int, nargs="+", default=None,
+                        help="engine: N values (default 20 100 1000); runtime: realtime N values "
+                             "(default 20 50 100 150)")
+    parser.add_argument("--duration", type=float, default=30.0,
+                        help="runtime: simulated seconds per run (default 30)")
+    parser.add_argument("--repeats", type=int, default=5)
+    parser.add_argument("--scenario", default="diamond", help="scenario file or built-in name (default: diamond)")
+    parser.add_argument("--irsim-python", metavar="PY",
+                        help="raycast: also time ir-sim's Lidar2D on the same scene with this Python "
+                             "(one that has `pip install ir-sim`)")
+    parser.add_argument("--json", action="store_true")
+
+
+def scaled(scenario, n: int):
+    """The scenario with n robots at the density of its spawn box for its own count."""
+    (x0, y0), (x1, y1) = scenario.robots.spawn_box
+    per_robot = (x1 - x0) * (y1 - y0) / scenario.robots.count
+    side = math.sqrt(per_robot * n)
+    box = ((x1 - side, -side / 2), (x1, side / 2))
+    return dataclasses.replace(scenario, robots=dataclasses.replace(scenario.robots, count=n,
+                                                                      spawn_box=box))
+
+
+def _rate(fn, min_seconds: float) -> float:
+    """Steps per second of fn(steps) -> None, growing steps until it runs min_seconds."""
+    steps = 1
+    while True:
+        start = time.perf_counter()
+        fn(steps)
+        elapsed = time.perf_counter() - start
+        if elapsed >= min_seconds:
+            return steps / elapsed
+        steps *= 2 if elapsed < min_seconds / 4 else 1
+        steps = max(steps, int(steps * min_seconds / max(elapsed, 1e-9)))
+
+
+def bench_engine(args) -> list[dict]:
+    base = load_scenario(args.scenario)
+    rows = []
+    for n in args.robots:
+        scenario = scaled(base, n)
+        sim = Engine(scenario)
+        for _ in range(50):  # leave the initial transient out of the timing
+            sim.step()
+        q_loop, p_loop = [tuple(x) for x in sim.world.q], [tuple(x) for x in sim.p]
+
+        def engine(steps):
+            for _ in range(steps):
+                sim.step()
+
+        def loop(steps):
+            for _ in range(steps):
+                step_loop(scenario, q_loop, p_loop, sim.world.time)
+
+        engine_rates, loop_rates = [], []
+        for _ in range(args.repeats):
+            engine_rates.append(_rate(engine, 0.5))
+            loop_rates.append(_rate(loop, 0.5))
+        e, l = statistics.median(engine_rates), statistics.median(loop_rates)
+        rows.append({"robots": n, "engine_steps_per_s": round(e, 1), "loop_steps_per_s": round(l, 2),
+                     "speedup": round(e / l, 1)})
+    return rows
+
+
+def _sample_rss(log_dir: Path, proc: subprocess.Popen) -> dict:
+    """RSS and PSS (MB) of the robot processes of a running `swarm up`, sampled once mid-run."""
+    pids_file = log_dir / "pids.json"
+    while not pids_file.exists() and proc.poll() is None:
+        time.sleep(0.1)
+    time.sleep(3.0)  # let every robot import, connect and start stepping
+    rss, pss = [], []
+    for name, pid in json.loads(pids_file.read_text()).items():
+        if not name.startswith("robot-"):
+            continue
+        try:
+            status = Path(f"/proc/{pid}/status").read_text()
+            rollup = Path(f"/proc/{pid}/smaps_rollup").read_text()
+        except FileNotFoundError:
+            continue
+        rss.append(int(next(l for l in status.splitlines() if l.startswith("VmRSS:")).split()[1]) / 1024)
+        pss.append(int(next(l for l in rollup.splitlines() if l.startswith("Pss:")).split()[1]) / 1024)
+    return {"rss_mb_median": statistics.median(rss) if rss else None,
+            "rss_mb_max": max(rss) if rss else None,
+            "pss_mb_median": statistics.median(pss) if pss else None}
+
+
+def scaled_file(path: str, n: int, out: Path) -> Path:
+    """A copy of the scenario file with n robots in a spawn box scaled as ``scaled`` does."""
+    (x0, y0), (x1, y1) = scaled(load_scenario(path), n).robots.spawn_box
+    text = re.sub(r"(?m)^count\s*=.*$", f"count = {n}", Path(path).read_text())
+    text = re.sub(r"(?m)^spawn_box\s*=.*$", f"spawn_box = [[{x0}, {y0}], [{x1}, {y1}]]", text)
+    out.write_text(text)
+    return out
+
+
+def run_up(scenario: str, mode: str, robots: int, duration: float) -> dict:
+    """One `swarm up` run: its runtime counts and the robots' memory."""
+    with tempfile.TemporaryDirectory(prefix="swarm-bench-") as tmp:
+        log_dir = Path(tmp)
+        path = scaled_file(scenario, robots, log_dir / "scenario.toml")
+        proc = subprocess.Popen([sys.executable, "-m", "swarm.cli", "up", str(path), "--mode", mode,
+                                 "--duration", str(duration),
+                                 "--logs", str(log_dir), "--metrics", str(log_dir / "m.json")],
+                                stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+        memory = _sample_rss(log_dir, proc)
+        _, err = proc.communicate()
+        if proc.returncode != 0:
+            raise RuntimeError(f"swarm up failed with {robots} robots: {err.strip()[-2000:]}")
+        report = json.loads((log_dir / "m.json").read_text())
+    runtime = report["runtime"]
+    return {"robots": robots, "mode": mode, "ticks_per_s": round(runtime["ticks_per_s"], 1),
+            "late_fraction": runtime["late_commands"] / max(1, runtime["expected_commands"]),
+            "p50_ms": round(runtime["sense_to_command"].get("p50_ms", float("nan")), 2),
+            "p99_ms": round(runtime["sense_to_command"].get("p99_ms", float("nan")), 2),
+            "collisions": report["metrics"]["collisions"], **memory}
+
+
+def bench_runtime(args) -> list[dict]:
+    rows = []
+    # Baseline in the same run: the in-process engine on the same scenario.
+    scenario = load_scenario(args.scenario)
+    sim = Engine(scenario)
+    engine_rate = _rate(lambda steps: [sim.step() for _ in range(steps)], 1.0)
+    rows.append({"robots": scenario.robots.count, "mode": "in-process engine",
+                 "ticks_per_s": round(engine_rate, 1)})
+    rows.append(run_up(args.scenario, "lockstep", scenario.robots.count, args.duration))
+    for n in args.robots or [20, 50, 100, 150]:
+        # realtime is at the mercy of the machine's stalls: median of repeats
+        runs = sorted((run_up(args.scenario, "realtime", n, args.duration) for _ in range(args.repeats)),
+                      key=lambda r: r["late_fraction"])
+        rows.append({**runs[len(runs) // 2], "late_fractions": [r["late_fraction"] for r in runs]})
+    return rows
+
+
+# What 100 robots at 10 Hz with 1000-beam scans need the recorder to keep up
+# with: a sense (1000 float32 ranges, ~4 KB) and a command per robot per tick.
+NEED_MESSAGES_PER_S = 100 * 10 * 2
+SCAN_BYTES = 1000 * 4
+
+
+def bench_recorder(args) -> list[dict]:
+    """Messages/s that `swarm record` writes without loss, against the bare MCAP writer."""
+    import msgpack
+    from swarm.transport import client_args, open_session
+    from swarm.tools.run.children import Children, free_port, wait_for_port
+    from swarm.tools.record.mcap_file import RecordingWriter, read_recording
+
+    count = 20000
+    payloads = [msgpack.packb({"v": 1, "type": "sense", "stamp_ns": time.time_ns(), "robot": k % 100,
+                               "seq": k, "ranges": bytes(SCAN_BYTES)}) for k in range(count)]
+    keys = [f"swarm/robot/{k % 100}/sense" for k in range(count)]
+    rows = []
+    with tempfile.TemporaryDirectory(prefix="swarm-bench-") as tmp:
+        # baseline: the MCAP writer alone, in this process
+        start = time.perf_counter()
+        writer = RecordingWriter(Path(tmp) / "direct.mcap", {"scenario": ""})
+        for key, payload in zip(keys, payloads):
+            writer.add(key, payload, time.time_ns())
+        writer.close()
+        rows.append({"path": "MCAP writer alone", "messages_per_s": round(count / (time.perf_counter() - start))})
+        for attempt in range(args.repeats):
+            port = free_port()
+            endpoint = f"tcp/127.0.0.1:{port}"
+            children = Children(Path(tmp))
+            out = Path(tmp) / f"rec{attempt}.mcap"
+            try:
+                children.start("router", ["router", "--listen", endpoint])
+                wait_for_port(port, 20.0)
+                children.start("recorder", ["record", "--out", str(out), "--connect", endpoint])
+                with open_session(client_args(endpoint)) as session:
+                    import zenoh
+                    deadline = time.monotonic() + 30
+                    while not list(session.liveliness().get("swarm/alive/recorder/*")) \
+                            and time.monotonic() < deadline:
+                        time.sleep(0.1)
+                    pubs = {key: session.declare_publisher(key, congestion_control=zenoh.CongestionControl.BLOCK)
+                            for key in dict.fromkeys(keys)}
+                    start = time.perf_counter()
+                    for key, payload in zip(keys, payloads):
+                        pubs[key].put(payload)
+                    sent_s = time.perf_counter() - start
+                    time.sleep(2.0)
+            finally:
+                children.stop_all()
+            messages = read_recording(out).messages
+            span = (messages[-1].log_time - messages[0].log_time) / 1e9 if len(messages) > 1 else float("nan")
+            rows.append({"path": "publisher -> router -> swarm record", "sent": count, "recorded": len(messages),
+                         "lost": count - len(messages), "messages_per_s": round(len(messages) / max(span, sent_s)),
+                         "need_per_s": NEED_MESSAGES_PER_S})
+    return rows
+
+
+def bench_raycast(args) -> list[dict]:
+    """Rays/s of the world's raycaster (culling included) against the per-ray loop twin."""
+    from swarm.world.lidar import LidarWorld
+    from swarm.world.raycast import Shapes
+    from swarm.world.raycast_loop import cast_loop
+
+    base = load_scenario("diamond_lidar")
+    rows = []
+    for n in args.robots or [20, 100, 500]:
+        scenario = scaled(base, n)
+        world = WorldModel(scenario)
+        lidar: LidarWorld = world.lidar
+        beams = scenario.sensing.beams
+        rate = statistics.median(_rate(lambda steps: [lidar.scan(world.q, world.headings, 0) for _ in range(steps)],
+                                       0.5) for _ in range(args.repeats))
+        # the twin casts every beam against every shape: time it on 2 robots only
+        shapes = Shapes(disk_center=np.concatenate([world.q, lidar.circle_center]),
+                        disk_radius=np.concatenate([np.full(n, scenario.robots.radius), lidar.circle_radius]),
+                        seg_a=lidar.seg_a, seg_b=lidar.seg_b)
+        start = time.perf_counter()
+        cast_loop(world.q[:2], world.headings[:2], lidar.scanner, shapes, [0, 1])
+        loop_rays = 2 * beams / (time.perf_counter() - start)
+        row = {"robots": n, "beams": beams, "rays_per_s": round(rate * n * beams),
+               "loop_rays_per_s": round(loop_rays), "speedup": round(rate * n * beams / loop_rays, 1),
+               "tick_ms": round(1000 / rate, 2)}
+        if args.irsim_python:
+            script = Path(__file__).with_name("irsim_lidar.py")
+            done = subprocess.run([args.irsim_python, str(script), str(n), "3" if n <= 20 else "1"],
+                                  capture_output=True, text=True, timeout=1800)
+            if done.returncode == 0:
+                irsim = json.loads(done.stdout.strip().splitlines()[-1])["lidar_rays_per_s"]
+                row["irsim_rays_per_s"] = round(irsim) if irsim else None
+            else:
+                row["irsim_rays_per_s"] = f"failed: {done.stderr.strip().splitlines()[-1:]}"
+        rows.append(row)
+    return rows
+
+
+def run(args: argparse.Namespace) -> int:
+    if args.name == "raycast":
+        rows = bench_raycast(args)
+        if args.json:
+            print(json.dumps(rows))
+            return 0
+        print(markdown.table(("robots", "beams", "raycaster rays/s", "per-ray loop rays/s", "speed-up",
+                     "one scan of every robot", "ir-sim Lidar2D rays/s"),
+                    ((r["robots"], r["beams"], f"{r['rays_per_s']:,}", f"{r['loop_rays_per_s']:,}", f"{r['speedup']}x",
+                      f"{r['tick_ms']} ms", r.get("irsim_rays_per_s", "not run")) for r in rows), "rrrrrrr"))
+        return 0
+    if args.name == "recorder":
+        rows = bench_recorder(args)
+        print(json.dumps(rows) if args.json else "\n".join(json.dumps(r) for r in rows))
+        return 0
+    if args.name == "runtime":
+        rows = bench_runtime(args)
+        if args.json:
+            print(json.dumps(rows))
+            return 0
+        print(f"runtime, {args.scenario}, {args.duration:.0f} s simulated per run")
+        print(markdown.header(("robots", "mode", "ticks/s", "late commands", "sense->cmd p50", "p99",
+                      "robot RSS median (max)", "robot PSS median"), "rlrrrrrr"))
+        for r in rows:
+            if "late_fraction" not in r:
+                print(markdown.row((r["robots"], r["mode"], r["ticks_per_s"], "", "", "", "", "")))
+                continue
+            print(markdown.row((r["robots"], r["mode"], r["ticks_per_s"], f"{100 * r['late_fraction']:.2f}%",
+                       f"{r['p50_ms']} ms", f"{r['p99_ms']} ms",
+                       f"{r['rss_mb_median']:.1f} ({r['rss_mb_max']:.1f}) MB", f"{r['pss_mb_median']:.1f} MB"))
+                  + (f" runs: {', '.join(f'{100 * x:.2f}%' for x in r['late_fractions'])}" if "late_fractions" in r else ""))
+        return 0
+    args.robots = args.robots or [20, 100, 1000]
+    rows = bench_engine(args)
+    if args.json:
+        print(json.dumps(rows))
+        return 0
+    print(f"engine vs per-robot loop twin, {args.scenario}, median of {args.repeats}")
+    print(markdown.table(("robots", "engine steps/s", "loop twin steps/s", "speed-up"),
+                ((r["robots"], r["engine_steps_per_s"], r["loop_steps_per_s"], f"{r['speedup']}x") for r in rows),
+                "rrrr"))
+    return 0

@@ -1,0 +1,190 @@
+"""`swarm experiment lattice|random-layout`: the paper's multi-obstacle study (Sec. VI, Fig. 7-10).
+
+For each obstacle gap delta and swarm size n, K seeded trials of the
+in-process engine; reports the rate of robots that pass the obstacle area,
+the minimum distance between objects and, for the robots that passed, the
+velocity and position error to the leader at the final time. Trials run in
+a process pool; the same seeds give the same numbers whatever the pool size.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import os
+import sys
+from concurrent.futures import ProcessPoolExecutor
+from pathlib import Path
+
+import numpy as np
+from tqdm import tqdm
+
+from swarm.laws import LAWS
+from swarm.tools.markdown import table
+from swarm.world.engine import simulate
+from swarm.world.layouts import OBSTACLE_RADIUS, lattice, random_layout
+from swarm.world.scenario import Circle, Scenario, load_scenario
+
+# The paper's durations: 300 s for the lattice, 500 s for random layouts.
+DURATION = {"lattice": 300.0, "random-layout": 500.0}
+# The base scenario (leader, controller, spawn box): the built-in diamond run.
+BASE = "diamond"
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("name", choices=sorted(DURATION))
+    parser.add_argument("--delta", type=float, nargs="+", default=None,
+                        help="minimum gap(s) between obstacles (m); lattice default 1.0 1.1 … 2.0, "
+                             "random-layout default 1.4")
+    parser.add_argument("--robots", type=int, nargs="+", default=[1, 10, 20])
+    parser.add_argument("--trials", type=int, default=100)
+    parser.add_argument("--law", choices=tuple(LAWS), default="sakai")
+    parser.add_argument("--workers", type=int, default=os.cpu_count() or 1)
+    parser.add_argument("--seed", type=int, default=0, help="first trial seed")
+    parser.add_argument("--duration", type=float, help="override the paper's duration (s)")
+    parser.add_argument("--json", action="store_true", help="print one JSON object on stdout")
+    parser.add_argument("--plots", metavar="DIR", help="write Fig. 8-10 style PNGs here")
+    parser.add_argument("--scenario", default=BASE,
+                        help="base scenario file or built-in name: leader, controller, spawn box "
+                             "(obstacles are replaced; default: diamond)")
+
+
+@dataclasses.dataclass(frozen=True)
+class Trial:
+    name: str
+    delta: float
+    robots: int
+    seed: int
+    law: str
+    duration: float
+    base: str
+
+
+def trial_scenario(trial: Trial) -> Scenario:
+    base = load_scenario(trial.base)
+    if trial.name == "lattice":
+        centres = lattice(trial.delta)
+    else:
+        # the layout is drawn from the trial seed; the spawn from the same seed
+        centres = random_layout(np.random.default_rng([trial.seed, 1]), min_gap=trial.delta)
+    obstacles = tuple(Circle(center=(float(x), float(y)), radius=OBSTACLE_RADIUS) for x, y in centres)
+    return dataclasses.replace(
+        base, obstacles=obstacles,
+        world=dataclasses.replace(base.world, seed=trial.seed, duration=trial.duration),
+        robots=dataclasses.replace(base.robots, count=trial.robots, positions=()),
+        controller=dataclasses.replace(base.controller, law=trial.law))
+
+
+def area_end(scenario: Scenario) -> float:
+    """x beyond which a robot has passed the obstacle area (m)."""
+    return max(o.center[0] + o.radius for o in scenario.obstacles)
+
+
+def run_trial(trial: Trial) -> dict:
+    scenario = trial_scenario(trial)
+    result = simulate(scenario)
+    q, p = result.q[-1], result.p[-1]
+    passed = q[:, 0] > area_end(scenario)
+    velocity = np.linalg.norm(p - result.p_gamma[-1], axis=1)[passed]
+    position = np.linalg.norm(q - result.q_gamma[-1], axis=1)[passed]
+    return {"delta": trial.delta, "robots": trial.robots, "seed": trial.seed,
+            "pass_rate": float(passed.mean()), "min_distance": result.metrics["min_distance"],
+            "collisions": result.metrics["collisions"],
+            "velocity_error": float(velocity.max()) if len(velocity) else None,
+            "position_error": float(position.max()) if len(position) else None}
+
+
+def summarise(rows: list[dict]) -> dict:
+    def stat(values):
+        values = [v for v in values if v is not None]
+        return values
+
+    pass_rate = [r["pass_rate"] for r in rows]
+    min_distance = stat(r["min_distance"] for r in rows)
+    velocity = stat(r["velocity_error"] for r in rows)
+    position = stat(r["position_error"] for r in rows)
+    return {"delta": rows[0]["delta"], "robots": rows[0]["robots"], "trials": len(rows),
+            "pass_rate_mean": float(np.mean(pass_rate)), "pass_rate_std": float(np.std(pass_rate, ddof=1)) if len(rows) > 1 else 0.0,
+            "min_distance_mean": float(np.mean(min_distance)) if min_distance else None,
+            "min_distance_std": float(np.std(min_distance, ddof=1)) if len(min_distance) > 1 else 0.0,
+            "min_distance_min": float(np.min(min_distance)) if min_distance else None,
+            "collisions": int(sum(r["collisions"] for r in rows)),
+            "velocity_error_max": float(np.max(velocity)) if velocity else None,
+            "position_error_max": float(np.max(position)) if position else None}
+
+
+@dataclasses.dataclass(frozen=True)
+class Study:
+    """One `swarm experiment`: every (delta, n) cell gets ``trials`` seeded trials."""
+
+    name: str
+    robots: tuple[int, ...] = (1, 10, 20)
+    trials: int = 100
+    deltas: tuple[float, ...] | None = None   # None: the paper's
+    law: str = "sakai"
+    workers: int = 1
+    seed: int = 0
+    duration: float | None = None             # None: the paper's
+    base: str = BASE
+
+    @classmethod
+    def from_args(cls, args: argparse.Namespace) -> "Study":
+        return cls(args.name, tuple(args.robots), args.trials, tuple(args.delta) if args.delta else None,
+                   args.law, args.workers, args.seed, args.duration, args.scenario)
+
+
+def run_experiment(study: Study) -> dict:
+    deltas = study.deltas or ([round(1.0 + 0.1 * k, 1) for k in range(11)] if study.name == "lattice" else [1.4])
+    duration = study.duration or DURATION[study.name]
+    trials = [Trial(study.name, d, n, study.seed + k, study.law, duration, study.base)
+              for d in deltas for n in study.robots for k in range(study.trials)]
+    bar = tqdm(total=len(trials), unit="trial", disable=not sys.stderr.isatty(), desc=study.name)
+    rows = []
+    if study.workers > 1:
+        with ProcessPoolExecutor(study.workers) as pool:
+            for row in pool.map(run_trial, trials, chunksize=max(1, len(trials) // (study.workers * 16))):
+                rows.append(row)
+                bar.update(1)
+    else:
+        for trial in trials:
+            rows.append(run_trial(trial))
+            bar.update(1)
+    bar.close()
+    groups: dict[tuple, list] = {}
+    for row in rows:
+        groups.setdefault((row["delta"], row["robots"]), []).append(row)
+    return {"experiment": study.name, "law": study.law, "duration": duration, "seed": study.seed,
+            "results": [summarise(groups[key]) for key in sorted(groups)]}
+
+
+def example_paths(report: dict, base: str):
+    """The run that Fig. 10 shows: delta 1.4 m (or the first delta studied), the
+    largest swarm, the first seed. (scenario, RunResult)."""
+    rows = report["results"]
+    delta = 1.4 if any(abs(r["delta"] - 1.4) < 1e-9 for r in rows) else rows[0]["delta"]
+    trial = Trial(report["experiment"], delta, max(r["robots"] for r in rows), report["seed"], report["law"],
+                  report["duration"], base)
+    scenario = trial_scenario(trial)
+    return trial, scenario, simulate(scenario)
+
+
+def run(args: argparse.Namespace) -> int:
+    report = run_experiment(Study.from_args(args))
+    if args.plots:
+        from swarm.tools.figures import experiment_figures
+        experiment_figures(report, example_paths(report, args.scenario), Path(args.plots))
+    if args.json:
+        print(json.dumps(report))
+        return 0
+    print(f"{report['experiment']}, law {report['law']}, {report['duration']:.0f} s")
+    cells = []
+    for r in report["results"]:
+        md = f"{r['min_distance_mean']:.3f} ± {r['min_distance_std']:.3f}" if r["min_distance_mean"] is not None else "-"
+        ve = f"{r['velocity_error_max']:.2e}" if r["velocity_error_max"] is not None else "-"
+        pe = f"{r['position_error_max']:.2f}" if r["position_error_max"] is not None else "-"
+        cells.append((r["delta"], r["robots"], r["trials"], f"{r['pass_rate_mean']:.2f} ± {r['pass_rate_std']:.2f}",
+                      md, r["collisions"], ve, pe))
+    print(table(("delta", "n", "trials", "pass rate", "min distance (m)", "collisions", "max vel. error (m/s)",
+                 "max pos. error (m)"), cells, "rrrrrrrr"))
+    return 0

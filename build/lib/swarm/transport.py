@@ -1,0 +1,178 @@
+"""Zenoh plumbing shared by every process: options, session, drop counts.
+
+The zenoh flags are defined once here (as zenoh-python's
+examples/common/common.py does) and added to every process's parser.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import logging
+import os
+import signal
+import threading
+from collections import Counter
+from typing import Callable
+
+import zenoh
+
+from swarm.messages import BadMessage
+
+log = logging.getLogger("swarm")
+
+
+# ---- options and session ----
+
+# zenoh's default lease is 10 s; a hung process should be noticed in about a
+# second. Keep-alives go out 4 times per lease (zenoh's default ratio).
+LEASE_MS = 1000
+# A client that lost its router tries again after 0.25 s, then at most every
+# 1 s (zenoh's defaults: 1 s, growing to 4 s), so a robot whose link comes
+# back rejoins within about a second.
+RETRY = {"period_init_ms": 250, "period_max_ms": 1000, "period_increase_factor": 2.0}
+
+
+def link_settings(lease_ms: int = LEASE_MS) -> dict:
+    """The lease and reconnection settings, as zenoh configuration paths."""
+    return {"transport/link/tx/lease": lease_ms, "connect/retry": RETRY}
+
+def add_zenoh_arguments(parser: argparse.ArgumentParser, mode_flag: str = "--mode") -> None:
+    """The zenoh options. Processes whose --mode is their run mode (world, up)
+    pass mode_flag="--zenoh-mode"."""
+    group = parser.add_argument_group("zenoh")
+    group.add_argument(mode_flag, dest="zenoh_mode", choices=("peer", "client", "router"),
+                       help="zenoh session mode (default: client if --connect is given, else peer)")
+    group.add_argument("--connect", action="append", default=[], metavar="ENDPOINT",
+                       help="endpoint to connect to, e.g. tcp/127.0.0.1:7447 (repeatable)")
+    group.add_argument("--listen", action="append", default=[], metavar="ENDPOINT",
+                       help="endpoint to listen on (repeatable)")
+    group.add_argument("--zenoh-config", metavar="FILE", help="a zenoh JSON5 configuration file")
+    group.add_argument("--prefix", default="swarm", help="key expression prefix (default: swarm)")
+    group.add_argument("--multicast-scouting", action="store_true",
+                       help="enable multicast scouting (off by default)")
+    group.add_argument("--lease-ms", type=int, default=LEASE_MS, metavar="MS",
+                       help=f"link lease: a peer silent this long is dropped, with its liveliness tokens "
+                            f"(default {LEASE_MS}; a --zenoh-config file's own value wins)")
+
+
+def zenoh_config(args: argparse.Namespace) -> zenoh.Config:
+    config = zenoh.Config.from_file(args.zenoh_config) if args.zenoh_config else zenoh.Config()
+    mode = args.zenoh_mode or ("client" if args.connect else None)
+    if mode:
+        config.insert_json5("mode", json.dumps(mode))
+    if args.connect:
+        config.insert_json5("connect/endpoints", json.dumps(args.connect))
+    if args.listen:
+        config.insert_json5("listen/endpoints", json.dumps(args.listen))
+    if not args.multicast_scouting:
+        config.insert_json5("scouting/multicast/enabled", "false")
+    if not args.zenoh_config:  # a configuration file's own settings win
+        for path, value in link_settings(getattr(args, "lease_ms", LEASE_MS)).items():
+            config.insert_json5(path, json.dumps(value))
+    return config
+
+
+def open_session(args: argparse.Namespace) -> zenoh.Session:
+    return zenoh.open(zenoh_config(args))
+
+
+def client_args(endpoint: str) -> argparse.Namespace:
+    """Options of a client session on one router, multicast scouting off."""
+    return argparse.Namespace(zenoh_mode="client", connect=[endpoint], listen=[], zenoh_config=None,
+                              multicast_scouting=False, lease_ms=LEASE_MS)
+
+
+def qos(lockstep: bool) -> dict:
+    """Publisher options for sense, command and leader messages.
+
+    Lockstep must lose nothing, so a full queue blocks the publisher; in
+    realtime a newer message supersedes a queued one, so it is dropped
+    instead of delaying everything behind it. Both are reliable.
+    """
+    control = zenoh.CongestionControl.BLOCK if lockstep else zenoh.CongestionControl.DROP
+    return {"congestion_control": control, "reliability": zenoh.Reliability.RELIABLE}
+
+
+# ---- receiving ----
+
+class Drops:
+    """Counts dropped messages by reason and logs each reason once."""
+
+    def __init__(self, who: str) -> None:
+        self.who = who
+        self.counts: Counter[str] = Counter()
+        self._lock = threading.Lock()
+
+    def add(self, reason: str, key: str, detail: str = "") -> None:
+        with self._lock:
+            self.counts[reason] += 1
+            first = self.counts[reason] == 1
+        if first:
+            log.warning("%s: dropped a message on %s: %s%s (further drops of this kind are only counted)",
+                        self.who, key, reason, f" ({detail})" if detail else "")
+
+    def as_dict(self) -> dict[str, int]:
+        with self._lock:
+            return dict(self.counts)
+
+
+def decoding_callback(kind, drops: Drops, deliver: Callable[[object, str], None],
+                      check: Callable[[object, str], str | None] | None = None):
+    """A zenoh callback that decodes with kind.unpack and hands the message on.
+
+    check(message, key) may return a drop reason (e.g. an id that does not
+    match the key). The callback does no other work.
+    """
+    def callback(sample: zenoh.Sample) -> None:
+        key = str(sample.key_expr)
+        try:
+            message = kind.unpack(sample.payload.to_bytes())
+        except BadMessage as e:
+            drops.add(e.reason, key, str(e))
+            return
+        reason = check(message, key) if check else None
+        if reason:
+            drops.add(reason, key)
+            return
+        try:
+            deliver(message, key)
+        except Exception as e:  # a valid message the process could not use must not kill it
+            log.exception("handling a message on %s failed", key)
+            drops.add("handler error", key, type(e).__name__)
+    return callback
+
+
+class Latest:
+    """The newest value handed over by a callback (a ring of depth 1)."""
+
+    def __init__(self) -> None:
+        self._value = None
+
+    def put(self, value, _key: str = "") -> None:
+        self._value = value  # one reference assignment: atomic under the GIL
+
+    def get(self):
+        return self._value
+
+
+# ---- process life ----
+
+class StopFlag:
+    """Set by SIGTERM / SIGINT so a process loop can finish and close its session."""
+
+    def __init__(self) -> None:
+        self.event = threading.Event()
+        for sig in (signal.SIGTERM, signal.SIGINT):
+            signal.signal(sig, lambda *_: self.event.set())
+
+    def __bool__(self) -> bool:
+        return self.event.is_set()
+
+    def wait(self, timeout: float) -> bool:
+        return self.event.wait(timeout)
+
+
+def setup_logging(name: str) -> None:
+    logging.basicConfig(level=os.environ.get("SWARM_LOG", "INFO"),
+                        format=f"%(asctime)s {name} %(levelname)s %(message)s")

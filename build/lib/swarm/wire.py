@@ -1,0 +1,348 @@
+"""How a wire message is declared once and everything else is derived from it.
+
+A message is a frozen dataclass whose fields are declared with ``wire(kind,
+doc)``; ``kind`` says the field's type, unit and limits. From that one
+declaration come ``pack()`` (a msgpack map), ``unpack()`` (decoding and
+every check a receiver relies on, raising ``BadMessage`` with a short reason
+that names the drop counter) and ``json_schema()`` (the JSON schema written
+into recordings). docs/contract.md describes the format.
+
+Numeric arrays travel as raw little-endian bytes with their dtype and shape.
+Schemas describe the message's *JSON view*: its msgpack map with every
+binary value written as a base64 string (``json_view``), since JSON has no
+bytes.
+"""
+
+from __future__ import annotations
+
+import base64
+import dataclasses
+import functools
+import math
+import time
+from typing import Any, ClassVar
+
+import msgpack
+import numpy as np
+
+# Bigger arrays than this are refused before they are allocated: a scan of
+# 100k beams or 10k robots is far beyond any scenario we run.
+MAX_ELEMENTS = 1 << 20
+DTYPES = {"<f8": np.float64, "<f4": np.float32, "|u1": np.uint8, "<i8": np.int64, "<u4": np.uint32}
+SCHEMA_DIALECT = "https://json-schema.org/draft/2020-12/schema"
+
+
+class BadMessage(ValueError):
+    """A message a receiver must drop; ``reason`` names the drop counter."""
+
+    def __init__(self, reason: str, detail: str = "") -> None:
+        super().__init__(f"{reason}: {detail}" if detail else reason)
+        self.reason = reason
+
+
+def now_ns() -> int:
+    return time.time_ns()
+
+
+# ---- field kinds: encode, decode (with checks), schema ----
+
+class Kind:
+    """One field's type on the wire."""
+
+    def encode(self, value: Any) -> Any:
+        return value
+
+    def decode(self, value: Any, name: str, dims: dict[str, int]) -> Any:
+        raise NotImplementedError
+
+    def schema(self) -> dict:
+        raise NotImplementedError
+
+    def describe(self) -> str:
+        """Type, unit and limits in a few words, for docs/contract.md."""
+        raise NotImplementedError
+
+
+def _not_bool(value: Any, name: str) -> None:
+    if isinstance(value, bool):
+        raise BadMessage("bad field", f"{name} is a bool")
+
+
+@dataclasses.dataclass(frozen=True)
+class Int(Kind):
+    minimum: int = 0
+
+    def decode(self, value, name, dims):
+        _not_bool(value, name)
+        if not isinstance(value, int):
+            raise BadMessage("bad field", f"{name} has type {type(value).__name__}")
+        if value < self.minimum:
+            raise BadMessage("bad field", f"{name} is below {self.minimum}")
+        return value
+
+    def schema(self) -> dict:
+        return {"type": "integer", "minimum": self.minimum}
+
+    def describe(self) -> str:
+        return f"integer ≥ {self.minimum}"
+
+
+@dataclasses.dataclass(frozen=True)
+class Real(Kind):
+    unit: str = ""
+    positive: bool = False
+
+    def decode(self, value, name, dims):
+        _not_bool(value, name)
+        if isinstance(value, int):
+            value = float(value)
+        if not isinstance(value, float):
+            raise BadMessage("bad field", f"{name} has type {type(value).__name__}")
+        if not math.isfinite(value):
+            raise BadMessage("not finite", name)
+        if self.positive and not value > 0.0:
+            raise BadMessage("bad field", f"{name} must be positive")
+        return value
+
+    def schema(self) -> dict:
+        return {"type": "number", **({"exclusiveMinimum": 0} if self.positive else {})}
+
+    def describe(self) -> str:
+        return f"finite number{' > 0' if self.positive else ''}{f', {self.unit}' if self.unit else ''}"
+
+
+@dataclasses.dataclass(frozen=True)
+class Text(Kind):
+    choices: tuple[str, ...]
+
+    def decode(self, value, name, dims):
+        if not isinstance(value, str):
+            raise BadMessage("bad field", f"{name} has type {type(value).__name__}")
+        if value not in self.choices:
+            raise BadMessage("bad field", f"unknown {name} {value!r}")
+        return value
+
+    def schema(self) -> dict:
+        return {"type": "string", "enum": list(self.choices)}
+
+    def describe(self) -> str:
+        return "one of " + ", ".join(f"`{c}`" for c in self.choices)
+
+
+@dataclasses.dataclass(frozen=True)
+class Counts(Kind):
+    """A map of names to counts (str -> int ≥ 0)."""
+
+    def decode(self, value, name, dims):
+        if not isinstance(value, dict) or not all(
+                isinstance(k, str) and isinstance(v, int) and not isinstance(v, bool) and v >= 0
+                for k, v in value.items()):
+            raise BadMessage("bad field", f"{name} is not a map of counts")
+        return value
+
+    def schema(self) -> dict:
+        return {"type": "object", "additionalProperties": {"type": "integer", "minimum": 0}}
+
+    def describe(self) -> str:
+        return "map of string to integer ≥ 0"
+
+
+@dataclasses.dataclass(frozen=True)
+class Table(Kind):
+    """A free-form map (msgpack-able values)."""
+
+    def decode(self, value, name, dims):
+        if not isinstance(value, dict):
+            raise BadMessage("bad field", f"{name} has type {type(value).__name__}")
+        return value
+
+    def schema(self) -> dict:
+        return {"type": "object"}
+
+    def describe(self) -> str:
+        return "map"
+
+
+@dataclasses.dataclass(frozen=True)
+class Array(Kind):
+    """A numeric array: dtype is exact; in shape an int is fixed, None any length,
+    and a name (e.g. "N") must be the same length wherever the message uses it."""
+
+    dtype: str
+    shape: tuple[int | str | None, ...]
+    unit: str = ""
+    finite: bool = True
+
+    def encode(self, value: np.ndarray) -> dict:
+        a = np.ascontiguousarray(value, dtype=DTYPES[self.dtype])
+        return {"dtype": self.dtype, "shape": list(a.shape), "data": a.tobytes()}
+
+    def decode(self, value, name, dims):
+        if not isinstance(value, dict) or set(value) != {"dtype", "shape", "data"}:
+            raise BadMessage("bad field", f"{name} is not an array")
+        if value["dtype"] != self.dtype:
+            raise BadMessage("bad field", f"{name} dtype {value['dtype']!r}, expected {self.dtype}")
+        shape = value["shape"]
+        if (not isinstance(shape, list) or len(shape) != len(self.shape)
+                or not all(isinstance(d, int) and not isinstance(d, bool) and d >= 0 for d in shape)):
+            raise BadMessage("bad field", f"{name} shape {shape!r}, expected {self.shape}")
+        count = math.prod(shape)
+        if count > MAX_ELEMENTS:
+            raise BadMessage("too large", f"{name} has {count} elements")
+        for d, want in zip(shape, self.shape):
+            if isinstance(want, str):
+                want = dims.setdefault(want, d)
+            if want is not None and d != want:
+                raise BadMessage("bad field", f"{name} shape {shape!r}, expected {self.shape}")
+        data = value["data"]
+        if not isinstance(data, bytes) or len(data) != count * np.dtype(DTYPES[self.dtype]).itemsize:
+            raise BadMessage("bad field", f"{name} size does not match its shape")
+        a = np.frombuffer(data, dtype=DTYPES[self.dtype]).reshape(shape)
+        if self.finite and a.dtype.kind == "f" and not np.all(np.isfinite(a)):
+            raise BadMessage("not finite", name)
+        return a
+
+    def schema(self) -> dict:
+        dims = [{"const": d} if isinstance(d, int) else {} for d in self.shape]
+        return {"type": "object", "additionalProperties": False, "required": ["dtype", "shape", "data"],
+                "properties": {
+                    "dtype": {"const": self.dtype},
+                    "shape": {"type": "array", "items": {"type": "integer", "minimum": 0},
+                              "prefixItems": dims, "minItems": len(dims), "maxItems": len(dims)},
+                    "data": {"type": "string", "contentEncoding": "base64",
+                             "description": "the elements, little-endian, C order"}}}
+
+    def describe(self) -> str:
+        shape = ", ".join("K" if d is None else str(d) for d in self.shape)
+        return f"array `{self.dtype}` ({shape}{',' if len(self.shape) == 1 else ''}){f', {self.unit}' if self.unit else ''}"
+
+
+@dataclasses.dataclass(frozen=True)
+class Nested(Kind):
+    """A map declared as a Struct of its own; None travels as nil."""
+
+    struct: type
+
+    def encode(self, value):
+        return None if value is None else value.to_map()
+
+    def decode(self, value, name, dims):
+        return None if value is None else self.struct.from_map(value, name)
+
+    def schema(self) -> dict:
+        return {"anyOf": [{"type": "null"}, self.struct.map_schema()]}
+
+    def describe(self) -> str:
+        return f"`{self.struct.__name__}` map or nil"
+
+
+# ---- declarations ----
+
+def wire(kind: Kind, doc: str, *, default: Any = dataclasses.MISSING, default_factory: Any = dataclasses.MISSING,
+         absent: Any = dataclasses.MISSING) -> Any:
+    """A declared field. ``absent``: the field may be missing on the wire (senders
+    older than it); it then reads as absent(dims) if callable, else absent."""
+    return dataclasses.field(default=default, default_factory=default_factory,
+                             metadata={"kind": kind, "doc": doc, "absent": absent})
+
+
+@functools.cache
+def _declared(cls) -> tuple[dataclasses.Field, ...]:
+    return tuple(f for f in dataclasses.fields(cls) if "kind" in f.metadata)
+
+
+class Struct:
+    """A declared map: fields, encoding, decoding and schema."""
+
+    def to_map(self) -> dict:
+        return {f.name: f.metadata["kind"].encode(getattr(self, f.name)) for f in _declared(type(self))}
+
+    @classmethod
+    def from_map(cls, obj: Any, where: str = "") -> "Struct":
+        if not isinstance(obj, dict):
+            raise BadMessage("bad field", f"{where or cls.__name__} is not a map")
+        fields = _declared(cls)
+        unknown = set(obj) - {f.name for f in fields} - cls._envelope()
+        if unknown:
+            raise BadMessage("bad field", f"unknown field {sorted(map(str, unknown))[0]!r}")
+        dims: dict[str, int] = {}
+        values = {}
+        for f in fields:
+            if f.name in obj:
+                values[f.name] = f.metadata["kind"].decode(obj[f.name], f.name, dims)
+            elif f.metadata["absent"] is not dataclasses.MISSING:
+                absent = f.metadata["absent"]
+                values[f.name] = absent(dims) if callable(absent) else absent
+            else:
+                raise BadMessage("missing field", f.name)
+        struct = cls(**values)
+        problem = struct.problem()
+        if problem:
+            raise BadMessage("bad field", problem)
+        return struct
+
+    def problem(self) -> str | None:
+        """What is wrong across fields (e.g. a scan's geometry), or None."""
+        return None
+
+    @classmethod
+    def _envelope(cls) -> set[str]:
+        return set()
+
+    @classmethod
+    def map_schema(cls) -> dict:
+        fields = _declared(cls)
+        properties = {f.name: {**f.metadata["kind"].schema(), "description": f.metadata["doc"]} for f in fields}
+        required = [f.name for f in fields if f.metadata["absent"] is dataclasses.MISSING]
+        return {"type": "object", "description": (cls.__doc__ or "").strip().split("\n\n")[0],
+                "properties": properties, "required": required, "additionalProperties": False}
+
+
+class Message(Struct):
+    """A Struct sent on its own: the map also carries ``v`` (schema version) and ``type``."""
+
+    TYPE: ClassVar[str]
+    TITLE: ClassVar[str]
+    VERSION: ClassVar[int] = 1
+
+    def pack(self) -> bytes:
+        return msgpack.packb({"v": self.VERSION, "type": self.TYPE, **self.to_map()})
+
+    @classmethod
+    def unpack(cls, payload: bytes) -> "Message":
+        try:
+            obj = msgpack.unpackb(payload, raw=False, strict_map_key=True)
+        except Exception as e:  # msgpack raises several unrelated exception types
+            raise BadMessage("not msgpack", type(e).__name__) from None
+        if not isinstance(obj, dict):
+            raise BadMessage("not a map")
+        if obj.get("v") != cls.VERSION:
+            raise BadMessage("wrong version", repr(obj.get("v")))
+        if obj.get("type") != cls.TYPE:
+            raise BadMessage("wrong type", repr(obj.get("type")))
+        return cls.from_map(obj)
+
+    @classmethod
+    def _envelope(cls) -> set[str]:
+        return {"v", "type"}
+
+    @classmethod
+    def json_schema(cls) -> dict:
+        body = cls.map_schema()
+        envelope = {"v": {"const": cls.VERSION, "description": "schema version"},
+                    "type": {"const": cls.TYPE, "description": "message type"}}
+        return {"$schema": SCHEMA_DIALECT, "title": cls.TITLE,
+                "description": f"{body['description']} (the JSON view of a msgpack map)",
+                "type": "object", "properties": {**envelope, **body["properties"]},
+                "required": ["v", "type", *body["required"]], "additionalProperties": False}
+
+
+def json_view(value: Any) -> Any:
+    """A decoded msgpack value as JSON has it: bytes become base64 strings."""
+    if isinstance(value, bytes):
+        return base64.b64encode(value).decode("ascii")
+    if isinstance(value, dict):
+        return {k: json_view(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [json_view(v) for v in value]
+    return value

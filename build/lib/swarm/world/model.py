@@ -1,0 +1,117 @@
+"""The world's truth: robot states, obstacles, sensing and the integration step.
+
+Shared by the in-process engine and the world server, so both move robots
+and sense in exactly the same way (docs/contract.md, "Time").
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from swarm.kinematics import offset_point
+from swarm.world.dynamics import integrate_unicycle, saturate
+from swarm.world.lidar import LidarWorld
+from swarm.world.metrics import MetricsTracker
+from swarm.world.obstacles import ObstacleArrays
+from swarm.world.scenario import Scenario
+from swarm.world.sensing import Detections, sense_ideal
+from swarm.world.spawn import spawn_positions
+
+
+@dataclass(frozen=True)
+class Snapshot:
+    """What the world knows of one state: the true closest points (what ideal
+    sensing gives and the metrics use) and, with lidar sensing, every robot's
+    float32 scan (N, beams) in m."""
+
+    tick: int
+    detections: Detections
+    ranges: np.ndarray | None
+
+
+class WorldModel:
+    def __init__(self, scenario: Scenario) -> None:
+        self.scenario = scenario
+        self.obstacles = ObstacleArrays.from_scenario(scenario.obstacles)
+        rng = np.random.default_rng(scenario.world.seed)
+        self.q = spawn_positions(scenario, self.obstacles, rng)
+        self.p = np.zeros_like(self.q)
+        self.unicycle = scenario.robots.model == "unicycle"
+        # headings drawn after the positions, from the same seeded generator
+        self.heading = rng.uniform(-np.pi, np.pi, len(self.q)) if self.unicycle else np.zeros(len(self.q))
+        self.saturated = {"v": 0, "omega": 0}
+        self.tick = 0
+        self.metrics = MetricsTracker(len(self.q), scenario.robots.radius)
+        sensing = scenario.sensing
+        self.lidar = (LidarWorld(self.obstacles, sensing.scanner, scenario.robots.radius, sensing.noise_std,
+                                 scenario.world.seed) if sensing.mode == "lidar" else None)
+
+    @property
+    def dt(self) -> float:
+        return self.scenario.world.dt
+
+    @property
+    def time(self) -> float:
+        return self.tick * self.dt
+
+    def sense(self) -> Detections:
+        """The true closest points of the current state (one snapshot for every robot):
+        what ideal sensing gives the robots, and what the metrics use in every mode."""
+        return sense_ideal(self.q, self.scenario.robots.radius, self.obstacles,
+                           self.scenario.controller.gains.r)
+
+    @property
+    def headings(self) -> np.ndarray:
+        """Heading (N,) of every robot (and its scanner), rad; point robots face +x."""
+        return self.heading
+
+    def control_points(self) -> np.ndarray:
+        """q_i (N, 2) m, the points the law controls: the body centre, or the unicycle's offset point."""
+        if self.unicycle:
+            return offset_point(self.q, self.heading, self.scenario.robots.offset)
+        return self.q
+
+    def scan(self) -> np.ndarray:
+        """float32 laser ranges (N, beams) of the current state, m (lidar sensing)."""
+        return self.lidar.scan(self.q, self.headings, self.tick)
+
+    def snapshot(self) -> "Snapshot":
+        """The world's half of a tick, before the robots act: sense every robot
+        from the current state (one snapshot for all), feed the metrics, and
+        cast the scans (lidar sensing)."""
+        detections = self.sense()
+        self.observe(detections)
+        return Snapshot(self.tick, detections, self.scan() if self.lidar is not None else None)
+
+    def observe(self, detections: Detections) -> None:
+        """Feed the metrics with the current state; the initial state is excluded."""
+        if self.tick > 0:
+            self.metrics.observe(detections.owner, detections.obj, detections.distance,
+                                 detections.inside)
+
+    def step(self, command: np.ndarray) -> None:
+        """Move every robot for one tick with its command (N, 2).
+
+        Point robots: the semi-implicit Euler world half, q <- q + p dt.
+        Unicycles: (v, omega), clipped to the limits, along the exact arc.
+        """
+        if self.unicycle:
+            robots = self.scenario.robots
+            w, v_hit, omega_hit = saturate(command, robots.v_max, robots.omega_max)
+            self.saturated["v"] += int(v_hit.sum())
+            self.saturated["omega"] += int(omega_hit.sum())
+            self.q, self.heading = integrate_unicycle(self.q, self.heading, w, self.dt)
+            self.p = w[:, :1] * np.stack([np.cos(self.heading), np.sin(self.heading)], axis=1)
+        else:
+            self.p = command
+            self.q = self.q + command * self.dt
+        self.tick += 1
+
+    def summary(self, q_gamma: np.ndarray, p_gamma: np.ndarray) -> dict:
+        """The metrics object of the run so far (plus saturation counts for unicycles)."""
+        metrics = self.metrics.summary(self.q, self.p, q_gamma, p_gamma)
+        if self.unicycle:
+            metrics["saturation"] = dict(self.saturated)
+        return metrics

@@ -1,0 +1,42 @@
+"""The messages the world sends about one state, built in one place.
+
+The world server publishes them and `swarm sim --record` writes them, so a
+recording of either has the same sense and state messages.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from swarm.messages import Scan, Sense, WorldState, now_ns
+from swarm.world.model import WorldModel
+from swarm.world.sensing import Detections
+
+
+def state_message(world: WorldModel, alive: np.ndarray, drops: dict | None = None,
+                  stamp_ns: int | None = None, late: np.ndarray | None = None,
+                  losses: np.ndarray | None = None) -> WorldState:
+    tracked = world.metrics.min_distance
+    return WorldState(tick=world.tick, time=world.time, q=world.q, p=world.p, alive=alive.astype(np.uint8),
+                      min_distance=tracked if np.isfinite(tracked) else -1.0, drops=drops or {},
+                      stamp_ns=now_ns() if stamp_ns is None else stamp_ns, late=late,
+                      losses=losses)
+
+
+def sense_messages(world: WorldModel, detections: Detections, ranges: np.ndarray | None,
+                   stamp_ns: int | None = None) -> list[Sense]:
+    """Every robot's sense message: its own detections (ideal), or its scan (lidar)."""
+    stamp = now_ns() if stamp_ns is None else stamp_ns
+    scanner = world.scenario.sensing.scanner
+    none = np.zeros((0, 2))
+    messages = []
+    for i in range(len(world.q)):
+        pose = np.array([world.q[i, 0], world.q[i, 1], world.headings[i]])
+        if ranges is None:
+            points, scan = detections.points[detections.of(i)], None
+        else:
+            points = none
+            scan = Scan(scanner.start, scanner.increment, scanner.range_min, scanner.range_max, ranges[i])
+        messages.append(Sense(robot=i, tick=world.tick, time=world.time, dt=world.dt, pose=pose,
+                              velocity=world.p[i], points=points, stamp_ns=stamp, scan=scan))
+    return messages

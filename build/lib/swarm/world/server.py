@@ -1,0 +1,312 @@
+"""`swarm world SCENARIO`: the world server, owner of the truth.
+
+Each tick it senses every robot from one snapshot, publishes the world
+state and each robot's sense message, collects the robots' commands and
+moves every robot with q <- q + p dt (docs/contract.md, "Time").
+
+* lockstep: waits for tick k's command of every live robot (and for the
+  leader of tick k), up to ``--timeout``; deterministic, so it reproduces
+  `swarm sim` to the last bit.
+* realtime: ticks every dt on the wall clock and uses whatever arrived,
+  including a delayed command for one of the last HOLD_TICKS ticks (a slow
+  link then moves the robot with a lag instead of stopping it).
+
+A robot whose command does not come is held at its last velocity until that
+is more than HOLD_TICKS ticks old, and then stopped. A robot whose process disappears
+(its liveliness token goes) stays as a motionless body that the others
+sense like any obstacle.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import logging
+import threading
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+import zenoh
+
+from swarm.messages import Command, Event, Leader
+from swarm.keys import Keys
+from swarm.transport import (Drops, StopFlag, add_zenoh_arguments, decoding_callback, open_session, qos,
+                            setup_logging)
+from swarm.world.engine import RunResult
+from swarm.world.model import Snapshot, WorldModel
+from swarm.world.outbound import sense_messages, state_message
+from swarm.world.scenario import Scenario
+
+log = logging.getLogger("swarm")
+
+HOLD_TICKS = 3
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    from swarm.world.scenario import add_scenario_overrides
+    parser.add_argument("scenario", help="scenario file or built-in name (`swarm scenarios`)")
+    parser.add_argument("--mode", dest="run_mode", choices=("lockstep", "realtime"),
+                        default="lockstep", help="lockstep (deterministic) or realtime (wall clock)")
+    parser.add_argument("--timeout", type=float, default=2.0, metavar="S",
+                        help="lockstep: how long to wait for a tick's commands before marking robots late")
+    parser.add_argument("--start-timeout", type=float, default=120.0, metavar="S",
+                        help="how long to wait for every robot and the leader to appear")
+    parser.add_argument("--wait-for-recorder", action="store_true",
+                        help="do not start before a recorder's liveliness token is present")
+    parser.add_argument("--out", metavar="FILE.npz", help="write t, q, p, q_gamma, p_gamma")
+    parser.add_argument("--metrics", metavar="FILE.json", help="write the metrics object and runtime counts")
+    add_scenario_overrides(parser)
+    add_zenoh_arguments(parser, mode_flag="--zenoh-mode")
+
+
+def run(args: argparse.Namespace) -> int:
+    from swarm.world.scenario import load_with_overrides
+    setup_logging("world")
+    return main(args, load_with_overrides(args))
+
+
+@dataclass
+class Counters:
+    """What the run cost: commands that were late or never came, by robot-tick."""
+
+    loop_s: float = 0.0
+    ticks: int = 0
+    expected: int = 0
+    late: int = 0
+    delayed: int = 0
+    stale: int = 0
+    latencies_ns: list = field(default_factory=list)
+
+    def as_dict(self, drops: dict) -> dict:
+        lat = np.array(self.latencies_ns, dtype=float) / 1e6
+        percentiles = ({"p50_ms": float(np.percentile(lat, 50)), "p99_ms": float(np.percentile(lat, 99))}
+                       if len(lat) else {})
+        return {"loop_s": self.loop_s, "ticks_per_s": self.ticks / self.loop_s if self.loop_s else 0.0,
+                "expected_commands": self.expected, "late_commands": self.late,
+                "delayed_commands": self.delayed, "stale_commands": self.stale, "drops": drops, "sense_to_command": percentiles}
+
+
+class WorldServer:
+    """The world's loop. zenoh callbacks file commands, the leader and
+    liveliness changes under a lock and signal when a lockstep tick is
+    complete; the main thread wakes once per tick (wake-ups are expensive
+    here, see swarm/robot.py)."""
+
+    def __init__(self, scenario: Scenario, session: zenoh.Session, keys: Keys, mode: str,
+                 timeout: float) -> None:
+        self.scenario = scenario
+        self.session = session
+        self.keys = keys
+        self.mode = mode
+        self.timeout = timeout
+        self.model = WorldModel(scenario)
+        self.n = len(self.model.q)
+        self.drops = Drops("world")
+        self.counters = Counters()
+        self.lock = threading.Lock()
+        self.tick_done = threading.Event()
+        self.current_tick = -1
+        self.pending: dict[int, Command] = {}   # this tick's commands, in time
+        self.delayed: dict[int, Command] = {}   # realtime: the newest of an earlier tick's, late
+        self.alive = np.zeros(self.n, dtype=bool)
+        self.leader_alive = False
+        self.recorder_alive = False  # before the subscribers: their history callbacks set these
+        self.leader: Leader | None = None
+        self.last_velocity = np.zeros((self.n, 2))
+        self.applied_tick = np.full(self.n, -1, dtype=np.int64)  # tick of the command each robot moves with
+        self.age = np.zeros(self.n, dtype=np.int64)  # ticks since then
+        self.late = np.zeros(self.n, dtype=np.uint32)  # robot-ticks without a command, by robot
+        self.losses = np.zeros(self.n, dtype=np.uint32)  # times each robot's token went
+        self.publishers = [session.declare_publisher(keys.sense(i), **qos(mode == "lockstep"))
+                           for i in range(self.n)]
+        self.state_pub = session.declare_publisher(keys.state)
+        self.event_pub = session.declare_publisher(keys.events)
+        self._subscribers = [
+            session.declare_subscriber(keys.cmd("*"), decoding_callback(
+                Command, self.drops, self._on_command, self._check_command)),
+            session.declare_subscriber(keys.leader, decoding_callback(Leader, self.drops, self._on_leader)),
+            session.liveliness().declare_subscriber(keys.alive("robot", "*"), self._on_robot_token,
+                                                    history=True),
+            session.liveliness().declare_subscriber(keys.alive("leader", "*"), self._on_leader_token,
+                                                    history=True),
+            session.liveliness().declare_subscriber(keys.alive("recorder", "*"), self._on_recorder_token,
+                                                    history=True),
+        ]
+        self.token = session.liveliness().declare_token(keys.alive("world", 0))
+
+    # -- callbacks: file the message, signal a complete tick --
+
+    def _check_command(self, command: Command, key: str) -> str | None:
+        robot = self.keys.robot_of(key)
+        if robot is None or robot != command.robot:
+            return "id mismatch"
+        if robot >= self.n:
+            return "unknown robot"
+        if command.model != self.scenario.robots.model:
+            return "wrong model"
+        return None
+
+    def _on_command(self, command: Command, _key: str) -> None:
+        with self.lock:
+            k = self.current_tick
+            if command.tick == k:
+                if command.robot in self.pending:  # the first command of a tick wins
+                    return
+                self.pending[command.robot] = command
+            elif self.mode == "realtime" and k - HOLD_TICKS <= command.tick < k:
+                older = self.delayed.get(command.robot)
+                if older is None or command.tick > older.tick:
+                    self.delayed[command.robot] = command
+            else:
+                self.counters.stale += 1
+                return
+            if command.sense_stamp_ns:
+                self.counters.latencies_ns.append(time.time_ns() - command.sense_stamp_ns)
+            self._signal_if_complete()
+
+    def _on_leader(self, leader: Leader, _key: str) -> None:
+        with self.lock:
+            self.leader = leader
+            self._signal_if_complete()
+
+    def _on_robot_token(self, sample: zenoh.Sample) -> None:
+        robot = self.keys.robot_of(str(sample.key_expr).replace("/alive/robot/", "/robot/", 1))
+        present = sample.kind == zenoh.SampleKind.PUT
+        if robot is None or robot >= self.n:
+            return
+        with self.lock:
+            if present == self.alive[robot]:
+                return
+            self.alive[robot] = present
+            if not present:  # a lost robot is stopped; on its return it moves with its first command
+                self.last_velocity[robot] = 0.0
+                self.age[robot] = max(self.age[robot], HOLD_TICKS + 1)
+                self.losses[robot] += 1
+            self._signal_if_complete()
+        self.event("joined" if present else "lost", robot)
+        log.info("robot %d %s", robot, "joined" if present else "lost: it stays as a motionless body")
+
+    def _on_leader_token(self, sample: zenoh.Sample) -> None:
+        self.leader_alive = sample.kind == zenoh.SampleKind.PUT
+        log.info("leader %s", "present" if self.leader_alive else "lost")
+
+    def _on_recorder_token(self, sample: zenoh.Sample) -> None:
+        self.recorder_alive = sample.kind == zenoh.SampleKind.PUT
+
+    def _signal_if_complete(self) -> None:
+        """Under the lock: lockstep tick complete = its leader and every live robot's command are in."""
+        if (self.leader is not None and self.leader.tick >= self.current_tick
+                and all(i in self.pending for i in np.nonzero(self.alive)[0].tolist())):
+            self.tick_done.set()
+
+    # -- main loop --
+
+    def event(self, kind: str, robot: int = -1, **detail) -> None:
+        self.event_pub.put(Event(kind=kind, tick=self.model.tick, robot=robot, detail=detail).pack())
+
+    def wait_for_everyone(self, start_timeout: float, stop: StopFlag, recorder: bool = False) -> bool:
+        deadline = time.monotonic() + start_timeout
+        while time.monotonic() < deadline:
+            if self.alive.all() and self.leader_alive and (self.recorder_alive or not recorder):
+                return True
+            if stop.wait(0.1):
+                return False
+        missing = [f"{self.n - int(self.alive.sum())} of {self.n} robots"] if not self.alive.all() else []
+        missing += [] if self.leader_alive else ["the leader"]
+        missing += ["the recorder"] if recorder and not self.recorder_alive else []
+        log.error("%s did not appear within %.0f s", " and ".join(missing), start_timeout)
+        return False
+
+    def publish(self, snapshot: Snapshot) -> None:
+        m = self.model
+        self.state_pub.put(state_message(m, self.alive, self.drops.as_dict(), late=self.late,
+                                         losses=self.losses).pack())
+        for publisher, sense in zip(self.publishers, sense_messages(m, snapshot.detections, snapshot.ranges)):
+            publisher.put(sense.pack())
+
+    def velocities(self, tick: int, pending: dict[int, Command], delayed: dict[int, Command],
+                   alive: np.ndarray) -> np.ndarray:
+        """The command each robot moves with this tick (N, 2): p, or (v, omega) for unicycles."""
+        v = np.zeros((self.n, 2))
+        for i in np.nonzero(alive)[0].tolist():
+            self.counters.expected += 1
+            newest = pending.get(i) or delayed.get(i)
+            if newest is not None and newest.tick > self.applied_tick[i]:
+                self.applied_tick[i] = newest.tick
+                self.last_velocity[i] = newest.velocity
+            if i not in pending:
+                self.counters.late += 1
+                self.late[i] += 1
+                self.counters.delayed += i in delayed
+            age, self.age[i] = self.age[i], tick - self.applied_tick[i]
+            if self.age[i] and not age:
+                self.event("late", i)
+            if self.age[i] > HOLD_TICKS >= age:
+                self.event("stopped", i)
+                log.warning("robot %d: no command for %d ticks; stopped", i, self.age[i])
+            v[i] = self.last_velocity[i] if self.age[i] <= HOLD_TICKS else 0.0
+        return v
+
+    def run(self, stop: StopFlag) -> RunResult | None:
+        m, ticks = self.model, self.scenario.world.ticks
+        q_out = np.empty((ticks + 1, self.n, 2))
+        p_out = np.empty((ticks + 1, self.n, 2))
+        g_out = np.full((ticks + 1, 2, 2), np.nan)
+        self.event("started", mode=self.mode)
+        started = next_tick = time.monotonic()
+        for k in range(ticks + 1):
+            if stop:
+                log.warning("stopped at tick %d of %d", k, ticks)
+                return None
+            snapshot = m.snapshot()
+            for robot, obj in m.metrics.new_contacts if k > 0 else ():
+                self.event("collision", robot, object=obj)
+                log.warning("collision at tick %d: robot %d and object %d", k, robot, obj)
+            q_out[k], p_out[k] = m.q, m.p
+            with self.lock:
+                self.current_tick, self.pending, self.delayed = k, {}, {}
+                self.tick_done.clear()
+            self.publish(snapshot)
+            if self.mode == "lockstep":
+                self.tick_done.wait(self.timeout)
+            else:
+                next_tick += m.dt
+                stop.wait(max(0.0, next_tick - time.monotonic()))
+            with self.lock:
+                pending, delayed, alive, leader = self.pending, self.delayed, self.alive.copy(), self.leader
+                self.current_tick = -1  # later commands for tick k are stale
+            if leader is not None:
+                g_out[k] = leader.q, leader.p
+            if k == ticks:
+                break
+            m.step(self.velocities(k, pending, delayed, alive))
+        self.counters.loop_s, self.counters.ticks = time.monotonic() - started, ticks
+        metrics = m.summary(g_out[-1, 0], g_out[-1, 1])
+        return RunResult(t=np.arange(ticks + 1) * m.dt, q=q_out, p=p_out, q_gamma=g_out[:, 0],
+                         p_gamma=g_out[:, 1], metrics=metrics)
+
+
+def main(args: argparse.Namespace, scenario: Scenario) -> int:
+    stop = StopFlag()
+    session = open_session(args)
+    try:
+        server = WorldServer(scenario, session, Keys(args.prefix), args.run_mode, args.timeout)
+        log.info("world up: %d robots, %d ticks, %s", server.n, scenario.world.ticks, args.run_mode)
+        if not server.wait_for_everyone(args.start_timeout, stop, args.wait_for_recorder):
+            return 1
+        result = server.run(stop)
+        if result is None:
+            return 1
+        runtime = server.counters.as_dict(server.drops.as_dict())
+        if args.out:
+            result.save(args.out)
+        if args.metrics:
+            with open(args.metrics, "w") as f:
+                json.dump({"metrics": result.metrics, "runtime": runtime}, f)
+        server.event("finished", metrics=result.metrics, runtime=runtime)
+        log.info("finished: %s", json.dumps(result.metrics))
+        server.token.undeclare()
+    finally:
+        session.close()
+    return 0
