@@ -1,6 +1,7 @@
 """The built wheel, installed into a fresh venv and run from outside the clone."""
 
 import json
+import shutil
 import site
 import subprocess
 import sys
@@ -20,8 +21,15 @@ def _run(env_bin: Path, cwd: Path, *argv: str) -> str:
 
 
 def test_the_wheel_alone_runs_every_built_in_job(tmp_path):
+    # Built from a copy of the tracked files: setuptools writes build/ into the source tree.
+    source = tmp_path / "source"
+    files = subprocess.run(["git", "ls-files"], cwd=ROOT, capture_output=True, text=True, check=True).stdout.split()
+    for name in files:
+        if (ROOT / name).is_file():
+            (source / name).parent.mkdir(parents=True, exist_ok=True)
+            shutil.copy2(ROOT / name, source / name)
     wheels = tmp_path / "wheels"
-    subprocess.run([sys.executable, "-m", "pip", "wheel", "--no-deps", "-q", "-w", str(wheels), str(ROOT)],
+    subprocess.run([sys.executable, "-m", "pip", "wheel", "--no-deps", "-q", "-w", str(wheels), str(source)],
                    check=True, capture_output=True, timeout=600)
     wheel = next(wheels.glob("swarm_flocking-*.whl"))
     venv = tmp_path / "venv"

@@ -1,1 +1,0 @@
-"""Built-in scenario files (installed as swarm.scenarios); `swarm scenarios` lists them."""

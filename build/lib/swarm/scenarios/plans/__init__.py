@@ -1,1 +1,0 @@
-"""Built-in fault plans for `swarm faults --plan NAME`."""

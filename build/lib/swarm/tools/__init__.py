@@ -1,1 +1,0 @@
-"""Operator tooling (installed as swarm.tools): running, recording, faults, studies, deployment."""

@@ -1,1 +1,0 @@
-"""Fault injection: plans, a frame-level TCP fault proxy, namespace hosts, `swarm faults` and its report."""

@@ -1,1 +1,0 @@
-"""Recordings: the MCAP file layout, `swarm record`, `swarm replay`, `swarm analyze`, `swarm export`."""
