@@ -36,7 +36,7 @@ from swarm.transport import (Drops, StopFlag, add_zenoh_arguments, decoding_call
 from swarm.world.engine import RunResult
 from swarm.world.model import Snapshot, WorldModel
 from swarm.world.outbound import sense_messages, state_message
-from swarm.world.scenario import Scenario
+from swarm.world.scenario import Scenario, add_scenario_overrides, load_with_overrides
 
 log = logging.getLogger("swarm")
 
@@ -44,7 +44,6 @@ HOLD_TICKS = 3
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    from swarm.world.scenario import add_scenario_overrides
     parser.add_argument("scenario", help="scenario file or built-in name (`swarm scenarios`)")
     parser.add_argument("--mode", dest="run_mode", choices=("lockstep", "realtime"),
                         default="lockstep", help="lockstep (deterministic) or realtime (wall clock)")
@@ -61,7 +60,6 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from swarm.world.scenario import load_with_overrides
     setup_logging("world")
     return main(args, load_with_overrides(args))
 
@@ -171,7 +169,7 @@ class WorldServer:
             self._signal_if_complete()
 
     def _on_robot_token(self, sample: zenoh.Sample) -> None:
-        robot = self.keys.robot_of(str(sample.key_expr).replace("/alive/robot/", "/robot/", 1))
+        robot = self.keys.alive_robot(str(sample.key_expr))
         present = sample.kind == zenoh.SampleKind.PUT
         if robot is None or robot >= self.n:
             return
