@@ -12,7 +12,7 @@ import numpy as np
 
 from swarm.gamma import leader_state
 from swarm.hamiltonian import hamiltonian
-from swarm.laws import Seen
+from swarm.laws import LAWS, Seen
 from swarm.step import control_points, half_step, seen_in_scans
 from swarm.world.model import Snapshot, WorldModel
 from swarm.world.scenario import Scenario
@@ -45,6 +45,7 @@ class Engine:
         self.world = WorldModel(scenario)
         self.spec = scenario.robot_spec
         self.p = self.world.p.copy()  # each robot's own velocity p_i, which it integrates
+        self.identifies = LAWS[self.spec.law].neighbour_velocities
 
     def gamma(self) -> tuple[np.ndarray, np.ndarray]:
         return leader_state(self.scenario.leader, self.world.time)
@@ -54,7 +55,9 @@ class Engine:
         which points are robots), or the beta points of its own scan (lidar)."""
         if snapshot.ranges is None:
             det = snapshot.detections
-            return Seen(det.owner, det.points, robot=np.where(det.obj < len(q), det.obj, -1))
+            # which points are robots: the truth, given only to a law that needs it
+            robot = np.where(det.obj < len(q), det.obj, -1) if self.identifies else None
+            return Seen(det.owner, det.points, robot=robot)
         scanner = self.scenario.sensing.scanner
         return seen_in_scans(self.spec, self.world.q, self.world.headings, q, scanner.start, scanner.increment,
                              scanner.range_max, scanner.full_circle, snapshot.ranges)
