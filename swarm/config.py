@@ -1,7 +1,9 @@
 """Reading TOML tables into frozen dataclasses with errors that name the key.
 
-Shared by the world's scenario loader and by a robot process, which reads
-only the [controller] table of the same scenario file.
+Shared by the world's scenario loader and by the robot and leader
+processes, which read only their own tables of the same scenario. A file is
+given by path or, for the built-in scenarios and fault plans that ship in
+the package, by name.
 """
 
 from __future__ import annotations

@@ -1,4 +1,4 @@
-"""`swarm contract`: the key space and every message's fields, as the tables of docs/contract.md.
+"""`swarm contract`: the key space, every message's fields and the verbs, as the tables of docs/contract.md.
 
 Rendered from the declarations themselves (swarm/keys.py, swarm/messages.py),
 so the document cannot drift from the code: a test compares them.
@@ -48,9 +48,15 @@ def messages_section() -> str:
     return "\n\n".join(parts)
 
 
+def verbs_table() -> str:
+    from swarm.cli import VERBS
+    return table(("verb", "module", "does"), ((f"`swarm {verb}`", f"`{module}`", text)
+                                              for verb, (module, text) in VERBS.items()))
+
+
 def run(args: argparse.Namespace) -> int:
     if args.schemas:
         print(json.dumps({kind: cls.json_schema() for kind, cls in MESSAGES.items()}, indent=1))
         return 0
-    print(f"## Keys\n\n{keys_table()}\n\n## Messages\n\n{messages_section()}")
+    print(f"## Keys\n\n{keys_table()}\n\n## Messages\n\n{messages_section()}\n\n## Verbs\n\n{verbs_table()}")
     return 0

@@ -1,14 +1,14 @@
 """`swarm faults SCENARIO --plan PLAN.toml`: a run under a fault plan, and what each fault did.
 
 It starts the processes of `swarm up` (router, world, leader, robots, and a
-recorder with --record), carries out the plan (tools/fault_plan.py) while an
+recorder with --record), carries out the plan (tools/faults/plan.py) while an
 observer session watches the world's states and events, and prints one row
-per fault (tools/fault_report.py): when, robots affected, min distance,
+per fault (tools/faults/report.py): when, robots affected, min distance,
 collisions, time to recover velocity consensus, commands lost.
 
 Links: a robot whose link the plan degrades or cuts connects through its own
-FaultProxy (tools/faultproxy.py). With --hosts every robot is its own host,
-a network namespace (tools/hosts.py), and a partition pulls its cable with
+FaultProxy (tools/faults/proxy.py). With --hosts every robot is its own host,
+a network namespace (tools/faults/hosts.py), and a partition pulls its cable with
 `ip link set down` instead.
 
 The exit code is 0 if the world finished and no process the plan did not

@@ -3,7 +3,7 @@
 Samples are written in the zenoh callback under a lock (a hand-off to a
 writer thread costs more than the write on this machine, see
 swarm/robot.py). SIGTERM or SIGINT finishes the file; after SIGKILL the file
-still reads up to its last complete 64 KiB chunk (tools/recording.py).
+still reads up to its last complete 64 KiB chunk (tools/record/mcap_file.py).
 """
 
 from __future__ import annotations

@@ -22,6 +22,7 @@ from pathlib import Path
 import numpy as np
 
 from swarm.config import read_source
+from swarm.keys import Keys
 from swarm.world.engine import Engine
 from swarm.world.engine_loop import step_loop
 from swarm.world.model import WorldModel
@@ -183,7 +184,8 @@ def bench_recorder(args) -> list[dict]:
     count = 20000
     payloads = [msgpack.packb({"v": 1, "type": "sense", "stamp_ns": time.time_ns(), "robot": k % 100,
                                "seq": k, "ranges": bytes(SCAN_BYTES)}) for k in range(count)]
-    keys = [f"swarm/robot/{k % 100}/sense" for k in range(count)]
+    names = Keys()
+    keys = [names.sense(k % 100) for k in range(count)]
     rows = []
     with tempfile.TemporaryDirectory(prefix="swarm-bench-") as tmp:
         # baseline: the MCAP writer alone, in this process
@@ -205,7 +207,7 @@ def bench_recorder(args) -> list[dict]:
                 with open_session(client_args(endpoint)) as session:
                     import zenoh
                     deadline = time.monotonic() + 30
-                    while not list(session.liveliness().get("swarm/alive/recorder/*")) \
+                    while not list(session.liveliness().get(names.alive("recorder", "*"))) \
                             and time.monotonic() < deadline:
                         time.sleep(0.1)
                     pubs = {key: session.declare_publisher(key, congestion_control=zenoh.CongestionControl.BLOCK)
