@@ -24,6 +24,16 @@ from swarm.messages import MODELS
 from swarm.step import RobotSpec
 
 
+# Sane limits of a scenario's numbers (docs/contract.md): far beyond any robot
+# or arena, and small enough that nothing overflows on the way (a KD-tree of
+# 1e300 m, a run of 1e12 s).
+MAX_COORDINATE = 1e7      # m, any position in the file
+MAX_LENGTH = 1e4          # m, ranges, radii, spacings, d and r
+MAX_GAIN = 1e6            # the law's gains and epsilons
+MAX_SPEED = 1e3           # m/s or rad/s
+MAX_DT = 10.0             # s
+
+
 class ConfigError(ValueError):
     """A bad configuration file; the message is one line naming file and key."""
 
@@ -48,7 +58,8 @@ class Table:
         return ConfigError(f"{self.file}: {name}: {message}")
 
     def get(self, key: str, kind: type, default: Any = ..., *, minimum: float | None = None,
-            positive: bool = False, choices: tuple[str, ...] | None = None) -> Any:
+            maximum: float | None = None, positive: bool = False,
+            choices: tuple[str, ...] | None = None) -> Any:
         self.used.add(key)
         if key not in self.data:
             if default is ...:
@@ -65,6 +76,8 @@ class Table:
             raise self.error(key, f"must be positive, got {value!r}")
         if minimum is not None and value < minimum:
             raise self.error(key, f"must be at least {minimum}, got {value!r}")
+        if maximum is not None and value > maximum:
+            raise self.error(key, f"must be at most {maximum:g}, got {value!r}")
         if choices is not None and value not in choices:
             raise self.error(key, f"must be one of {', '.join(choices)}; got {value!r}")
         return value
@@ -100,6 +113,8 @@ def as_point(value: Any, error) -> tuple[float, float]:
     x, y = float(value[0]), float(value[1])
     if not (math.isfinite(x) and math.isfinite(y)):
         raise error(f"must be finite, got {value!r}")
+    if max(abs(x), abs(y)) > MAX_COORDINATE:
+        raise error(f"must lie within ±{MAX_COORDINATE:g} m, got {value!r}")
     return x, y
 
 
@@ -170,20 +185,20 @@ class ControllerParams:
 
 def controller_from_table(t: Table) -> ControllerParams:
     law = t.get("law", str, "sakai", choices=tuple(LAWS))
-    eps0 = t.get("eps0", float, 0.001, positive=True)
-    eps1 = t.get("eps1", float, 0.1, positive=True)
-    eps2 = t.get("eps2", float, 0.01, positive=True)
+    eps0 = t.get("eps0", float, 0.001, positive=True, maximum=MAX_GAIN)
+    eps1 = t.get("eps1", float, 0.1, positive=True, maximum=MAX_GAIN)
+    eps2 = t.get("eps2", float, 0.01, positive=True, maximum=MAX_GAIN)
     h = t.get("h", float, 0.2, positive=True)
     if not h < 1.0:
         raise t.error("h", f"must be in (0, 1), got {h!r}")
-    r = t.get("r", float, 1.0, positive=True)
+    r = t.get("r", float, 1.0, positive=True, maximum=MAX_LENGTH)
     d = t.get("d", float, 0.8, positive=True)
     if not d < r:
         raise t.error("d", f"must be smaller than r = {r}, got {d!r}")
-    c1_beta = t.get("c1_beta", float, 2.5, positive=True)
-    c1_gamma = t.get("c1_gamma", float, 0.2, positive=True)
-    c2_beta = t.get("c2_beta", float, 2.0 * math.sqrt(c1_beta), positive=True)
-    c2_gamma = t.get("c2_gamma", float, math.sqrt(c1_gamma), positive=True)
+    c1_beta = t.get("c1_beta", float, 2.5, positive=True, maximum=MAX_GAIN)
+    c1_gamma = t.get("c1_gamma", float, 0.2, positive=True, maximum=MAX_GAIN)
+    c2_beta = t.get("c2_beta", float, 2.0 * math.sqrt(c1_beta), positive=True, maximum=MAX_GAIN)
+    c2_gamma = t.get("c2_gamma", float, math.sqrt(c1_gamma), positive=True, maximum=MAX_GAIN)
     t.done()
     return ControllerParams(law, LawParams(eps0=eps0, eps1=eps1, eps2=eps2, h=h, d=d, r=r,
                                            c1_beta=c1_beta, c2_beta=c2_beta,
@@ -192,7 +207,7 @@ def controller_from_table(t: Table) -> ControllerParams:
 
 def drive_from_table(t: Table) -> tuple[str, float]:
     """robots.model and robots.offset (m): what a robot drives."""
-    return t.get("model", str, "point", choices=MODELS), t.get("offset", float, 0.1, positive=True)
+    return t.get("model", str, "point", choices=MODELS), t.get("offset", float, 0.1, positive=True, maximum=MAX_LENGTH)
 
 
 def robot_spec_from_tables(top: Table) -> RobotSpec:
@@ -214,7 +229,7 @@ def leader_from_table(t: Table) -> LeaderParams:
     leader = LeaderParams(position=t.point("position", (0.0, 0.0)),
                           velocity=t.point("velocity", (0.1, 0.0)),
                           waypoints=t.points("waypoints", ()),
-                          speed=t.get("speed", float, 0.1, positive=True))
+                          speed=t.get("speed", float, 0.1, positive=True, maximum=MAX_SPEED))
     if leader.waypoints and "velocity" in t.data:
         raise t.error("velocity", "give either velocity or waypoints, not both")
     t.done()
@@ -225,5 +240,5 @@ def load_leader(spec: str | Path) -> tuple[LeaderParams, float]:
     """The [leader] table and world.dt of a scenario, as the leader process needs them."""
     source = read_source(spec)
     top = Table(source.data, "", source.name)
-    dt = top.table("world").get("dt", float, 0.1, positive=True)
+    dt = top.table("world").get("dt", float, 0.1, positive=True, maximum=MAX_DT)
     return leader_from_table(top.table("leader")), dt

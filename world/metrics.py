@@ -47,6 +47,12 @@ class MetricsTracker:
             "ticks": self.ticks,
             "min_distance": self.min_distance if np.isfinite(self.min_distance) else None,
             "collisions": self.collisions,
-            "final_velocity_error": float(np.max(np.linalg.norm(p - p_gamma, axis=1))),
-            "final_position_error": float(np.max(np.linalg.norm(q - q_gamma, axis=1))),
+            "final_velocity_error": _finite(np.max(np.linalg.norm(p - p_gamma, axis=1))),
+            "final_position_error": _finite(np.max(np.linalg.norm(q - q_gamma, axis=1))),
         }
+
+
+def _finite(x: float) -> float | None:
+    """A metric as JSON can carry it: None where it is not a number (e.g. the
+    final errors of a run whose leader was never heard, which have no gamma)."""
+    return float(x) if np.isfinite(x) else None

@@ -13,8 +13,8 @@ from pathlib import Path
 import numpy as np
 import tomli_w
 
-from swarm.config import (ConfigError, ControllerParams, Table, controller_from_table,
-                          drive_from_table, leader_from_table, parse_toml, read_source)
+from swarm.config import (MAX_COORDINATE, MAX_DT, MAX_LENGTH, MAX_SPEED, ConfigError, ControllerParams, Table,
+                          controller_from_table, drive_from_table, leader_from_table, parse_toml, read_source)
 from swarm.laws import LAWS
 from swarm.step import RobotSpec
 from swarm.gamma import LeaderParams
@@ -22,6 +22,16 @@ from swarm.world.geometry import is_convex_ccw
 from swarm.world.raycast import Scanner
 
 SENSING_MODES = ("ideal", "lidar")
+# A scenario's robots and length of run are capped (docs/contract.md): more
+# robots than this, or a longer run, is a typo, not an experiment.
+MAX_ROBOTS = 100_000
+MAX_DURATION = 1e7        # s, about 116 days
+MAX_BEAMS = 100_000
+# Random sequential placement of disks jams at about 54.7% of the plane
+# covered; past half (of the spawn box grown by half a spacing on every side,
+# where the disks of robots placed in the box lie) placement would take
+# forever or fail, so such a box is refused before anything starts.
+MAX_COVERAGE = 0.5
 
 
 @dataclass(frozen=True)
@@ -142,16 +152,16 @@ class Overrides:
 
 
 def _world(t: Table) -> WorldParams:
-    w = WorldParams(dt=t.get("dt", float, 0.1, positive=True),
-                    duration=t.get("duration", float, 300.0, positive=True),
-                    seed=t.get("seed", int, 0, minimum=0))
+    w = WorldParams(dt=t.get("dt", float, 0.1, positive=True, maximum=MAX_DT),
+                    duration=t.get("duration", float, 300.0, positive=True, maximum=MAX_DURATION),
+                    seed=t.get("seed", int, 0, minimum=0, maximum=2**63 - 1))
     t.done()
     return w
 
 
 def _robots(t: Table) -> RobotParams:
     positions = t.points("positions", ())
-    count = t.get("count", int, len(positions) if positions else ..., minimum=1)
+    count = t.get("count", int, len(positions) if positions else ..., minimum=1, maximum=MAX_ROBOTS)
     if positions and count != len(positions):
         raise t.error("count", f"is {count} but positions lists {len(positions)} robots")
     box = t.points("spawn_box", None) if "spawn_box" in t.data else None
@@ -160,25 +170,33 @@ def _robots(t: Table) -> RobotParams:
             raise t.error("spawn_box", f"expected [[xmin, ymin], [xmax, ymax]] with min < max, got {t.data['spawn_box']!r}")
     if not positions and box is None:
         raise t.error("spawn_box", "missing (give spawn_box or positions)")
+    spacing = t.get("min_spacing", float, 0.6, minimum=0.0, maximum=MAX_LENGTH)
+    if box is not None and not positions:
+        (x0, y0), (x1, y1) = box
+        covered, area = count * np.pi * (0.5 * spacing) ** 2, (x1 - x0 + spacing) * (y1 - y0 + spacing)
+        if covered > MAX_COVERAGE * area:
+            raise t.error("spawn_box", f"{count} robots {spacing} m apart cover {covered / area:.0%} of the box "
+                                       f"(with half a spacing around it); at most {MAX_COVERAGE:.0%} can be placed")
     model, offset = drive_from_table(t)
     robots = RobotParams(count=count, spawn_box=box, positions=positions,
-                         min_spacing=t.get("min_spacing", float, 0.6, minimum=0.0),
-                         radius=t.get("radius", float, 0.0, minimum=0.0),
+                         min_spacing=spacing,
+                         radius=t.get("radius", float, 0.0, minimum=0.0, maximum=MAX_LENGTH),
                          model=model, offset=offset,
-                         v_max=t.get("v_max", float, 0.7, positive=True),
-                         omega_max=t.get("omega_max", float, float(np.pi), positive=True))
+                         v_max=t.get("v_max", float, 0.7, positive=True, maximum=MAX_SPEED),
+                         omega_max=t.get("omega_max", float, float(np.pi), positive=True, maximum=MAX_SPEED))
     t.done()
     return robots
 
 
 def _sensing(t: Table) -> SensingParams:
     sensing = SensingParams(mode=t.get("mode", str, "ideal", choices=SENSING_MODES),
-                            beams=t.get("beams", int, 1000, minimum=1),
+                            beams=t.get("beams", int, 1000, minimum=1, maximum=MAX_BEAMS),
                             fov_deg=t.get("fov_deg", float, 360.0, positive=True),
-                            range_min=t.get("range_min", float, 0.02, minimum=0.0),
-                            range_max=t.get("range_max", float, 4.0, positive=True),
-                            noise_std=t.get("noise_std", float, 0.0, minimum=0.0),
-                            cluster_threshold=t.get("cluster_threshold", float, 0.05, positive=True))
+                            range_min=t.get("range_min", float, 0.02, minimum=0.0, maximum=MAX_LENGTH),
+                            range_max=t.get("range_max", float, 4.0, positive=True, maximum=MAX_LENGTH),
+                            noise_std=t.get("noise_std", float, 0.0, minimum=0.0, maximum=MAX_LENGTH),
+                            cluster_threshold=t.get("cluster_threshold", float, 0.05, positive=True,
+                                                    maximum=MAX_LENGTH))
     if sensing.fov_deg > 360.0:
         raise t.error("fov_deg", f"must be at most 360, got {sensing.fov_deg!r}")
     if not sensing.range_min < sensing.range_max:
@@ -190,7 +208,7 @@ def _sensing(t: Table) -> SensingParams:
 def _obstacle(t: Table) -> Obstacle:
     kind = t.get("type", str, choices=("circle", "polygon", "wall"))
     if kind == "circle":
-        obstacle = Circle(center=t.point("center"), radius=t.get("radius", float, positive=True))
+        obstacle = Circle(center=t.point("center"), radius=t.get("radius", float, positive=True, maximum=MAX_COORDINATE))
     elif kind == "polygon":
         vertices = t.points("vertices")
         if len(vertices) < 3 or not is_convex_ccw(np.array(vertices)):

@@ -45,6 +45,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     add_scenario_overrides(parser)
 
 
+# One OS process per robot: more than this on one machine is a typo (or a fork bomb).
+MAX_LOCAL_ROBOTS = 1000
+
+
 @dataclass(frozen=True)
 class RunSpec:
     """What every process of one run is told: the scenario file that ran (overrides
@@ -64,6 +68,9 @@ def prepare(scenario: Scenario, logs: str | None, prefix: str) -> tuple[dict, Pa
     cannot run, note SIGTERM / SIGINT in stop["signal"] instead of dying,
     make the log directory and write the scenario that runs into it (every
     process reads that file, so overrides reach them all)."""
+    if scenario.robots.count > MAX_LOCAL_ROBOTS:
+        raise ConfigError(f"{scenario.path}: robots.count: {scenario.robots.count} robot processes are more than "
+                          f"one machine runs (at most {MAX_LOCAL_ROBOTS}); start robots on their own hosts")
     if not LAWS[scenario.controller.law].robot_process:
         raise ConfigError(f"{scenario.path}: controller.law: {scenario.controller.law!r} needs neighbours' "
                           "velocities, which robot processes cannot sense; use `swarm sim`")
