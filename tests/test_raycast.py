@@ -106,3 +106,23 @@ def test_groups_wrap_around_a_full_circle():
     ring = np.stack([np.cos(angles), np.sin(angles)], axis=1)
     assert set(group_labels(ring, 0.05, wrap=True)) == {0}
     assert len(set(group_labels(ring[100:300], 0.05, wrap=True))) == 1
+
+
+def test_a_beam_along_a_wall_hits_its_near_end():
+    """Degenerate geometry: a beam exactly collinear with a wall (the ray-segment
+    formula divides by zero) reads the distance to the wall's nearer end."""
+    ahead = Scanner(beams=4, start=0.0, increment=np.pi / 2, range_min=0.02, range_max=4.0)
+    origins = np.array([[0.0, 0.0], [0.0, 5.0], [0.0, 10.0]])
+    shapes = Shapes(disk_center=np.zeros((0, 2)), disk_radius=np.zeros(0),
+                    seg_a=np.array([[3.0, 0.0], [1.5, 5.0], [-1.0, 10.0]]),
+                    seg_b=np.array([[1.0, 0.0], [3.0, 5.0], [1.0, 10.0]]))
+    pairs = (np.arange(3), np.arange(3))   # each scanner sees its own wall
+    fast = cast(origins, np.zeros(3), ahead, shapes, (np.zeros(0, np.int64),) * 2, pairs)
+    # beam 0 points along +x exactly: a wall from 3 m to 1 m ahead reads 1 m, one
+    # from 1.5 m to 3 m reads 1.5 m; a scanner on a wall's line, inside it, sees out
+    np.testing.assert_array_equal(fast[:, 0], [1.0, 1.5, 4.0])
+    own = [None] * 3
+    for i in range(3):   # the per-ray twin, one scanner and its wall at a time
+        one = Shapes(disk_center=np.zeros((0, 2)), disk_radius=np.zeros(0), seg_a=shapes.seg_a[i:i + 1],
+                     seg_b=shapes.seg_b[i:i + 1])
+        np.testing.assert_array_equal(cast_loop(origins[i:i + 1], np.zeros(1), ahead, one, own[:1])[0], fast[i])

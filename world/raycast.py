@@ -131,6 +131,12 @@ def cast(origins: np.ndarray, headings: np.ndarray, scanner: Scanner, shapes: Sh
         t = (ax * ey - ay * ex) / safe              # along the beam
         s = (ax * dy - ay * dx) / safe              # along the segment
         t = np.where((denom != 0.0) & (s >= 0.0) & (s <= 1.0) & (t > MIN_HIT), t, np.inf)
+        # A segment along the beam itself is hit at its nearer end (when all of it is ahead):
+        # the formula above divides by zero there.
+        along = (denom == 0.0) & (ax * dy - ay * dx == 0.0)
+        if along.any():
+            near = np.minimum(ax * dx + ay * dy, (ax + ex) * dx + (ay + ey) * dy)
+            t = np.where(along & (near > MIN_HIT), near, t)
         np.minimum.at(best, robot[p] * scanner.beams + k, t)
 
     ranges = best.reshape(n, scanner.beams)

@@ -30,7 +30,11 @@ def ray_segment(ox: float, oy: float, dx: float, dy: float, a: tuple, b: tuple) 
     ex, ey = b[0] - a[0], b[1] - a[1]
     denom = dx * ey - dy * ex
     if denom == 0.0:
-        return math.inf
+        if ax * dy - ay * dx != 0.0:
+            return math.inf                     # parallel, beside the beam
+        # along the beam: the segment's nearer end, if the whole segment is ahead
+        ends = [ax * dx + ay * dy, (ax + ex) * dx + (ay + ey) * dy]
+        return min(ends) if min(ends) > MIN_HIT else math.inf
     t = (ax * ey - ay * ex) / denom
     s = (ax * dy - ay * dx) / denom
     return t if 0.0 <= s <= 1.0 and t > MIN_HIT else math.inf
