@@ -136,7 +136,10 @@ class Keys:
         return [self.of(c.name, robot) for c in CHANNELS if role in c.readers]
 
 
+_ANY_PREFIX = Keys("")
+
+
 def message_type(key: str) -> str | None:
     """The message type carried on a key of the swarm's key space, whatever its prefix."""
-    channel = Keys("").channel_of(key)
+    channel = _ANY_PREFIX.channel_of(key)
     return channel.message if channel else None
