@@ -164,12 +164,13 @@ def describe(text: str) -> str:
 
 def read_source(spec: str | Path, package: str = SCENARIOS, what: str = "scenario") -> Source:
     """A file given by path, or else a built-in one by name (e.g. "diamond")."""
-    path = Path(spec)
-    if not path.exists() and str(spec) in builtins(package):
-        path = builtins(package)[str(spec)]
-    elif not path.exists():
-        names = ", ".join(builtins(package))
-        raise ConfigError(f"{spec}: no such file, and no built-in {what} of that name (built-in: {names})")
+    path: Path | Traversable = Path(spec)
+    if not path.exists():
+        found = builtins(package)
+        if str(spec) not in found:
+            raise ConfigError(f"{spec}: no such file, and no built-in {what} of that name "
+                              f"(built-in: {', '.join(found)})")
+        path = found[str(spec)]
     try:
         text = path.read_text()
     except (OSError, UnicodeDecodeError) as e:

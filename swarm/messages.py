@@ -14,7 +14,7 @@ from typing import ClassVar
 
 import numpy as np
 
-from swarm.wire import (MAX_ELEMENTS, Array, BadMessage, Counts, Int, Message, Nested, Real, Struct, Table,
+from swarm.wire import (MAX_ELEMENTS, Array, BadMessage, Counts, Int, Message, Nested, Real, Struct, Map,
                         Text, now_ns, wire)
 
 __all__ = ["MAX_ELEMENTS", "BadMessage", "Scan", "Sense", "Command", "Leader", "WorldState", "Event",
@@ -142,7 +142,7 @@ class Event(Message):
     kind: str = wire(Text(EVENT_KINDS), "what happened")
     tick: int = wire(Int(), "the world's tick")
     robot: int = wire(Int(minimum=-1), "the robot concerned, -1 if none", default=-1)
-    detail: dict = wire(Table(), "a small map; for finished: metrics and runtime counts", default_factory=dict)
+    detail: dict = wire(Map(), "a small map; for finished: metrics and runtime counts", default_factory=dict)
     stamp_ns: int = wire(Int(), "sender's wall clock, ns since the epoch", default_factory=now_ns)
 
 

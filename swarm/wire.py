@@ -148,7 +148,7 @@ class Counts(Kind):
 
 
 @dataclasses.dataclass(frozen=True)
-class Table(Kind):
+class Map(Kind):
     """A free-form map (msgpack-able values)."""
 
     def decode(self, value, name, dims):

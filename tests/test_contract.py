@@ -15,7 +15,7 @@ from conftest import ROOT
 from contract_check import check_against_recorded_schemas
 from swarm.keys import Keys, message_type
 from swarm.messages import MESSAGES, Command, Event, Leader, Scan, Sense, WorldState
-from swarm.tools.contract import keys_table, messages_section, verbs_table
+from swarm.tools.contract import keys_table, laws_table, messages_section, verbs_table
 from swarm.tools.record.analyze import analyze
 from swarm.tools.record.sim_record import SimRecorder
 from swarm.world.engine import simulate
@@ -93,6 +93,7 @@ def test_docs_contract_has_the_tables_of_the_declarations():
     text = (ROOT / "docs" / "contract.md").read_text()
     assert keys_table() in text, "docs/contract.md: the key table is out of date (swarm contract prints it)"
     assert messages_section() in text, "docs/contract.md: the message tables are out of date (swarm contract)"
+    assert laws_table() in text, "docs/contract.md: the law table is out of date (swarm contract)"
     assert verbs_table() in text, "docs/contract.md: the verb table is out of date (swarm contract)"
 
 

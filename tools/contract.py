@@ -10,7 +10,9 @@ import argparse
 import dataclasses
 import json
 
+from swarm.cli import VERBS
 from swarm.keys import CHANNELS, ROLES
+from swarm.laws import LAWS
 from swarm.messages import MESSAGES, Scan
 from swarm.tools.markdown import table
 from swarm.wire import Struct
@@ -48,8 +50,15 @@ def messages_section() -> str:
     return "\n\n".join(parts)
 
 
+def laws_table() -> str:
+    def yes(flag: bool) -> str:
+        return "yes" if flag else "no"
+    return table(("law", "neighbours' velocities", "in robot processes", "laser sensing", "what"),
+                 ((f"`{law.name}`", yes(law.neighbour_velocities), yes(law.robot_process), yes(law.lidar),
+                   law.summary) for law in LAWS.values()))
+
+
 def verbs_table() -> str:
-    from swarm.cli import VERBS
     return table(("verb", "module", "does"), ((f"`swarm {verb}`", f"`{module}`", text)
                                               for verb, (module, text) in VERBS.items()))
 
@@ -58,5 +67,5 @@ def run(args: argparse.Namespace) -> int:
     if args.schemas:
         print(json.dumps({kind: cls.json_schema() for kind, cls in MESSAGES.items()}, indent=1))
         return 0
-    print(f"## Keys\n\n{keys_table()}\n\n## Messages\n\n{messages_section()}\n\n## Verbs\n\n{verbs_table()}")
+    print(f"## Keys\n\n{keys_table()}\n\n## Messages\n\n{messages_section()}\n\n## Laws\n\n{laws_table()}\n\n## Verbs\n\n{verbs_table()}")
     return 0
