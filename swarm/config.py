@@ -21,6 +21,7 @@ from swarm.gamma import LeaderParams
 from swarm.law import LawParams
 from swarm.laws import LAWS
 from swarm.messages import MODELS
+from swarm.limits import Limits
 from swarm.step import RobotSpec
 
 
@@ -211,13 +212,26 @@ def drive_from_table(t: Table) -> tuple[str, float]:
     return t.get("model", str, "point", choices=MODELS), t.get("offset", float, 0.1, positive=True, maximum=MAX_LENGTH)
 
 
+def max_speed_from_table(robots: Table) -> float:
+    return robots.get("max_speed", float, Limits().max_speed, positive=True, maximum=MAX_SPEED)
+
+
+def bounds_from_table(world: Table) -> tuple[tuple[float, float], tuple[float, float]]:
+    bounds = world.points("bounds", Limits().bounds)
+    if len(bounds) != 2 or not (bounds[0][0] < bounds[1][0] and bounds[0][1] < bounds[1][1]):
+        raise world.error("bounds", f"expected [[xmin, ymin], [xmax, ymax]] with min < max, got {bounds!r}")
+    return tuple(bounds)
+
+
 def robot_spec_from_tables(top: Table) -> RobotSpec:
-    """What a robot reads of its scenario: [controller], robots.model/offset and
-    sensing.cluster_threshold (the world's tables say the rest)."""
+    """What a robot reads of its scenario: [controller], robots.model/offset/max_speed,
+    world.bounds and sensing.cluster_threshold (the world's tables say the rest)."""
     controller = controller_from_table(top.table("controller"))
-    model, offset = drive_from_table(top.table("robots"))
+    robots = top.table("robots")
+    model, offset = drive_from_table(robots)
     threshold = top.table("sensing").get("cluster_threshold", float, 0.05, positive=True)
-    return RobotSpec(controller.law, controller.gains, model, offset, threshold)
+    limits = Limits(max_speed_from_table(robots), bounds_from_table(top.table("world")))
+    return RobotSpec(controller.law, controller.gains, model, offset, threshold, limits)
 
 
 def load_robot_spec(spec: str | Path) -> RobotSpec:

@@ -55,6 +55,7 @@ class Sense(Message):
 
     TYPE: ClassVar[str] = "sense"
     TITLE: ClassVar[str] = "swarm.Sense"
+    MAX_BYTES: ClassVar[int] = 2 * 1024 * 1024   # a 100 000-beam scan, or 100 000 points
     robot: int = wire(Int(), "robot id, as in the key")
     tick: int = wire(Int(), "the world's tick")
     time: float = wire(Real(unit="s"), "tick × dt")
@@ -77,6 +78,7 @@ class Command(Message):
 
     TYPE: ClassVar[str] = "cmd"
     TITLE: ClassVar[str] = "swarm.Cmd"
+    MAX_BYTES: ClassVar[int] = 512
     robot: int = wire(Int(), "robot id, as in the key")
     tick: int = wire(Int(), "tick of the sense message answered")
     velocity: np.ndarray = wire(Array("<f8", (2,)), "p_i in m/s (point), or (v m/s, omega rad/s) (unicycle)")
@@ -92,6 +94,7 @@ class Leader(Message):
 
     TYPE: ClassVar[str] = "leader"
     TITLE: ClassVar[str] = "swarm.Leader"
+    MAX_BYTES: ClassVar[int] = 512
     tick: int = wire(Int(), "the tick gamma is for")
     time: float = wire(Real(unit="s"), "tick × dt")
     q: np.ndarray = wire(Array("<f8", (2,), unit="m"), "q_gamma")
@@ -114,6 +117,7 @@ class WorldState(Message):
 
     TYPE: ClassVar[str] = "state"
     TITLE: ClassVar[str] = "swarm.State"
+    MAX_BYTES: ClassVar[int] = 8 * 1024 * 1024   # 100 000 robots
     tick: int = wire(Int(), "the world's tick")
     time: float = wire(Real(unit="s"), "tick × dt")
     q: np.ndarray = wire(Array("<f8", ("N", 2), unit="m"), "body centres, world frame")

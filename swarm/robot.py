@@ -19,6 +19,7 @@ import numpy as np
 
 from swarm.config import ConfigError, load_robot_spec
 from swarm.laws import LAWS, Seen
+from swarm.limits import leader_problem, sense_problem
 from swarm.messages import Command, Leader, Sense
 from swarm.step import RobotSpec, control_points, half_step, seen_in_scans
 from swarm.keys import Keys
@@ -31,8 +32,14 @@ log = logging.getLogger("swarm")
 # stale: the robot stops tracking gamma and brakes to rest (u_gamma with
 # q_gamma = q_i, p_gamma = 0) instead of chasing an old target.
 LEADER_STALE_TICKS = 3
-# The robot stops itself after hearing no sense message for this many ticks.
+# The robot stops itself after hearing no (acceptable) sense message for this many ticks.
 SENSE_MISSING_TICKS = 3
+# A sense message more than this many ticks ahead of the last one is not
+# believed at once (a forged tick of 2^63 would make every real one stale);
+# after RESYNC_AFTER of them in a row the robot follows them (a world that ran
+# on while this robot was cut off for longer than that).
+MAX_TICK_JUMP = 100
+RESYNC_AFTER = 3
 
 
 class Brain:
@@ -80,8 +87,8 @@ class Brain:
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--id", type=int, required=True, dest="robot", help="robot id, 0 … N-1")
     parser.add_argument("--scenario", required=True,
-                        help="scenario file or built-in name (its [controller], robots.model/offset and "
-                             "sensing.cluster_threshold are used)")
+                        help="scenario file or built-in name (its [controller], robots.model/offset/max_speed, "
+                             "world.bounds and sensing.cluster_threshold are used)")
     parser.add_argument("--lockstep", action="store_true",
                         help="wait for the leader message of each sense message's tick")
     parser.add_argument("--sense-timeout", type=float, default=None, metavar="S",
@@ -118,10 +125,22 @@ class RobotNode:
         self.dt: float | None = None
         self.heard = time.monotonic()
         self.stopped = False
+        self.jumps = 0  # sense messages in a row too far ahead of the last tick
 
     def on_sense(self, sense: Sense, key: str) -> None:
         with self.lock:
-            self.heard = time.monotonic()
+            problem = sense_problem(self.brain.spec.limits, sense.pose, sense.points)
+            if problem:
+                self.drops.add(problem, key)
+                return
+            if self.last_tick >= 0 and sense.tick > self.last_tick + MAX_TICK_JUMP:
+                self.jumps += 1
+                if self.jumps < RESYNC_AFTER:
+                    self.drops.add("tick jump", key, f"tick {sense.tick} after {self.last_tick}")
+                    return
+                log.info("robot %d: following the world's ticks from %d", self.brain.robot, sense.tick)
+            self.jumps = 0
+            self.heard = time.monotonic()   # the watchdog counts accepted messages only
             if self.stopped and sense.tick <= self.last_tick:
                 # the world went away and came back (restarted): follow its new clock
                 log.info("robot %d: the world restarted at tick %d", self.brain.robot, sense.tick)
@@ -132,8 +151,14 @@ class RobotNode:
             self.waiting = sense
             self._step()
 
-    def on_leader(self, leader: Leader, _key: str) -> None:
+    def on_leader(self, leader: Leader, key: str) -> None:
         with self.lock:
+            problem = leader_problem(self.brain.spec.limits, leader.q, leader.p)
+            if problem is None and self.last_tick >= 0 and leader.tick > self.last_tick + MAX_TICK_JUMP:
+                problem = "tick jump"
+            if problem:
+                self.drops.add(problem, key)
+                return
             self.leader = leader
             self._step()
 

@@ -19,6 +19,7 @@ import numpy as np
 from swarm.kinematics import offset_point, wheel_command
 from swarm.law import LawParams
 from swarm.laws import LAWS, Seen
+from swarm.limits import Limits, clamp_speed
 from swarm.perception import beta_points
 
 
@@ -26,13 +27,15 @@ from swarm.perception import beta_points
 class RobotSpec:
     """What a robot knows of itself, from its scenario: its law and gains
     ([controller]), its drive (robots.model, robots.offset in m) and how it
-    groups a scan (sensing.cluster_threshold, m)."""
+    groups a scan (sensing.cluster_threshold, m); the run's physical limits
+    (robots.max_speed, world.bounds)."""
 
     law: str
     gains: LawParams
     model: str = "point"
     offset: float = 0.1
     cluster_threshold: float = 0.05
+    limits: Limits = Limits()
 
 
 def control_points(spec: RobotSpec, centres: np.ndarray, headings: np.ndarray) -> np.ndarray:
@@ -61,7 +64,9 @@ def half_step(spec: RobotSpec, q: np.ndarray, headings: np.ndarray, p: np.ndarra
     robot's own velocity; q_gamma, p_gamma (2,) or (N, 2): the gamma agent.
     """
     u = LAWS[spec.law].control(q, p, q_gamma, p_gamma, seen, spec.gains)
-    p_next = p + u * dt
+    # never integrate what is not a number; never go faster than the run allows
+    u = np.where(np.isfinite(u), u, 0.0)
+    p_next, _ = clamp_speed(p + u * dt, spec.limits.max_speed)
     if spec.model == "unicycle":
         return p_next, wheel_command(p_next, headings, spec.offset)
     return p_next, p_next

@@ -33,9 +33,16 @@ LEASE_MS = 1000
 RETRY = {"period_init_ms": 250, "period_max_ms": 1000, "period_increase_factor": 2.0}
 
 
+# zenoh reassembles a message of up to 1 GiB by default; nothing of ours is
+# bigger than a state of 100 000 robots (8 MiB), so a larger one is refused
+# by the transport before it costs memory.
+MAX_MESSAGE_BYTES = 16 * 1024 * 1024
+
+
 def link_settings(lease_ms: int = LEASE_MS) -> dict:
-    """The lease and reconnection settings, as zenoh configuration paths."""
-    return {"transport/link/tx/lease": lease_ms, "connect/retry": RETRY}
+    """The lease, reconnection and message-size settings, as zenoh configuration paths."""
+    return {"transport/link/tx/lease": lease_ms, "transport/link/rx/max_message_size": MAX_MESSAGE_BYTES,
+            "connect/retry": RETRY}
 
 def add_zenoh_arguments(parser: argparse.ArgumentParser, mode_flag: str = "--mode") -> None:
     """The zenoh options. Processes whose --mode is their run mode (world, up)
@@ -118,14 +125,21 @@ class Drops:
 
 
 def decoding_callback(kind, drops: Drops, deliver: Callable[[object, str], None],
-                      check: Callable[[object, str], str | None] | None = None):
+                      check: Callable[[object, str], str | None] | None = None,
+                      admit: Callable[[str], str | None] | None = None):
     """A zenoh callback that decodes with kind.unpack and hands the message on.
 
-    check(message, key) may return a drop reason (e.g. an id that does not
-    match the key). The callback does no other work.
+    Before anything is decoded, a payload larger than kind.MAX_BYTES is
+    dropped, and admit(key) may return a drop reason (a sender over its
+    budget); after, check(message, key) may (e.g. an id that does not match
+    the key). The callback does no other work.
     """
     def callback(sample: zenoh.Sample) -> None:
         key = str(sample.key_expr)
+        reason = "too large" if len(sample.payload) > kind.MAX_BYTES else admit(key) if admit else None
+        if reason:
+            drops.add(reason, key)
+            return
         try:
             message = kind.unpack(sample.payload.to_bytes())
         except BadMessage as e:

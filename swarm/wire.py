@@ -28,6 +28,10 @@ import numpy as np
 # Bigger arrays than this are refused before they are allocated: a scan of
 # 100k beams or 10k robots is far beyond any scenario we run.
 MAX_ELEMENTS = 1 << 20
+# msgpack decoding limits of every message: strings and containers this
+# size are far beyond any field's (a map of drop reasons, a metrics map).
+MAX_TEXT = 4096
+MAX_ITEMS = 1024
 DTYPES = {"<f8": np.float64, "<f4": np.float32, "|u1": np.uint8, "<i8": np.int64, "<u4": np.uint32}
 SCHEMA_DIALECT = "https://json-schema.org/draft/2020-12/schema"
 
@@ -304,14 +308,22 @@ class Message(Struct):
     TYPE: ClassVar[str]
     TITLE: ClassVar[str]
     VERSION: ClassVar[int] = 1
+    # The largest payload of this type a receiver decodes (bytes); larger ones
+    # are dropped before decoding, as "too large".
+    MAX_BYTES: ClassVar[int] = 64 * 1024
 
     def pack(self) -> bytes:
         return msgpack.packb({"v": self.VERSION, "type": self.TYPE, **self.to_map()})
 
     @classmethod
     def unpack(cls, payload: bytes) -> "Message":
+        if len(payload) > cls.MAX_BYTES:
+            raise BadMessage("too large", f"{len(payload)} bytes")
         try:
-            obj = msgpack.unpackb(payload, raw=False, strict_map_key=True)
+            # explicit limits: no container or string can ask for more than the payload could hold
+            obj = msgpack.unpackb(payload, raw=False, strict_map_key=True, max_bin_len=cls.MAX_BYTES,
+                                  max_str_len=MAX_TEXT, max_array_len=MAX_ITEMS, max_map_len=MAX_ITEMS,
+                                  max_ext_len=0)
         except Exception as e:  # msgpack raises several unrelated exception types
             raise BadMessage("not msgpack", type(e).__name__) from None
         if not isinstance(obj, dict):

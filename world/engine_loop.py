@@ -61,7 +61,11 @@ def step_loop(scenario: Scenario, q: list[Vec], p: list[Vec], t: float) -> list[
             # The engine lists robots before obstacles (by object id).
             u = sakai_one(qi, pi, qg, pg, [c for _, c in robots] + walls, gains,
                           projection=law == "sakai-projection")
-        out.append((pi[0] + u[0] * scenario.world.dt, pi[1] + u[1] * scenario.world.dt))
+        vx, vy = pi[0] + u[0] * scenario.world.dt, pi[1] + u[1] * scenario.world.dt
+        speed, top = math.hypot(vx, vy), scenario.robots.max_speed
+        if speed > top:  # no robot goes faster than robots.max_speed
+            vx, vy = vx * (top / speed), vy * (top / speed)
+        out.append((vx, vy))
     return out
 
 
@@ -73,7 +77,9 @@ def simulate_loop(scenario: Scenario, ticks: int) -> tuple[np.ndarray, np.ndarra
     qs, ps = [list(q)], [list(p)]
     for k in range(ticks):
         p = step_loop(scenario, q, p, k * scenario.world.dt)
-        q = [(x + vx * scenario.world.dt, y + vy * scenario.world.dt) for (x, y), (vx, vy) in zip(q, p)]
+        (x0, y0), (x1, y1) = scenario.world.bounds
+        q = [(min(max(x + vx * scenario.world.dt, x0), x1), min(max(y + vy * scenario.world.dt, y0), y1))
+             for (x, y), (vx, vy) in zip(q, p)]
         qs.append(list(q))
         ps.append(list(p))
     return np.array(qs), np.array(ps)

@@ -11,6 +11,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from swarm.kinematics import offset_point
+from swarm.limits import clamp_speed, clip_to_bounds
 from swarm.world.dynamics import integrate_unicycle, saturate
 from swarm.world.lidar import LidarWorld
 from swarm.world.metrics import MetricsTracker
@@ -42,6 +43,8 @@ class WorldModel:
         # headings drawn after the positions, from the same seeded generator
         self.heading = rng.uniform(-np.pi, np.pi, len(self.q)) if self.unicycle else np.zeros(len(self.q))
         self.saturated = {"v": 0, "omega": 0}
+        self.limits = scenario.limits
+        self.clamped = {"speed": 0, "bounds": 0}  # robot-ticks moved slower, or kept inside, than commanded
         self.tick = 0
         self.metrics = MetricsTracker(len(self.q), scenario.robots.radius)
         sensing = scenario.sensing
@@ -94,19 +97,24 @@ class WorldModel:
     def step(self, command: np.ndarray) -> None:
         """Move every robot for one tick with its command (N, 2).
 
-        Point robots: the semi-implicit Euler world half, q <- q + p dt.
-        Unicycles: (v, omega), clipped to the limits, along the exact arc.
+        Point robots: the semi-implicit Euler world half, q <- q + p dt, with p
+        clamped to robots.max_speed. Unicycles: (v, omega), clipped to the wheel
+        limits, along the exact arc. Nobody leaves world.bounds. Every clamp is
+        counted (``clamped``).
         """
         if self.unicycle:
             robots = self.scenario.robots
             w, v_hit, omega_hit = saturate(command, robots.v_max, robots.omega_max)
             self.saturated["v"] += int(v_hit.sum())
             self.saturated["omega"] += int(omega_hit.sum())
-            self.q, self.heading = integrate_unicycle(self.q, self.heading, w, self.dt)
+            q, self.heading = integrate_unicycle(self.q, self.heading, w, self.dt)
             self.p = w[:, :1] * np.stack([np.cos(self.heading), np.sin(self.heading)], axis=1)
         else:
-            self.p = command
-            self.q = self.q + command * self.dt
+            self.p, fast = clamp_speed(command, self.limits.max_speed)
+            self.clamped["speed"] += int(fast.sum())
+            q = self.q + self.p * self.dt
+        self.q, outside = clip_to_bounds(q, self.limits)
+        self.clamped["bounds"] += int(outside.sum())
         self.tick += 1
 
     def summary(self, q_gamma: np.ndarray, p_gamma: np.ndarray) -> dict:

@@ -14,8 +14,10 @@ import numpy as np
 import tomli_w
 
 from swarm.config import (MAX_COORDINATE, MAX_DT, MAX_LENGTH, MAX_SPEED, ConfigError, ControllerParams, Table,
-                          controller_from_table, drive_from_table, leader_from_table, parse_toml, read_source)
+                          bounds_from_table, controller_from_table, drive_from_table, leader_from_table,
+                          max_speed_from_table, parse_toml, read_source)
 from swarm.laws import LAWS
+from swarm.limits import Limits, within
 from swarm.step import RobotSpec
 from swarm.gamma import LeaderParams
 from swarm.world.geometry import is_convex_ccw
@@ -59,6 +61,7 @@ class WorldParams:
     dt: float = 0.1
     duration: float = 300.0
     seed: int = 0
+    bounds: tuple[tuple[float, float], tuple[float, float]] = Limits().bounds
 
     @property
     def ticks(self) -> int:
@@ -77,6 +80,7 @@ class RobotParams:
     offset: float = 0.1
     v_max: float = 0.7
     omega_max: float = float(np.pi)
+    max_speed: float = Limits().max_speed
 
 
 @dataclass(frozen=True)
@@ -111,10 +115,14 @@ class Scenario:
     text: str = ""
 
     @property
+    def limits(self) -> Limits:
+        return Limits(self.robots.max_speed, self.world.bounds)
+
+    @property
     def robot_spec(self) -> RobotSpec:
         """What each robot knows of itself (the tables a robot process reads)."""
         return RobotSpec(self.controller.law, self.controller.gains, self.robots.model, self.robots.offset,
-                         self.sensing.cluster_threshold)
+                         self.sensing.cluster_threshold, self.limits)
 
     def with_seed(self, seed: int) -> "Scenario":
         return replace(self, world=replace(self.world, seed=seed))
@@ -154,7 +162,8 @@ class Overrides:
 def _world(t: Table) -> WorldParams:
     w = WorldParams(dt=t.get("dt", float, 0.1, positive=True, maximum=MAX_DT),
                     duration=t.get("duration", float, 300.0, positive=True, maximum=MAX_DURATION),
-                    seed=t.get("seed", int, 0, minimum=0, maximum=2**63 - 1))
+                    seed=t.get("seed", int, 0, minimum=0, maximum=2**63 - 1),
+                    bounds=bounds_from_table(t))
     t.done()
     return w
 
@@ -183,7 +192,8 @@ def _robots(t: Table) -> RobotParams:
                          radius=t.get("radius", float, 0.0, minimum=0.0, maximum=MAX_LENGTH),
                          model=model, offset=offset,
                          v_max=t.get("v_max", float, 0.7, positive=True, maximum=MAX_SPEED),
-                         omega_max=t.get("omega_max", float, float(np.pi), positive=True, maximum=MAX_SPEED))
+                         omega_max=t.get("omega_max", float, float(np.pi), positive=True, maximum=MAX_SPEED),
+                         max_speed=max_speed_from_table(t))
     t.done()
     return robots
 
@@ -262,6 +272,15 @@ def scenario_from_data(data: dict, path: str, text: str) -> Scenario:
                           "which a laser scan cannot; use it with ideal sensing")
     if sensing.mode == "lidar" and robots.radius <= 0.0:
         raise ConfigError(f"{path}: robots.radius: a laser cannot see particles; lidar sensing needs radius > 0")
+    limits = Limits(robots.max_speed, world.bounds)
+    for where, point in [("leader.position", leader.position), *(("leader.waypoints", w) for w in leader.waypoints),
+                         *(("robots.positions", q) for q in robots.positions),
+                         *(("robots.spawn_box", c) for c in (robots.spawn_box or ()))]:
+        if not within(np.array(point), limits):
+            raise ConfigError(f"{path}: {where}: {point} lies outside world.bounds {world.bounds}")
+    speed = leader.speed if leader.waypoints else float(np.hypot(*leader.velocity))
+    if speed > robots.max_speed:
+        raise ConfigError(f"{path}: leader: its speed {speed:g} m/s exceeds robots.max_speed = {robots.max_speed:g}")
     if not math.isclose(world.ticks * world.dt, world.duration, rel_tol=1e-9):
         raise ConfigError(f"{path}: world.duration: {world.duration} is not a whole number of dt = {world.dt}")
     return Scenario(path=str(path), world=world, leader=leader, robots=robots,

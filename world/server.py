@@ -31,6 +31,7 @@ import zenoh
 
 from swarm.messages import Command, Event, Leader
 from swarm.keys import Keys
+from swarm.limits import leader_problem
 from swarm.transport import (Drops, StopFlag, add_zenoh_arguments, decoding_callback, open_session, qos,
                             setup_logging)
 from swarm.world.engine import RunResult
@@ -41,6 +42,10 @@ from swarm.world.scenario import Scenario, add_scenario_overrides, load_with_ove
 log = logging.getLogger("swarm")
 
 HOLD_TICKS = 3
+# Messages a robot (or the leader) may send per tick before the rest are
+# dropped undecoded: one is due, a link that comes back may deliver a few
+# late; a flood of thousands per tick costs the world 32 decodings at most.
+BUDGET_PER_TICK = 32
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -64,6 +69,28 @@ def run(args: argparse.Namespace) -> int:
     return main(args, load_with_overrides(args))
 
 
+class LatencyHistogram:
+    """Sense-to-command latencies in log-spaced bins (0.7% wide, 1 us to 100 s):
+    constant memory however long the run, percentiles to within a bin."""
+
+    EDGES_MS = np.geomspace(1e-3, 1e5, 2801)
+
+    def __init__(self) -> None:
+        self.counts = np.zeros(len(self.EDGES_MS) + 1, dtype=np.int64)
+
+    def add(self, latency_ns: int) -> None:
+        self.counts[np.searchsorted(self.EDGES_MS, latency_ns / 1e6)] += 1
+
+    def percentiles(self) -> dict[str, float]:
+        total = int(self.counts.sum())
+        if not total:
+            return {}
+        cumulative = np.cumsum(self.counts)
+        centres = np.concatenate([[self.EDGES_MS[0]], np.sqrt(self.EDGES_MS[1:] * self.EDGES_MS[:-1]),
+                                  [self.EDGES_MS[-1]]])
+        return {f"p{q}_ms": float(centres[np.searchsorted(cumulative, q / 100 * total)]) for q in (50, 99)}
+
+
 @dataclass
 class Counters:
     """What the run cost: commands that were late or never came, by robot-tick."""
@@ -74,15 +101,15 @@ class Counters:
     late: int = 0
     delayed: int = 0
     stale: int = 0
-    latencies_ns: list = field(default_factory=list)
+    skipped: int = 0
+    latency: "LatencyHistogram" = field(default_factory=lambda: LatencyHistogram())
 
     def as_dict(self, drops: dict) -> dict:
-        lat = np.array(self.latencies_ns, dtype=float) / 1e6
-        percentiles = ({"p50_ms": float(np.percentile(lat, 50)), "p99_ms": float(np.percentile(lat, 99))}
-                       if len(lat) else {})
+        percentiles = self.latency.percentiles()
         return {"loop_s": self.loop_s, "ticks_per_s": self.ticks / self.loop_s if self.loop_s else 0.0,
                 "expected_commands": self.expected, "late_commands": self.late,
-                "delayed_commands": self.delayed, "stale_commands": self.stale, "drops": drops, "sense_to_command": percentiles}
+                "delayed_commands": self.delayed, "stale_commands": self.stale, "skipped_ticks": self.skipped,
+                "drops": drops, "sense_to_command": percentiles}
 
 
 class WorldServer:
@@ -116,14 +143,16 @@ class WorldServer:
         self.age = np.zeros(self.n, dtype=np.int64)  # ticks since then
         self.late = np.zeros(self.n, dtype=np.uint32)  # robot-ticks without a command, by robot
         self.losses = np.zeros(self.n, dtype=np.uint32)  # times each robot's token went
+        self.received = np.zeros(self.n + 1, dtype=np.int64)  # this tick's messages by robot, and the leader's
         self.publishers = [session.declare_publisher(keys.sense(i), **qos(mode == "lockstep"))
                            for i in range(self.n)]
         self.state_pub = session.declare_publisher(keys.state)
         self.event_pub = session.declare_publisher(keys.events)
         self._subscribers = [
             session.declare_subscriber(keys.cmd("*"), decoding_callback(
-                Command, self.drops, self._on_command, self._check_command)),
-            session.declare_subscriber(keys.leader, decoding_callback(Leader, self.drops, self._on_leader)),
+                Command, self.drops, self._on_command, self._check_command, self._admit_command)),
+            session.declare_subscriber(keys.leader, decoding_callback(Leader, self.drops, self._on_leader,
+                                                                      admit=self._admit_leader)),
             session.liveliness().declare_subscriber(keys.alive("robot", "*"), self._on_robot_token,
                                                     history=True),
             session.liveliness().declare_subscriber(keys.alive("leader", "*"), self._on_leader_token,
@@ -134,6 +163,19 @@ class WorldServer:
         self.token = session.liveliness().declare_token(keys.alive("world", 0))
 
     # -- callbacks: file the message, signal a complete tick --
+
+    def _admit_command(self, key: str) -> str | None:
+        """Before decoding: a command on a key of no robot of ours, or beyond its
+        sender's budget for this tick, costs no more than this."""
+        robot = self.keys.robot_of(key)
+        if robot is None or robot >= self.n:
+            return "unknown robot"
+        self.received[robot] += 1
+        return "over budget" if self.received[robot] > BUDGET_PER_TICK else None
+
+    def _admit_leader(self, _key: str) -> str | None:
+        self.received[self.n] += 1
+        return "over budget" if self.received[self.n] > BUDGET_PER_TICK else None
 
     def _check_command(self, command: Command, key: str) -> str | None:
         robot = self.keys.robot_of(key)
@@ -160,10 +202,14 @@ class WorldServer:
                 self.counters.stale += 1
                 return
             if command.sense_stamp_ns:
-                self.counters.latencies_ns.append(time.time_ns() - command.sense_stamp_ns)
+                self.counters.latency.add(time.time_ns() - command.sense_stamp_ns)
             self._signal_if_complete()
 
-    def _on_leader(self, leader: Leader, _key: str) -> None:
+    def _on_leader(self, leader: Leader, key: str) -> None:
+        problem = leader_problem(self.model.limits, leader.q, leader.p)
+        if problem:
+            self.drops.add(problem, key)
+            return
         with self.lock:
             self.leader = leader
             self._signal_if_complete()
@@ -246,11 +292,15 @@ class WorldServer:
             v[i] = self.last_velocity[i] if self.age[i] <= HOLD_TICKS else 0.0
         return v
 
-    def run(self, stop: StopFlag) -> RunResult | None:
+    def run(self, stop: StopFlag, history: bool = True) -> RunResult | None:
+        """The run to its end. history: keep every tick's state for `--out`;
+        without it the arrays hold the last tick only, so memory does not grow
+        with the run (trajectories belong in a recording)."""
         m, ticks = self.model, self.scenario.world.ticks
-        q_out = np.empty((ticks + 1, self.n, 2))
-        p_out = np.empty((ticks + 1, self.n, 2))
-        g_out = np.full((ticks + 1, 2, 2), np.nan)
+        rows = ticks + 1 if history else 1
+        q_out = np.empty((rows, self.n, 2))
+        p_out = np.empty((rows, self.n, 2))
+        g_out = np.full((rows, 2, 2), np.nan)
         self.event("started", mode=self.mode)
         started = next_tick = time.monotonic()
         for k in range(ticks + 1):
@@ -261,9 +311,11 @@ class WorldServer:
             for robot, obj in m.metrics.new_contacts if k > 0 else ():
                 self.event("collision", robot, object=obj)
                 log.warning("collision at tick %d: robot %d and object %d", k, robot, obj)
-            q_out[k], p_out[k] = m.q, m.p
+            row = k if history else 0
+            q_out[row], p_out[row], g_out[row] = m.q, m.p, np.nan
             with self.lock:
                 self.current_tick, self.pending, self.delayed = k, {}, {}
+                self.received[:] = 0
                 self.tick_done.clear()
             self.publish(snapshot)
             if self.mode == "lockstep":
@@ -271,17 +323,23 @@ class WorldServer:
             else:
                 next_tick += m.dt
                 stop.wait(max(0.0, next_tick - time.monotonic()))
+                behind = time.monotonic() - next_tick
+                if behind > m.dt:  # a stall (SIGSTOP, swap): skip the missed ticks, do not run them back to back
+                    missed = int(behind // m.dt)
+                    self.counters.skipped += missed
+                    next_tick += missed * m.dt
+                    log.warning("the world fell %.2f s behind the wall clock; skipped %d ticks", behind, missed)
             with self.lock:
                 pending, delayed, alive, leader = self.pending, self.delayed, self.alive.copy(), self.leader
                 self.current_tick = -1  # later commands for tick k are stale
             if leader is not None:
-                g_out[k] = leader.q, leader.p
+                g_out[row] = leader.q, leader.p
             if k == ticks:
                 break
             m.step(self.velocities(k, pending, delayed, alive))
         self.counters.loop_s, self.counters.ticks = time.monotonic() - started, ticks
         metrics = m.summary(g_out[-1, 0], g_out[-1, 1])
-        return RunResult(t=np.arange(ticks + 1) * m.dt, q=q_out, p=p_out, q_gamma=g_out[:, 0],
+        return RunResult(t=np.arange(ticks + 1 - rows, ticks + 1) * m.dt, q=q_out, p=p_out, q_gamma=g_out[:, 0],
                          p_gamma=g_out[:, 1], metrics=metrics)
 
 
@@ -293,10 +351,10 @@ def main(args: argparse.Namespace, scenario: Scenario) -> int:
         log.info("world up: %d robots, %d ticks, %s", server.n, scenario.world.ticks, args.run_mode)
         if not server.wait_for_everyone(args.start_timeout, stop, args.wait_for_recorder):
             return 1
-        result = server.run(stop)
+        result = server.run(stop, history=bool(args.out))
         if result is None:
             return 1
-        runtime = server.counters.as_dict(server.drops.as_dict())
+        runtime = {**server.counters.as_dict(server.drops.as_dict()), "clamped": dict(server.model.clamped)}
         if args.out:
             result.save(args.out)
         if args.metrics:

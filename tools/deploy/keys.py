@@ -16,7 +16,7 @@ import sys
 from pathlib import Path
 
 from swarm.keys import ROLES, Keys
-from swarm.transport import LEASE_MS, RETRY
+from swarm.transport import LEASE_MS, MAX_MESSAGE_BYTES, RETRY
 
 # What each role may do, from the router's point of view: "ingress" is what
 # the process sends to the router, "egress" what the router forwards to it.
@@ -85,7 +85,7 @@ def write_keys(robots: int, router: str, out: Path, prefix: str = "swarm") -> di
         "mode": "router",
         "listen": {"endpoints": [router]},
         "scouting": {"multicast": {"enabled": False}},
-        "transport": {"link": {"tx": {"lease": LEASE_MS}},
+        "transport": {"link": {"tx": {"lease": LEASE_MS}, "rx": {"max_message_size": MAX_MESSAGE_BYTES}},
                       "auth": {"usrpwd": {"user": "router", "password": router_password,
                                           "dictionary_file": str(dictionary.resolve())}}},
         "access_control": {"enabled": True, "default_permission": "deny",
@@ -97,7 +97,8 @@ def write_keys(robots: int, router: str, out: Path, prefix: str = "swarm") -> di
         user, password = users[stem]
         config = {"mode": "client", "connect": {"endpoints": [router], "retry": RETRY},
                   "scouting": {"multicast": {"enabled": False}},
-                  "transport": {"link": {"tx": {"lease": LEASE_MS}},
+                  "transport": {"link": {"tx": {"lease": LEASE_MS},
+                                           "rx": {"max_message_size": MAX_MESSAGE_BYTES}},
                                 "auth": {"usrpwd": {"user": user, "password": password}}}}
         written[stem] = out / f"{stem}.json5"
         written[stem].write_text(json.dumps(config, indent=2))

@@ -1,0 +1,62 @@
+"""Physical limits of a run: the fastest a robot may move and the world's extent. Pure numpy.
+
+Every number that crosses the network is bounded by these before it moves
+anything: the world clamps commands to max_speed and keeps every robot
+within bounds; robots clamp their own velocity and drop a leader or sense
+message that lies outside the world (docs/contract.md, "Limits").
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+
+@dataclass(frozen=True)
+class Limits:
+    """max_speed (m/s): of a robot's controlled point; bounds (m): [[xmin, ymin],
+    [xmax, ymax]] of the world, world frame."""
+
+    max_speed: float = 1.0
+    bounds: tuple[tuple[float, float], tuple[float, float]] = ((-1e4, -1e4), (1e4, 1e4))
+
+
+def clamp_speed(v: np.ndarray, max_speed: float) -> tuple[np.ndarray, np.ndarray]:
+    """Velocities (N, 2) m/s scaled down to max_speed where faster, and which were (N,).
+    A velocity within the limit is returned bit for bit."""
+    speed = np.hypot(v[:, 0], v[:, 1])
+    fast = speed > max_speed
+    if not fast.any():
+        return v, fast
+    return np.where(fast[:, None], v * (max_speed / np.where(fast, speed, 1.0))[:, None], v), fast
+
+
+def clip_to_bounds(q: np.ndarray, limits: Limits) -> tuple[np.ndarray, np.ndarray]:
+    """Positions (N, 2) m moved onto the world's edge where outside, and which were (N,)."""
+    low, high = np.array(limits.bounds[0]), np.array(limits.bounds[1])
+    outside = np.any((q < low) | (q > high), axis=1)
+    if not outside.any():
+        return q, outside
+    return np.clip(q, low, high), outside
+
+
+def within(points: np.ndarray, limits: Limits) -> bool:
+    """Whether every point (..., 2) m lies within the world's bounds."""
+    (x0, y0), (x1, y1) = limits.bounds
+    x, y = points[..., 0], points[..., 1]
+    return bool(np.all((x >= x0) & (x <= x1) & (y >= y0) & (y <= y1)))
+
+
+def leader_problem(limits: Limits, q: np.ndarray, p: np.ndarray) -> str | None:
+    """Why a gamma agent at q (2,) m with velocity p (2,) m/s must be dropped, or None."""
+    if not within(q, limits):
+        return "out of bounds"
+    if float(np.hypot(p[0], p[1])) > limits.max_speed:
+        return "too fast"
+    return None
+
+
+def sense_problem(limits: Limits, pose: np.ndarray, points: np.ndarray) -> str | None:
+    """Why a sense message with this pose (3,) and these points (K, 2) must be dropped, or None."""
+    return None if within(pose[:2], limits) and within(points, limits) else "out of bounds"
