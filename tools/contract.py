@@ -41,11 +41,15 @@ def fields_table(struct: type[Struct]) -> str:
     return table(("field", "type", "", "meaning"), rows)
 
 
+def _size(n: int) -> str:
+    return f"{n // 2**20} MiB" if n >= 2**20 else f"{n // 2**10} KiB" if n >= 2**10 else f"{n} bytes"
+
+
 def messages_section() -> str:
     parts = []
     for struct in (*MESSAGES.values(), Scan):
-        name = f"`{struct.TYPE}` ({struct.TITLE}, version {struct.VERSION})" if struct in MESSAGES.values() \
-            else "`Scan` (the `scan` field of `sense`)"
+        name = (f"`{struct.TYPE}` ({struct.TITLE}, version {struct.VERSION}, at most {_size(struct.MAX_BYTES)})"
+                if struct in MESSAGES.values() else "`Scan` (the `scan` field of `sense`)")
         parts.append(f"### {name}\n\n{fields_table(struct)}")
     return "\n\n".join(parts)
 
