@@ -58,6 +58,7 @@ class RecordingWriter:
         self.sequence: dict[int, int] = {}
         self.count = 0
         self.closed = False
+        self.error: OSError | None = None
 
     def add(self, key: str, payload: bytes, log_time_ns: int, publish_time_ns: int | None = None) -> None:
         if self.closed:
@@ -68,16 +69,33 @@ class RecordingWriter:
             channel = self.writer.register_channel(key, "msgpack", self.schemas[kind] if kind else 0)
             self.channels[key] = channel
             self.sequence[channel] = 0
-        self.writer.add_message(channel, log_time=log_time_ns, data=payload,
-                                publish_time=publish_time_ns if publish_time_ns is not None else log_time_ns,
-                                sequence=self.sequence[channel])
+        try:
+            self.writer.add_message(channel, log_time=log_time_ns, data=payload,
+                                    publish_time=publish_time_ns if publish_time_ns is not None else log_time_ns,
+                                    sequence=self.sequence[channel])
+        except OSError as e:
+            self.fail(e)
+            raise
         self.sequence[channel] += 1
         self.count += 1
+
+    def fail(self, error: OSError) -> None:
+        """Stop at the first write error: write nothing more (a full disk would only
+        fail again), so the file keeps every chunk that was complete before it."""
+        self.error, self.closed = error, True
+        try:
+            self.file.close()
+        except OSError:
+            pass
 
     def close(self) -> None:
         if not self.closed:
             self.closed = True
-            self.writer.finish()
+            try:
+                self.writer.finish()
+            except OSError as e:
+                self.fail(e)
+                raise
             self.file.close()
 
 

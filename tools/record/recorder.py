@@ -2,14 +2,16 @@
 
 Samples are written in the zenoh callback under a lock (a hand-off to a
 writer thread costs more than the write on this machine, see
-swarm/robot.py). SIGTERM or SIGINT finishes the file; after SIGKILL the file
-still reads up to its last complete 64 KiB chunk (tools/record/mcap_file.py).
+swarm/robot.py). SIGTERM or SIGINT finishes the file; after SIGKILL, or
+at the first write error (a full disk: it then exits 1 with one line), the
+file still reads up to its last complete 64 KiB chunk (tools/record/mcap_file.py).
 """
 
 from __future__ import annotations
 
 import argparse
 import logging
+import sys
 import threading
 import time
 from pathlib import Path
@@ -46,12 +48,19 @@ def main(args: argparse.Namespace, scenario_text: str) -> int:
     writer = RecordingWriter(args.out, metadata_for(scenario_text))
     lock = threading.Lock()
     finished = threading.Event()
+    failed = threading.Event()
 
     def on_sample(sample: zenoh.Sample) -> None:
         key = str(sample.key_expr)
         payload = sample.payload.to_bytes()
         with lock:
-            writer.add(key, payload, time.time_ns(), stamp_of(payload))
+            if writer.error is not None:
+                return
+            try:
+                writer.add(key, payload, time.time_ns(), stamp_of(payload))
+            except OSError:
+                failed.set()
+                return
         if message_type(key) == "event":
             try:
                 if Event.unpack(payload).kind == "finished":
@@ -65,12 +74,20 @@ def main(args: argparse.Namespace, scenario_text: str) -> int:
         token = session.liveliness().declare_token(keys.alive("recorder", 0))
         log.info("recording %s/** into %s", keys.prefix, args.out)
         while not stop.wait(0.2):
-            if args.until_finished and finished.is_set():
+            if (args.until_finished and finished.is_set()) or failed.is_set():
                 break
         token.undeclare()
     finally:
         session.close()
         with lock:
-            writer.close()
-        log.info("wrote %d messages on %d channels", writer.count, len(writer.channels))
+            try:
+                writer.close()
+            except OSError:
+                pass
+    if writer.error is not None:
+        print(f"swarm record: error: {args.out}: {writer.error.strerror or writer.error}; the file keeps the "
+              f"{writer.count} messages written before it (readable up to its last complete chunk)",
+              file=sys.stderr, flush=True)
+        return 1
+    log.info("wrote %d messages on %d channels", writer.count, len(writer.channels))
     return 0

@@ -142,6 +142,10 @@ def run(args: argparse.Namespace) -> int:
         for key, value in report["metrics"].items():
             print(f"{key:>22}: {value}")
     print(f"swarm up: runtime {json.dumps(report['runtime'])}; logs in {log_dir}", file=sys.stderr)
+    if recorder is not None and recorder.returncode not in (0, -signal.SIGTERM):
+        print(f"swarm up: error: the recorder failed (exit {recorder.returncode}): {children.tail('recorder', 1)}; "
+              f"logs in {log_dir}", file=sys.stderr)
+        return 1
     return 0
 
 
