@@ -23,13 +23,16 @@ class Limits:
 
 
 def clamp_speed(v: np.ndarray, max_speed: float) -> tuple[np.ndarray, np.ndarray]:
-    """Velocities (N, 2) m/s scaled down to max_speed where faster, and which were (N,).
-    A velocity within the limit is returned bit for bit."""
+    """Velocities (N, 2) m/s scaled down to max_speed where faster, and which were (N,);
+    one that is not finite becomes 0. A velocity within the limit is returned bit for bit."""
     speed = np.hypot(v[:, 0], v[:, 1])
-    fast = speed > max_speed
+    fast = ~(speed <= max_speed)          # NaN and infinity count as too fast
     if not fast.any():
         return v, fast
-    return np.where(fast[:, None], v * (max_speed / np.where(fast, speed, 1.0))[:, None], v), fast
+    finite = np.isfinite(speed)
+    scale = np.where(finite, max_speed / np.where(fast & finite, speed, 1.0), 0.0)
+    # a velocity that is not a number has no direction to keep: it becomes rest
+    return np.where(fast[:, None], np.where(finite[:, None], v * scale[:, None], 0.0), v), fast
 
 
 def clip_to_bounds(q: np.ndarray, limits: Limits) -> tuple[np.ndarray, np.ndarray]:

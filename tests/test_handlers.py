@@ -1,0 +1,103 @@
+"""Every handler of the robot and the world, driven with arbitrary messages that decode:
+nothing raises, nothing moves faster than max_speed or leaves the world."""
+
+import numpy as np
+import zenoh
+from hypothesis import given, settings, strategies as st
+from hypothesis.extra.numpy import arrays
+
+from swarm.keys import Keys
+from swarm.law import LawParams
+from swarm.limits import Limits
+from swarm.messages import BadMessage, Command, Leader, Scan, Sense
+from swarm.robot import Brain, RobotNode
+from swarm.step import RobotSpec
+from swarm.transport import Drops
+from swarm.world.scenario import Overrides, load_scenario
+from swarm.world.server import WorldServer
+
+finite = st.floats(allow_nan=False, allow_infinity=False)
+ticks = st.integers(0, 2**64 - 1)
+vec = lambda n: arrays(float, (n,), elements=finite)  # noqa: E731
+
+
+@st.composite
+def senses(draw, robot=0):
+    scan = None
+    if draw(st.booleans()):
+        beams = draw(st.integers(1, 64))
+        scan = Scan(start=draw(finite), increment=draw(st.floats(1e-6, 1.0)), range_min=0.0,
+                    range_max=draw(st.floats(0.1, 10.0)),
+                    ranges=draw(arrays(np.float32, (beams,), elements=st.floats(0.0, 10.0, width=32))))
+    k = draw(st.integers(0, 4))
+    return Sense(robot=robot, tick=draw(ticks), time=draw(finite), dt=draw(st.floats(1e-9, 1e9)), pose=draw(vec(3)),
+                 velocity=draw(vec(2)), points=draw(arrays(float, (k, 2), elements=finite)), scan=scan)
+
+
+leaders = st.builds(lambda tick, q, p: Leader(tick=tick, time=0.0, q=q, p=p), ticks, vec(2), vec(2))
+
+
+def _decoded(message):
+    try:
+        return type(message).unpack(message.pack())
+    except BadMessage:
+        return None
+
+
+class _Outbox:
+    def __init__(self):
+        self.sent = []
+
+    def put(self, payload):
+        self.sent.append(Command.unpack(payload))
+
+
+@settings(max_examples=150, deadline=None)
+@given(st.lists(st.one_of(senses(), leaders), min_size=1, max_size=12), st.sampled_from(["point", "unicycle"]))
+def test_the_robot_survives_anything_that_decodes(messages, model):
+    spec = RobotSpec("sakai", LawParams(), model=model, limits=Limits(max_speed=1.0))
+    out = _Outbox()
+    node = RobotNode(Brain(0, spec), out, False, Drops("test"), "k")
+    for message in messages:
+        message = _decoded(message)
+        if isinstance(message, Sense):
+            node.on_sense(message, "k")
+        elif isinstance(message, Leader):
+            node.on_leader(message, "k")
+    node.watchdog(0.0)
+    for command in out.sent:
+        assert np.all(np.isfinite(command.velocity))
+    assert np.all(np.isfinite(node.brain.p)) and np.hypot(*node.brain.p) <= 1.0 + 1e-12
+
+
+commands = st.builds(lambda robot, tick, v: Command(robot=robot, tick=tick, velocity=v),
+                     st.integers(0, 9), st.integers(0, 8), vec(2))
+
+
+@settings(max_examples=60, deadline=None)
+@given(st.lists(st.lists(st.one_of(commands, leaders), max_size=6), min_size=1, max_size=6))
+def test_the_world_survives_anything_that_decodes(per_tick):
+    scenario = load_scenario("faults", Overrides(duration=1.0))
+    config = zenoh.Config()
+    config.insert_json5("scouting/multicast/enabled", "false")
+    with zenoh.open(config) as session:
+        keys = Keys("handlers")
+        server = WorldServer(scenario, session, keys, "realtime", 0.1)
+        server.alive[:] = True
+        model = server.model
+        for k, messages in enumerate(per_tick):
+            model.snapshot()
+            with server.lock:
+                server.current_tick, server.pending, server.delayed = k, {}, {}
+            for message in messages:
+                message = _decoded(message)
+                if isinstance(message, Command):
+                    key = keys.cmd(message.robot)
+                    if server._admit_command(key) is None and server._check_command(message, key) is None:
+                        server._on_command(message, key)
+                elif isinstance(message, Leader):
+                    server._on_leader(message, keys.leader)
+            model.step(server.velocities(k, server.pending, server.delayed, server.alive.copy()))
+            assert np.all(np.isfinite(model.q)) and np.all(np.isfinite(model.p))
+            assert np.all(np.hypot(*model.p.T) <= scenario.robots.max_speed + 1e-12)
+            assert np.all(np.abs(model.q) <= 1e4)
