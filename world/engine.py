@@ -15,7 +15,7 @@ from swarm.hamiltonian import hamiltonian
 from swarm.laws import LAWS, Seen
 from swarm.step import control_points, half_step, seen_in_scans
 from swarm.world.model import Snapshot, WorldModel
-from swarm.world.scenario import Scenario
+from swarm.world.scenario import Scenario, check_history
 from swarm.world.sensing import Detections
 
 
@@ -89,6 +89,7 @@ def simulate(scenario: Scenario, on_tick: Callable[[int, WorldModel], None] | No
     recorder.tick(k, world, q_gamma, p_gamma, snapshot, command) sees every
     tick as the world server would publish it (command is None at the end).
     """
+    check_history(scenario.world, scenario.robots.count, scenario.path)
     engine = Engine(scenario)
     world = engine.world
     ticks, dt, n = scenario.world.ticks, scenario.world.dt, len(world.q)

@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import argparse
 import math
+import sys
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 
@@ -27,7 +28,8 @@ SENSING_MODES = ("ideal", "lidar")
 # A scenario's robots and length of run are capped (docs/contract.md): more
 # robots than this, or a longer run, is a typo, not an experiment.
 MAX_ROBOTS = 100_000
-MAX_DURATION = 1e7        # s, about 116 days
+MAX_DURATION = 1e7        # s, about 116 days; inf is an open-ended run
+MAX_HISTORY_BYTES = 4 * 2**30
 MAX_BEAMS = 100_000
 # Random sequential placement of disks jams at about 54.7% of the plane
 # covered; past half (of the spawn box grown by half a spacing on every side,
@@ -64,8 +66,28 @@ class WorldParams:
     bounds: tuple[tuple[float, float], tuple[float, float]] = Limits().bounds
 
     @property
+    def open_ended(self) -> bool:
+        """duration = inf: a run on real hosts that ends when the operator stops it."""
+        return math.isinf(self.duration)
+
+    @property
     def ticks(self) -> int:
-        return int(round(self.duration / self.dt))
+        return sys.maxsize if self.open_ended else int(round(self.duration / self.dt))
+
+    def history_bytes(self, robots: int) -> int:
+        """Memory of every tick's q, p (N, 2) and gamma (2, 2): what `--out` keeps."""
+        return (self.ticks + 1) * (robots * 4 + 4) * 8
+
+
+def check_history(world: WorldParams, robots: int, path: str) -> None:
+    """Refuse, before allocating, a per-tick history this machine could not hold."""
+    if world.open_ended:
+        raise ConfigError(f"{path}: world.duration: an open-ended run (inf) keeps no per-tick history; "
+                          "run it with swarm up or swarm world, without --out")
+    if world.history_bytes(robots) > MAX_HISTORY_BYTES:
+        raise ConfigError(f"{path}: world.duration: {world.ticks} ticks of {robots} robots need "
+                          f"{world.history_bytes(robots) / 2**30:.1f} GiB of history (at most "
+                          f"{MAX_HISTORY_BYTES / 2**30:.0f}); shorten the run, or record it instead of --out")
 
 
 @dataclass(frozen=True)
@@ -160,8 +182,12 @@ class Overrides:
 
 
 def _world(t: Table) -> WorldParams:
+    # inf (TOML's own, or --duration inf) is an open-ended run
+    open_ended = isinstance(t.data.get("duration"), float) and t.data["duration"] == math.inf
+    t.used.add("duration")
     w = WorldParams(dt=t.get("dt", float, 0.1, positive=True, maximum=MAX_DT),
-                    duration=t.get("duration", float, 300.0, positive=True, maximum=MAX_DURATION),
+                    duration=math.inf if open_ended else
+                    t.get("duration", float, 300.0, positive=True, maximum=MAX_DURATION),
                     seed=t.get("seed", int, 0, minimum=0, maximum=2**63 - 1),
                     bounds=bounds_from_table(t))
     t.done()
@@ -281,7 +307,7 @@ def scenario_from_data(data: dict, path: str, text: str) -> Scenario:
     speed = leader.speed if leader.waypoints else float(np.hypot(*leader.velocity))
     if speed > robots.max_speed:
         raise ConfigError(f"{path}: leader: its speed {speed:g} m/s exceeds robots.max_speed = {robots.max_speed:g}")
-    if not math.isclose(world.ticks * world.dt, world.duration, rel_tol=1e-9):
+    if not world.open_ended and not math.isclose(world.ticks * world.dt, world.duration, rel_tol=1e-9):
         raise ConfigError(f"{path}: world.duration: {world.duration} is not a whole number of dt = {world.dt}")
     return Scenario(path=str(path), world=world, leader=leader, robots=robots,
                     controller=controller, sensing=sensing, obstacles=obstacles, text=text)

@@ -37,7 +37,7 @@ from swarm.transport import (Drops, StopFlag, add_zenoh_arguments, decoding_call
 from swarm.world.engine import RunResult
 from swarm.world.model import Snapshot, WorldModel
 from swarm.world.outbound import sense_messages, state_message
-from swarm.world.scenario import Scenario, add_scenario_overrides, load_with_overrides
+from swarm.world.scenario import Scenario, add_scenario_overrides, check_history, load_with_overrides
 
 log = logging.getLogger("swarm")
 
@@ -296,17 +296,24 @@ class WorldServer:
         """The run to its end. history: keep every tick's state for `--out`;
         without it the arrays hold the last tick only, so memory does not grow
         with the run (trajectories belong in a recording)."""
-        m, ticks = self.model, self.scenario.world.ticks
+        m, ticks, open_ended = self.model, self.scenario.world.ticks, self.scenario.world.open_ended
+        if history:
+            check_history(self.scenario.world, self.n, self.scenario.path)
         rows = ticks + 1 if history else 1
         q_out = np.empty((rows, self.n, 2))
         p_out = np.empty((rows, self.n, 2))
         g_out = np.full((rows, 2, 2), np.nan)
         self.event("started", mode=self.mode)
         started = next_tick = time.monotonic()
+        last = -1
         for k in range(ticks + 1):
+            if stop and open_ended:   # the operator ends an open-ended run: it finishes as any run does
+                log.info("stopped at tick %d: finishing", k)
+                break
             if stop:
                 log.warning("stopped at tick %d of %d", k, ticks)
                 return None
+            last = k
             snapshot = m.snapshot()
             for robot, obj in m.metrics.new_contacts if k > 0 else ():
                 self.event("collision", robot, object=obj)
@@ -337,9 +344,9 @@ class WorldServer:
             if k == ticks:
                 break
             m.step(self.velocities(k, pending, delayed, alive))
-        self.counters.loop_s, self.counters.ticks = time.monotonic() - started, ticks
+        self.counters.loop_s, self.counters.ticks = time.monotonic() - started, last
         metrics = m.summary(g_out[-1, 0], g_out[-1, 1])
-        return RunResult(t=np.arange(ticks + 1 - rows, ticks + 1) * m.dt, q=q_out, p=p_out, q_gamma=g_out[:, 0],
+        return RunResult(t=np.arange(last + 1 - rows, last + 1) * m.dt, q=q_out, p=p_out, q_gamma=g_out[:, 0],
                          p_gamma=g_out[:, 1], metrics=metrics)
 
 
@@ -348,7 +355,8 @@ def main(args: argparse.Namespace, scenario: Scenario) -> int:
     session = open_session(args)
     try:
         server = WorldServer(scenario, session, Keys(args.prefix), args.run_mode, args.timeout)
-        log.info("world up: %d robots, %d ticks, %s", server.n, scenario.world.ticks, args.run_mode)
+        log.info("world up: %d robots, %s, %s", server.n, "open-ended" if scenario.world.open_ended
+                 else f"{scenario.world.ticks} ticks", args.run_mode)
         if not server.wait_for_everyone(args.start_timeout, stop, args.wait_for_recorder):
             return 1
         result = server.run(stop, history=bool(args.out))

@@ -25,7 +25,7 @@ from swarm.laws import LAWS
 from swarm.messages import WorldState
 from swarm.transport import Drops, Latest, client_args, decoding_callback, open_session
 from swarm.tools.run.children import Children, free_port, wait_for_port
-from swarm.world.scenario import Scenario, add_scenario_overrides, load_with_overrides
+from swarm.world.scenario import Scenario, add_scenario_overrides, check_history, load_with_overrides
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -90,6 +90,8 @@ def prepare(scenario: Scenario, logs: str | None, prefix: str) -> tuple[dict, Pa
 
 def run(args: argparse.Namespace) -> int:
     scenario = load_with_overrides(args)  # fail here, in one line, on a bad file
+    if args.out:
+        check_history(scenario.world, scenario.robots.count, scenario.path)
     stop, log_dir, scenario_file = prepare(scenario, args.logs, "swarm-up-")
     port = args.port or free_port()
     endpoint = f"tcp/127.0.0.1:{port}"
@@ -128,7 +130,7 @@ def run(args: argparse.Namespace) -> int:
                 pass
     finally:
         children.stop_all()
-    if stop["signal"] is not None:
+    if stop["signal"] is not None and not scenario.world.open_ended:
         print(f"swarm up: stopped by signal {stop['signal']}; logs in {log_dir}", file=sys.stderr)
         return 128 + stop["signal"]
     if code != 0:
@@ -173,7 +175,9 @@ def role_argvs(spec: RunSpec, client) -> dict[str, list[str]]:
 
 
 def supervise(world: subprocess.Popen, scenario, endpoint: str, stop: dict, config: Path | None = None) -> int:
-    """Show progress until the world exits or a signal arrives; the world's exit code."""
+    """Show progress until the world exits or a signal arrives; the world's exit code.
+    A signal ends an open-ended run the way its end would: the world finishes it."""
+    open_ended = scenario.world.open_ended
     latest = Latest()
     options = client_args(endpoint)
     if config is not None:  # --secure: the observer's credentials and rights
@@ -181,8 +185,12 @@ def supervise(world: subprocess.Popen, scenario, endpoint: str, stop: dict, conf
     session = open_session(options)
     try:
         session.declare_subscriber(Keys().state, decoding_callback(WorldState, Drops("up"), latest.put))
-        bar = tqdm(total=scenario.world.ticks, unit="tick", disable=not sys.stderr.isatty(), desc="up")
-        while world.poll() is None and stop["signal"] is None:
+        bar = tqdm(total=None if scenario.world.open_ended else scenario.world.ticks, unit="tick", disable=not sys.stderr.isatty(), desc="up")
+        ending = False
+        while world.poll() is None and (stop["signal"] is None or open_ended):
+            if stop["signal"] is not None and not ending:  # an open-ended run: the world finishes it
+                world.send_signal(signal.SIGTERM)
+                ending = True
             time.sleep(0.1)
             state = latest.get()
             if state is not None:
@@ -191,4 +199,4 @@ def supervise(world: subprocess.Popen, scenario, endpoint: str, stop: dict, conf
         bar.close()
     finally:
         session.close()
-    return world.wait() if stop["signal"] is None else -1
+    return world.wait() if stop["signal"] is None or open_ended else -1
