@@ -12,6 +12,7 @@ import dataclasses
 import json
 import math
 import re
+import signal
 import statistics
 import subprocess
 import sys
@@ -29,7 +30,7 @@ from swarm.world.model import WorldModel
 from swarm.world.scenario import load_scenario
 from swarm.tools import markdown
 
-BENCHES = ("engine", "runtime", "recorder", "raycast")
+BENCHES = ("engine", "runtime", "recorder", "raycast", "soak")
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -44,6 +45,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--irsim-python", metavar="PY",
                         help="raycast: also time ir-sim's Lidar2D on the same scene with this Python "
                              "(one that has `pip install ir-sim`)")
+    parser.add_argument("--minutes", type=float, default=60.0, help="soak: how long to run (default 60)")
+    parser.add_argument("--interval", type=float, default=60.0, help="soak: seconds between RSS samples")
     parser.add_argument("--json", action="store_true")
 
 
@@ -96,6 +99,52 @@ def bench_engine(args) -> list[dict]:
         rows.append({"robots": n, "engine_steps_per_s": round(e, 1), "loop_steps_per_s": round(l, 2),
                      "speedup": round(e / l, 1)})
     return rows
+
+
+def _rss_mb(pid: int) -> float | None:
+    try:
+        status = Path(f"/proc/{pid}/status").read_text()
+    except FileNotFoundError:
+        return None
+    return int(next(line for line in status.splitlines() if line.startswith("VmRSS:")).split()[1]) / 1024
+
+
+def bench_soak(args) -> dict:
+    """An open-ended realtime `swarm up` for --minutes, the RSS of every process sampled
+    every --interval s: each role's RSS after the first minute against its last."""
+    with tempfile.TemporaryDirectory(prefix="swarm-soak-") as tmp:
+        log_dir = Path(tmp)
+        robots = (args.robots or [20])[0]
+        proc = subprocess.Popen([sys.executable, "-m", "swarm.cli", "up", args.scenario, "--robots", str(robots),
+                                 "--mode", "realtime", "--duration", "inf", "--logs", str(log_dir),
+                                 "--metrics", str(log_dir / "m.json")],
+                                stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+        while not (log_dir / "pids.json").exists() and proc.poll() is None:
+            time.sleep(0.1)
+        pids = json.loads((log_dir / "pids.json").read_text())
+        samples: list[tuple[float, dict[str, float | None]]] = []
+        start = time.monotonic()
+        while time.monotonic() - start < args.minutes * 60 and proc.poll() is None:
+            samples.append((time.monotonic() - start, {name: _rss_mb(pid) for name, pid in pids.items()}))
+            time.sleep(args.interval)
+        proc.send_signal(signal.SIGTERM)
+        _, err = proc.communicate(timeout=60)
+        if proc.returncode != 0:
+            raise RuntimeError(f"swarm up failed: {err.strip()[-2000:]}")
+        runtime = json.loads((log_dir / "m.json").read_text())["runtime"]
+    settled = next((rss for t, rss in samples if t >= 60.0), samples[0][1])
+    last = samples[-1][1]
+    growth = {name: round(last[name] - settled[name], 2) for name in pids
+              if last.get(name) is not None and settled.get(name) is not None}
+    robots_growth = [g for name, g in growth.items() if name.startswith("robot-")]
+    return {"minutes": round(samples[-1][0] / 60, 1), "robots": robots, "samples": len(samples),
+            "rss_mb_after_1_min": {k: v for k, v in settled.items() if not k.startswith("robot-")},
+            "rss_mb_last": {k: v for k, v in last.items() if not k.startswith("robot-")},
+            "growth_mb": {k: v for k, v in growth.items() if not k.startswith("robot-")},
+            "robot_growth_mb_max": max(robots_growth) if robots_growth else None,
+            "robot_rss_mb_last_max": max(v for k, v in last.items() if k.startswith("robot-") and v),
+            "late_fraction": runtime["late_commands"] / max(1, runtime["expected_commands"]),
+            "ticks_per_s": round(runtime["ticks_per_s"], 2), "skipped_ticks": runtime["skipped_ticks"]}
 
 
 def _sample_rss(log_dir: Path, proc: subprocess.Popen) -> dict:
@@ -266,6 +315,9 @@ def bench_raycast(args) -> list[dict]:
 
 
 def run(args: argparse.Namespace) -> int:
+    if args.name == "soak":
+        print(json.dumps(bench_soak(args), indent=None if args.json else 1))
+        return 0
     if args.name == "raycast":
         rows = bench_raycast(args)
         if args.json:
