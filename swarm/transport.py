@@ -44,6 +44,21 @@ def link_settings(lease_ms: int = LEASE_MS) -> dict:
     return {"transport/link/tx/lease": lease_ms, "transport/link/rx/max_message_size": MAX_MESSAGE_BYTES,
             "connect/retry": RETRY}
 
+# A realtime robot sends one command per tick; a router lets through this many
+# times the tick rate on each key the control loop reads, and drops the rest
+# of a flood before it reaches anyone.
+RATE_FACTOR = 4
+
+
+def rate_limits(keys, robots: int, per_second: float) -> list[dict]:
+    """zenoh downsampling rules (for a router's ingress): at most per_second puts on each
+    robot's command and sense key, the leader's and the state's. One rule per key,
+    since zenoh counts a rule's messages together whatever key they come on."""
+    names = [keys.cmd(i) for i in range(robots)] + [keys.sense(i) for i in range(robots)] + [keys.leader, keys.state]
+    return [{"id": "swarm-rates", "flows": ["ingress"], "messages": ["put"],
+             "rules": [{"key_expr": key, "freq": per_second} for key in names]}]
+
+
 def add_zenoh_arguments(parser: argparse.ArgumentParser, mode_flag: str = "--mode") -> None:
     """The zenoh options. Processes whose --mode is their run mode (world, up)
     pass mode_flag="--zenoh-mode"."""

@@ -25,6 +25,7 @@ class States:
 
     def __init__(self, session):
         self.rows: list[tuple[float, int, float]] = []
+        self.late: list[np.ndarray] = []
         self.commands_3: list[int] = []
         drops = Drops("test")
         session.declare_subscriber(KEYS.state, decoding_callback(WorldState, drops, self._state))
@@ -32,6 +33,7 @@ class States:
 
     def _state(self, state, _key):
         self.rows.append((time.monotonic(), state.tick, float(np.hypot(*state.p.T).max())))
+        self.late.append(state.late.copy())
 
     def _cmd(self, command, _key):
         self.commands_3.append(command.tick)
@@ -83,22 +85,27 @@ def test_absurd_values_a_huge_payload_a_flood_and_forged_ticks_change_nothing_la
             assert all(alive(pid) for pid in pids.values()), "a process died"
             code, _, stderr = up.wait(timeout=120)
             assert code == 0, stderr
-            rows, commands_3 = list(states.rows), list(states.commands_3)
+            rows, commands_3, late = list(states.rows), list(states.commands_3), list(states.late)
     report = json.loads(metrics.read_text())
     runtime, result = report["runtime"], report["metrics"]
     assert result["collisions"] == 0
     assert max(speed for _, _, speed in rows) <= 1.0 + 1e-9, "a robot moved faster than max_speed"
     drops = runtime["drops"]
     assert drops.get("out of bounds", 0) >= 1 and drops.get("too large", 0) == 1, drops
-    assert drops.get("over budget", 0) > 0.5 * sent, (sent, drops)
     assert runtime["clamped"]["speed"] >= 1
-    # the world kept ticking through the flood: at 10 Hz, 30 states in 3 s
-    during = [tick for t, tick, _ in rows if flood_start <= t <= flood_end]
-    assert len(during) >= 0.9 * 30 * (flood_end - flood_start) / 3.0, len(during)
+    # the flood never reached the world's decoder: the router lets through 40 puts/s per key
+    assert sent > 10_000 and drops.get("over budget", 0) + runtime["stale_commands"] < 0.01 * sent, (sent, drops)
+    # the world kept ticking through the flood (at 10 Hz, 30 states in 3 s), and the others kept up
+    window = [i for i, (t, _, _) in enumerate(rows) if flood_start <= t <= flood_end]
+    assert len(window) >= 0.9 * 10 * (flood_end - flood_start), len(window)
+    others = np.arange(len(late[0])) != 2
+    late_during = int((late[window[-1]].astype(np.int64) - late[window[0]])[others].sum())
+    ticks_during = rows[window[-1]][1] - rows[window[0]][1]
+    assert late_during <= 0.05 * ticks_during * others.sum(), (late_during, ticks_during)
     # robot 3 refused the forged tick and went on commanding within a second
     assert any(tick > 0 for tick in commands_3)
     robot3 = json.loads(up.log("robot-3").strip().splitlines()[-1])["drops"]
     assert robot3.get("tick jump") == 1, robot3
     print(f"flood: {sent} messages in {flood_end - flood_start:.1f} s; world drops {drops}; "
-          f"states during the flood: {len(during)}; late commands {runtime['late_commands']} "
-          f"of {runtime['expected_commands']}")
+          f"states during the flood: {len(window)}; others late during it: {late_during} of "
+          f"{ticks_during * others.sum()}")

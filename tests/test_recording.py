@@ -73,8 +73,10 @@ def test_a_recorder_killed_mid_run_leaves_a_readable_file(tmp_path):
         with observer(up) as session:
             Watch(session).until_tick(150)
         os.kill(pids["recorder"], signal.SIGKILL)
-        code, _, stderr = up.wait(timeout=300)
-        assert code == 0, stderr
+        code, stdout, stderr = up.wait(timeout=300)
+        # the run itself finished and printed its metrics, but the recording asked for is cut short
+        assert code == 1 and "min_distance" in stdout, stderr
+        assert "the recorder failed (exit -9)" in stderr, stderr
     done = subprocess.run([sys.executable, "-m", "swarm.cli", "analyze", str(mcap), "--json"],
                           capture_output=True, text=True, timeout=120)
     assert done.returncode == 0, done.stderr

@@ -16,7 +16,7 @@ import sys
 from pathlib import Path
 
 from swarm.keys import ROLES, Keys
-from swarm.transport import LEASE_MS, MAX_MESSAGE_BYTES, RETRY
+from swarm.transport import LEASE_MS, MAX_MESSAGE_BYTES, RETRY, rate_limits
 
 # What each role may do, from the router's point of view: "ingress" is what
 # the process sends to the router, "egress" what the router forwards to it.
@@ -64,7 +64,8 @@ def processes(robots: int) -> list[tuple[str, str, str]]:
     return fixed + [(f"robot-{i}", "robot", str(i)) for i in range(robots)]
 
 
-def write_keys(robots: int, router: str, out: Path, prefix: str = "swarm") -> dict[str, Path]:
+def write_keys(robots: int, router: str, out: Path, prefix: str = "swarm",
+               rate_limit: float | None = None) -> dict[str, Path]:
     out.mkdir(parents=True, exist_ok=True)
     users = {stem: (stem, secrets.token_urlsafe(18)) for stem, _, _ in processes(robots)}
     dictionary = out / "credentials.txt"
@@ -91,6 +92,8 @@ def write_keys(robots: int, router: str, out: Path, prefix: str = "swarm") -> di
         "access_control": {"enabled": True, "default_permission": "deny",
                            "rules": rules, "subjects": subjects, "policies": policies},
     }
+    if rate_limit:
+        router_config["downsampling"] = rate_limits(Keys(prefix), robots, rate_limit)
     written["router"] = out / "router.json5"
     written["router"].write_text(json.dumps(router_config, indent=2))
     for stem, _, _ in processes(robots):
@@ -112,9 +115,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--router", required=True, metavar="ENDPOINT", help="e.g. tcp/192.0.2.10:7447")
     parser.add_argument("--out", required=True, metavar="DIR")
     parser.add_argument("--prefix", default="swarm")
+    parser.add_argument("--rate-limit", type=float, metavar="HZ",
+                        help="realtime runs: the router lets through at most HZ puts per second on each robot's "
+                             "command and sense key, the leader's and the state's (e.g. 4 / dt)")
 
 
 def run(args: argparse.Namespace) -> int:
-    written = write_keys(args.robots, args.router, Path(args.out), args.prefix)
+    written = write_keys(args.robots, args.router, Path(args.out), args.prefix, args.rate_limit)
     print(f"swarm deploy: wrote {len(written)} configs and credentials.txt to {args.out}", file=sys.stderr)
     return 0

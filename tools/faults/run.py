@@ -30,7 +30,7 @@ from pathlib import Path
 from swarm.config import ConfigError
 from swarm.messages import Event, WorldState
 from swarm.keys import Keys
-from swarm.transport import Drops, client_args, decoding_callback, open_session
+from swarm.transport import RATE_FACTOR, Drops, client_args, decoding_callback, open_session
 from swarm.tools.faults import hosts as hosts_module
 from swarm.tools.faults.plan import LINK_KINDS, Fault, FaultPlan, load_plan
 from swarm.tools.faults.report import Injected, Sample, report, table
@@ -206,7 +206,9 @@ def run(args: argparse.Namespace) -> int:
         links = Links(plan, hosts)
         stack.callback(links.close)
         stack.callback(children.stop_all)  # runs first: processes go before their namespaces
-        argvs = {"router": ["router", "--listen", links.listen],
+        rates = (["--rate-limit", str(RATE_FACTOR / scenario.world.dt), "--robots", str(scenario.robots.count)]
+                 if args.mode == "realtime" else [])
+        argvs = {"router": ["router", "--listen", links.listen, *rates],
                  **role_argvs(spec, lambda name: ["--connect", links.endpoint(name)])}
         for name, argv in argvs.items():
             children.start(name, argv, links.host(name))

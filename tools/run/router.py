@@ -3,14 +3,22 @@
 from __future__ import annotations
 
 import argparse
+import json
 import logging
 
-from swarm.transport import StopFlag, add_zenoh_arguments, open_session, setup_logging
+import zenoh
+
+from swarm.keys import Keys
+from swarm.transport import StopFlag, add_zenoh_arguments, rate_limits, setup_logging, zenoh_config
 
 log = logging.getLogger("swarm")
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--rate-limit", type=float, metavar="HZ",
+                        help="let through at most HZ puts per second on each robot's command and sense key, "
+                             "the leader's and the state's (realtime runs: a flood is dropped here)")
+    parser.add_argument("--robots", type=int, default=0, help="with --rate-limit: robot ids 0 … N-1")
     add_zenoh_arguments(parser)
 
 
@@ -18,7 +26,10 @@ def run(args: argparse.Namespace) -> int:
     setup_logging("router")
     args.zenoh_mode = args.zenoh_mode or "router"
     stop = StopFlag()
-    session = open_session(args)
+    config = zenoh_config(args)
+    if args.rate_limit:
+        config.insert_json5("downsampling", json.dumps(rate_limits(Keys(args.prefix), args.robots, args.rate_limit)))
+    session = zenoh.open(config)
     log.info("router %s listening on %s", session.zid(), args.listen or "the configured endpoints")
     try:
         while not stop.wait(1.0):

@@ -23,7 +23,7 @@ from swarm.config import ConfigError
 from swarm.keys import Keys
 from swarm.laws import LAWS
 from swarm.messages import WorldState
-from swarm.transport import Drops, Latest, client_args, decoding_callback, open_session
+from swarm.transport import RATE_FACTOR, Drops, Latest, client_args, decoding_callback, open_session
 from swarm.tools.run.children import Children, free_port, wait_for_port
 from swarm.world.scenario import Scenario, add_scenario_overrides, check_history, load_with_overrides
 
@@ -108,6 +108,8 @@ def run(args: argparse.Namespace) -> int:
             return ["--connect", endpoint]
         router_argv = ["router", "--listen", endpoint]
         observer = None
+    if args.mode == "realtime":  # the router drops a flood before it reaches anyone
+        router_argv += ["--rate-limit", str(RATE_FACTOR / scenario.world.dt), "--robots", str(scenario.robots.count)]
     metrics_path = Path(args.metrics) if args.metrics else log_dir / "metrics.json"
     spec = RunSpec(scenario_file, scenario.robots.count, metrics_path, args.mode, args.timeout, args.record, args.out)
     argvs = role_argvs(spec, client)

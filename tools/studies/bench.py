@@ -11,6 +11,7 @@ import argparse
 import dataclasses
 import json
 import math
+import os
 import re
 import signal
 import statistics
@@ -24,13 +25,14 @@ import numpy as np
 
 from swarm.config import read_source
 from swarm.keys import Keys
+from swarm.tools.run.children import free_port
 from swarm.world.engine import Engine
 from swarm.world.engine_loop import step_loop
 from swarm.world.model import WorldModel
 from swarm.world.scenario import load_scenario
 from swarm.tools import markdown
 
-BENCHES = ("engine", "runtime", "recorder", "raycast", "soak")
+BENCHES = ("engine", "runtime", "recorder", "raycast", "soak", "flood")
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -147,6 +149,66 @@ def bench_soak(args) -> dict:
             "ticks_per_s": round(runtime["ticks_per_s"], 2), "skipped_ticks": runtime["skipped_ticks"]}
 
 
+def _cpu_s(pid: int) -> float:
+    """User + system CPU seconds of a process so far (/proc/PID/stat)."""
+    fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+
+
+def flood_run(scenario: str, robots: int, flood: bool, seconds: float) -> dict:
+    """One realtime `swarm up`; after 5 s, for `seconds`: the world's CPU per tick and the
+    late fraction of every robot but 2, with or without robot 2's key flooded."""
+    import zenoh
+    from swarm.messages import Command, WorldState
+    from swarm.transport import Drops, Latest, client_args, decoding_callback, open_session
+    keys = Keys()
+    with tempfile.TemporaryDirectory(prefix="swarm-flood-") as tmp:
+        log_dir = Path(tmp)
+        port = free_port()
+        proc = subprocess.Popen([sys.executable, "-m", "swarm.cli", "up", scenario, "--robots", str(robots),
+                                 "--mode", "realtime", "--duration", str(seconds + 15), "--port", str(port),
+                                 "--logs", str(log_dir)], stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+        try:
+            while not (log_dir / "pids.json").exists() and proc.poll() is None:
+                time.sleep(0.1)
+            pids = json.loads((log_dir / "pids.json").read_text())
+            with open_session(client_args(f"tcp/127.0.0.1:{port}")) as session:
+                latest = Latest()
+                session.declare_subscriber(keys.state, decoding_callback(WorldState, Drops("bench"), latest.put))
+                while latest.get() is None or latest.get().tick < 50:
+                    time.sleep(0.05)
+                publisher = session.declare_publisher(keys.cmd(2), congestion_control=zenoh.CongestionControl.BLOCK)
+                payload = Command(robot=2, tick=0, velocity=np.zeros(2)).pack()
+                first, cpu0, start, sent = latest.get(), _cpu_s(pids["world"]), time.monotonic(), 0
+                while time.monotonic() - start < seconds:
+                    if flood:
+                        publisher.put(payload)
+                        sent += 1
+                    else:
+                        time.sleep(0.01)
+                last, cpu1, elapsed = latest.get(), _cpu_s(pids["world"]), time.monotonic() - start
+            proc.communicate(timeout=120)
+        finally:
+            if proc.poll() is None:
+                proc.kill()
+                proc.wait()
+    others = np.arange(robots) != 2
+    ticks = last.tick - first.tick
+    late = int((last.late.astype(np.int64) - first.late)[others].sum())
+    return {"flood": flood, "robots": robots, "seconds": round(elapsed, 1), "sent_per_s": round(sent / elapsed),
+            "ticks": ticks, "world_cpu_ms_per_tick": round(1000 * (cpu1 - cpu0) / max(ticks, 1), 2),
+            "others_late_fraction": late / max(1, ticks * int(others.sum()))}
+
+
+def bench_flood(args) -> list[dict]:
+    """The cost of a flood from one robot: the same run without and with it, alternated."""
+    n = (args.robots or [20])[0]
+    rows = []
+    for _ in range(args.repeats):
+        rows += [flood_run(args.scenario, n, False, args.duration), flood_run(args.scenario, n, True, args.duration)]
+    return rows
+
+
 def _sample_rss(log_dir: Path, proc: subprocess.Popen) -> dict:
     """RSS and PSS (MB) of the robot processes of a running `swarm up`, sampled once mid-run."""
     pids_file = log_dir / "pids.json"
@@ -227,7 +289,7 @@ def bench_recorder(args) -> list[dict]:
     """Messages/s that `swarm record` writes without loss, against the bare MCAP writer."""
     import msgpack
     from swarm.transport import client_args, open_session
-    from swarm.tools.run.children import Children, free_port, wait_for_port
+    from swarm.tools.run.children import Children, wait_for_port
     from swarm.tools.record.mcap_file import RecordingWriter, read_recording
 
     count = 20000
@@ -315,6 +377,17 @@ def bench_raycast(args) -> list[dict]:
 
 
 def run(args: argparse.Namespace) -> int:
+    if args.name == "flood":
+        rows = bench_flood(args)
+        if args.json:
+            print(json.dumps(rows))
+            return 0
+        print(markdown.table(("robots", "flood on robot 2's key", "messages/s", "ticks", "world CPU ms/tick",
+                              "others' late commands"),
+                             ((r["robots"], "yes" if r["flood"] else "no", r["sent_per_s"], r["ticks"],
+                               r["world_cpu_ms_per_tick"], f"{100 * r['others_late_fraction']:.2f}%") for r in rows),
+                             "rlrrrr"))
+        return 0
     if args.name == "soak":
         print(json.dumps(bench_soak(args), indent=None if args.json else 1))
         return 0
