@@ -11,24 +11,7 @@ from swarm.config import ConfigError
 from swarm.world.obstacles import ObstacleArrays
 from swarm.world.scenario import Overrides, load_scenario
 from swarm.world.spawn import spawn_positions
-
-
-def spawn_twin(scenario, obstacles, rng):
-    """Obviously correct: every candidate against every placed robot."""
-    robots = scenario.robots
-    (x0, y0), (x1, y1) = robots.spawn_box
-    clearance = max(robots.radius, 0.5 * robots.min_spacing)
-    placed = []
-    while len(placed) < robots.count:
-        candidate = np.array([rng.uniform(x0, x1), rng.uniform(y0, y1)])
-        if placed and np.min(np.linalg.norm(np.array(placed) - candidate, axis=1)) < robots.min_spacing:
-            continue
-        if obstacles.count:
-            closest, inside = obstacles.closest(candidate[None])
-            if inside.any() or np.min(np.linalg.norm(closest[0] - candidate, axis=1)) < clearance:
-                continue
-        placed.append(candidate)
-    return np.array(placed)
+from swarm.world.spawn_loop import spawn_twin
 
 
 @settings(max_examples=40, deadline=None)

@@ -32,7 +32,7 @@ from swarm.world.model import WorldModel
 from swarm.world.scenario import load_scenario
 from swarm.tools import markdown
 
-BENCHES = ("engine", "runtime", "recorder", "raycast", "soak", "flood")
+BENCHES = ("engine", "runtime", "recorder", "raycast", "soak", "flood", "spawn")
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -209,6 +209,33 @@ def bench_flood(args) -> list[dict]:
     return rows
 
 
+def bench_spawn(args) -> list[dict]:
+    """Placement time of N robots (grid) against the all-pairs twin (up to N = 4000, it is
+    quadratic), and the engine's steps/s once placed, at the density of the scenario's box."""
+    from swarm.world.obstacles import ObstacleArrays
+    from swarm.world.spawn import spawn_positions
+    from swarm.world.spawn_loop import spawn_twin
+    base = load_scenario(args.scenario)
+    rows = []
+    for n in args.robots or [1000, 4000, 16000]:
+        scenario = scaled(base, n)
+        obstacles = ObstacleArrays.from_scenario(scenario.obstacles)
+        start = time.perf_counter()
+        spawn_positions(scenario, obstacles, np.random.default_rng(0))
+        grid_s = time.perf_counter() - start
+        twin_s = None
+        if n <= 4000:
+            start = time.perf_counter()
+            spawn_twin(scenario, obstacles, np.random.default_rng(0))
+            twin_s = time.perf_counter() - start
+        sim = Engine(scenario)
+        steps = _rate(lambda k: [sim.step() for _ in range(k)], 1.0)
+        rows.append({"robots": n, "placement_s": round(grid_s, 3),
+                     "twin_placement_s": round(twin_s, 3) if twin_s is not None else None,
+                     "steps_per_s": round(steps, 1)})
+    return rows
+
+
 def _sample_rss(log_dir: Path, proc: subprocess.Popen) -> dict:
     """RSS and PSS (MB) of the robot processes of a running `swarm up`, sampled once mid-run."""
     pids_file = log_dir / "pids.json"
@@ -377,6 +404,16 @@ def bench_raycast(args) -> list[dict]:
 
 
 def run(args: argparse.Namespace) -> int:
+    if args.name == "spawn":
+        rows = bench_spawn(args)
+        if args.json:
+            print(json.dumps(rows))
+            return 0
+        print(markdown.table(("robots", "placement (grid)", "all-pairs twin", "engine steps/s"),
+                             ((r["robots"], f"{r['placement_s']} s",
+                               f"{r['twin_placement_s']} s" if r["twin_placement_s"] is not None else "not run",
+                               r["steps_per_s"]) for r in rows), "rrrr"))
+        return 0
     if args.name == "flood":
         rows = bench_flood(args)
         if args.json:
