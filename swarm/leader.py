@@ -18,7 +18,7 @@ from swarm.gamma import LeaderParams, leader_state
 from swarm.messages import Leader, WorldState
 from swarm.keys import Keys
 from swarm.transport import (Drops, StopFlag, add_zenoh_arguments, decoding_callback, open_session, qos,
-                            setup_logging)
+                             setup_logging)
 
 log = logging.getLogger("swarm")
 

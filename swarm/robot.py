@@ -24,7 +24,7 @@ from swarm.messages import Command, Leader, Sense
 from swarm.step import RobotSpec, control_points, half_step, seen_in_scans
 from swarm.keys import Keys
 from swarm.transport import (Drops, StopFlag, add_zenoh_arguments, decoding_callback, open_session, qos,
-                            setup_logging)
+                             setup_logging)
 
 log = logging.getLogger("swarm")
 

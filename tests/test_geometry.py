@@ -5,7 +5,7 @@ from hypothesis import given, settings, strategies as st
 from hypothesis.extra.numpy import arrays
 
 from swarm.world.geometry import (closest_on_disks, closest_on_polygons, closest_on_segments,
-                            is_convex_ccw, pad_polygons)
+                                  is_convex_ccw, pad_polygons)
 
 DIAMOND = np.array([[10.0, -1.5], [11.5, 0.0], [10.0, 1.5], [8.5, 0.0]])
 TRIANGLE = np.array([[0.0, 0.0], [1.0, 0.0], [0.0, 1.0]])
@@ -58,3 +58,16 @@ def test_convexity_check():
     assert not is_convex_ccw(np.array([[0, 0], [2, 0], [1, 0.2], [1, 2]], float))  # dent
     star = np.array([[np.cos(a), np.sin(a)] for a in np.arange(5) * 4 * np.pi / 5])
     assert not is_convex_ccw(star)                               # all left turns, twice round
+
+
+def test_a_robot_exactly_on_a_boundary_is_touching_it():
+    """Degenerate geometry: a point on a polygon's edge or vertex, or on a circle, is its
+    own closest point (distance 0) and counts as inside (so as a collision)."""
+    square = pad_polygons([np.array([[0.0, 0.0], [1.0, 0.0], [1.0, 1.0], [0.0, 1.0]])])
+    on = np.array([[0.5, 0.0], [1.0, 1.0], [0.0, 0.25]])
+    points, inside = closest_on_polygons(on, square)
+    np.testing.assert_array_equal(points[:, 0], on)
+    assert inside.all()
+    on_circle = np.array([[1.0, 0.0], [0.0, -2.0]])
+    closest = closest_on_disks(on_circle, np.array([[0.0, 0.0], [0.0, 0.0]]), np.array([1.0, 2.0]))
+    np.testing.assert_allclose(closest[[0, 1], [0, 1]], on_circle, atol=0, rtol=0)

@@ -12,13 +12,12 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from processes import alive, free_port, observer, swarm_up
+from processes import free_port, observer, swarm_up
 from contract_check import check_against_recorded_schemas
 from test_runtime import Watch
 from swarm.tools.record.analyze import analyze
 from swarm.tools.record.mcap_file import read_recording
 from swarm.messages import Command, Sense
-from swarm.world.engine import simulate
 
 pytestmark = pytest.mark.integration
 DATA = Path(__file__).parent / "data"

@@ -33,7 +33,7 @@ from swarm.messages import Command, Event, Leader
 from swarm.keys import Keys
 from swarm.limits import leader_problem
 from swarm.transport import (Drops, StopFlag, add_zenoh_arguments, decoding_callback, open_session, qos,
-                            setup_logging)
+                             setup_logging)
 from swarm.world.engine import RunResult
 from swarm.world.model import Snapshot, WorldModel
 from swarm.world.outbound import sense_messages, state_message
