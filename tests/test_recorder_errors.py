@@ -27,10 +27,28 @@ def _small_disk():
     resource.setrlimit(resource.RLIMIT_FSIZE, (LIMIT, LIMIT))
 
 
-def test_a_recorder_whose_disk_fills_stops_with_one_line_and_a_readable_file(tmp_path):
+@pytest.fixture
+def small_disk(request, tmp_path):
+    """Where the recording goes and how its disk is small: a real 256 KiB tmpfs (root), or
+    the file size limit of the recorder process."""
+    if request.param == "tmpfs":
+        mount = tmp_path / "disk"
+        mount.mkdir()
+        done = subprocess.run(["mount", "-t", "tmpfs", "-o", f"size={LIMIT}", "tmpfs", str(mount)],
+                              capture_output=True, text=True)
+        if done.returncode != 0:
+            pytest.skip(f"cannot mount a tmpfs here: {done.stderr.strip()}")
+        yield mount / "full.mcap", None
+        subprocess.run(["umount", "-l", str(mount)], capture_output=True)
+    else:
+        yield tmp_path / "full.mcap", _small_disk
+
+
+@pytest.mark.parametrize("small_disk", ["tmpfs", "file size limit"], indirect=True)
+def test_a_recorder_whose_disk_fills_stops_with_one_line_and_a_readable_file(small_disk):
+    out, preexec = small_disk
     port = free_port()
     endpoint = f"tcp/127.0.0.1:{port}"
-    out = tmp_path / "full.mcap"
     router = subprocess.Popen([sys.executable, "-m", "swarm.cli", "router", "--listen", endpoint],
                               stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True)
     recorder = None
@@ -38,7 +56,7 @@ def test_a_recorder_whose_disk_fills_stops_with_one_line_and_a_readable_file(tmp
         assert wait_for_port(port, 20.0)
         recorder = subprocess.Popen([sys.executable, "-m", "swarm.cli", "record", "--out", str(out), "--connect",
                                      endpoint], stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True,
-                                    preexec_fn=_small_disk, start_new_session=True)
+                                    preexec_fn=preexec, start_new_session=True)
         keys = Keys()
         with open_session(client_args(endpoint)) as session:
             deadline = time.monotonic() + 30
