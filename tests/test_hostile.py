@@ -62,7 +62,8 @@ def test_robot_2s_own_credentials_cannot_crash_stall_or_speed_up_the_swarm(tmp_p
     with swarm_up(tmp_path, "faults", "--secure", "--mode", "realtime", "--duration", "30",
                   "--metrics", str(metrics)) as up:
         pids = up.pids()
-        with observer(up) as watcher, _session_as(up.logs / "keys" / "robot-2.json5") as attacker:
+        keys = up.logs / "keys"
+        with _session_as(keys / "observer.json5") as watcher, _session_as(keys / "robot-2.json5") as attacker:
             states = States(watcher)
             states.until_tick(20)
             cmd2 = attacker.declare_publisher(KEYS.cmd(2), congestion_control=zenoh.CongestionControl.BLOCK)
