@@ -24,13 +24,14 @@ KEYS = Keys()
 class States:
     """Every world state (arrival time, tick, fastest robot, late counts) and robot 3's commands."""
 
-    def __init__(self, session):
+    def __init__(self, session, until_tick: int):
         self.rows: list[tuple[float, int, float]] = []
         self.late: list[np.ndarray] = []
         self.commands_3: list[tuple[float, int]] = []
         drops = Drops("test")
         session.declare_subscriber(KEYS.state, decoding_callback(WorldState, drops, self._state))
         session.declare_subscriber(KEYS.cmd(3), decoding_callback(Command, drops, self._cmd))
+        self.until_tick(until_tick)
 
     def _state(self, state, _key):
         self.rows.append((time.monotonic(), state.tick, float(np.hypot(*state.p.T).max())))
@@ -50,6 +51,14 @@ class States:
             time.sleep(0.05)
 
 
+def _finished(up, pids: dict, metrics: Path) -> dict:
+    """After the attacks: nobody died, the run finishes with exit 0; its metrics and runtime."""
+    assert all(alive(pid) for pid in pids.values()), "a process died"
+    code, _, stderr = up.wait(timeout=120)
+    assert code == 0, stderr
+    return json.loads(metrics.read_text())
+
+
 def _session_as(config: Path):
     c = zenoh.Config.from_file(str(config))
     return zenoh.open(c)
@@ -64,8 +73,7 @@ def test_robot_2s_own_credentials_cannot_crash_stall_or_speed_up_the_swarm(tmp_p
         pids = up.pids()
         keys = up.logs / "keys"
         with _session_as(keys / "observer.json5") as watcher, _session_as(keys / "robot-2.json5") as attacker:
-            states = States(watcher)
-            states.until_tick(20)
+            states = States(watcher, until_tick=20)
             cmd2 = attacker.declare_publisher(KEYS.cmd(2), congestion_control=zenoh.CongestionControl.BLOCK)
             # 1e200 m/s for 5 ticks, while robot 2 itself is paused (its own command would come first)
             os.kill(pids["robot-2"], signal.SIGSTOP)
@@ -85,11 +93,8 @@ def test_robot_2s_own_credentials_cannot_crash_stall_or_speed_up_the_swarm(tmp_p
                 sent += 1
             flood_end = time.monotonic()
             time.sleep(0.5)
-            assert all(alive(pid) for pid in pids.values()), "a process died"
-            code, _, stderr = up.wait(timeout=120)
-            assert code == 0, stderr
+            report = _finished(up, pids, metrics)
             rows, late = list(states.rows), list(states.late)
-    report = json.loads(metrics.read_text())
     runtime, result = report["runtime"], report["metrics"]
     assert result["collisions"] == 0
     assert max(speed for _, _, speed in rows) <= 1.0 + 1e-9, "a robot moved faster than max_speed"
@@ -113,19 +118,15 @@ def test_a_1e308_leader_and_a_forged_tick_change_nothing_lasting(tmp_path):
     with swarm_up(tmp_path, "faults", "--mode", "realtime", "--duration", "15", "--metrics", str(metrics)) as up:
         pids = up.pids()
         with observer(up) as session:
-            states = States(session)
-            states.until_tick(20)
+            states = States(session, until_tick=20)
             session.put(KEYS.leader, Leader(tick=states.tick, time=0.0, q=np.full(2, 1e308),
                                             p=np.full(2, 1e308)).pack())
             forged_at = time.monotonic()
             session.put(KEYS.sense(3), Sense(robot=3, tick=2**63, time=0.0, dt=0.1, pose=np.zeros(3),
                                              velocity=np.zeros(2), points=np.zeros((0, 2))).pack())
             time.sleep(1.5)
-            assert all(alive(pid) for pid in pids.values()), "a process died"
-            code, _, stderr = up.wait(timeout=120)
-            assert code == 0, stderr
+            report = _finished(up, pids, metrics)
             commands_3, rows = list(states.commands_3), list(states.rows)
-    report = json.loads(metrics.read_text())
     assert report["metrics"]["collisions"] == 0
     assert report["runtime"]["drops"].get("out of bounds") == 1, report["runtime"]["drops"]
     assert max(speed for _, _, speed in rows) <= 1.0 + 1e-9

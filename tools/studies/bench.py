@@ -403,41 +403,31 @@ def bench_raycast(args) -> list[dict]:
     return rows
 
 
+def _report(args, rows: list[dict], head: tuple[str, ...], align: str, cells) -> int:
+    """Rows as JSON (--json) or as the markdown table docs/benchmarks.md quotes."""
+    print(json.dumps(rows) if args.json else markdown.table(head, (cells(r) for r in rows), align))
+    return 0
+
+
 def run(args: argparse.Namespace) -> int:
     if args.name == "spawn":
-        rows = bench_spawn(args)
-        if args.json:
-            print(json.dumps(rows))
-            return 0
-        print(markdown.table(("robots", "placement (grid)", "all-pairs twin", "engine steps/s"),
-                             ((r["robots"], f"{r['placement_s']} s",
-                               f"{r['twin_placement_s']} s" if r["twin_placement_s"] is not None else "not run",
-                               r["steps_per_s"]) for r in rows), "rrrr"))
-        return 0
+        return _report(args, bench_spawn(args), ("robots", "placement (grid)", "all-pairs twin", "engine steps/s"),
+                       "rrrr", lambda r: (r["robots"], f"{r['placement_s']} s", "not run" if r["twin_placement_s"]
+                                          is None else f"{r['twin_placement_s']} s", r["steps_per_s"]))
     if args.name == "flood":
-        rows = bench_flood(args)
-        if args.json:
-            print(json.dumps(rows))
-            return 0
-        print(markdown.table(("robots", "flood on robot 2's key", "messages/s", "ticks", "world CPU ms/tick",
-                              "others' late commands"),
-                             ((r["robots"], "yes" if r["flood"] else "no", r["sent_per_s"], r["ticks"],
-                               r["world_cpu_ms_per_tick"], f"{100 * r['others_late_fraction']:.2f}%") for r in rows),
-                             "rlrrrr"))
-        return 0
+        return _report(args, bench_flood(args), ("robots", "flood on robot 2's key", "messages/s", "ticks",
+                                                 "world CPU ms/tick", "others' late commands"), "rlrrrr",
+                       lambda r: (r["robots"], "yes" if r["flood"] else "no", r["sent_per_s"], r["ticks"],
+                                  r["world_cpu_ms_per_tick"], f"{100 * r['others_late_fraction']:.2f}%"))
     if args.name == "soak":
         print(json.dumps(bench_soak(args), indent=None if args.json else 1))
         return 0
     if args.name == "raycast":
-        rows = bench_raycast(args)
-        if args.json:
-            print(json.dumps(rows))
-            return 0
-        print(markdown.table(("robots", "beams", "raycaster rays/s", "per-ray loop rays/s", "speed-up",
-                     "one scan of every robot", "ir-sim Lidar2D rays/s"),
-                    ((r["robots"], r["beams"], f"{r['rays_per_s']:,}", f"{r['loop_rays_per_s']:,}", f"{r['speedup']}x",
-                      f"{r['tick_ms']} ms", r.get("irsim_rays_per_s", "not run")) for r in rows), "rrrrrrr"))
-        return 0
+        return _report(args, bench_raycast(args), ("robots", "beams", "raycaster rays/s", "per-ray loop rays/s",
+                                                   "speed-up", "one scan of every robot", "ir-sim Lidar2D rays/s"),
+                       "rrrrrrr", lambda r: (r["robots"], r["beams"], f"{r['rays_per_s']:,}",
+                                             f"{r['loop_rays_per_s']:,}", f"{r['speedup']}x", f"{r['tick_ms']} ms",
+                                             r.get("irsim_rays_per_s", "not run")))
     if args.name == "recorder":
         rows = bench_recorder(args)
         print(json.dumps(rows) if args.json else "\n".join(json.dumps(r) for r in rows))
