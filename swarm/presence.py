@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import functools
 import os
 import socket
 from importlib import metadata
@@ -12,6 +13,7 @@ from swarm.messages import Hello, Run
 MAX_LABEL = 64
 
 
+@functools.cache   # reading the installed metadata parses a file: once per process
 def version() -> str:
     try:
         return metadata.version("swarm-flocking")
@@ -37,6 +39,10 @@ class Greeter:
     def __init__(self, publisher, role: str, robot: int = 0, digest: str = "") -> None:
         self.publisher, self.role, self.robot, self.digest = publisher, role, robot, digest
         self.told = -HELLO_S
+
+    def due(self, now: float) -> float:
+        """Seconds until the next Hello is due."""
+        return max(0.0, self.told + HELLO_S - now)
 
     def __call__(self, run: "Run | None", now: float) -> None:
         if now - self.told < HELLO_S:

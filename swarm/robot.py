@@ -21,6 +21,7 @@ import threading
 import time
 
 import numpy as np
+import zenoh
 
 from swarm import presence
 from swarm.config import ConfigError, load_robot_spec, scenario_digest
@@ -30,7 +31,7 @@ from swarm.escape import EscapeState
 from swarm.messages import Command, Leader, Run, Sense
 from swarm.step import RobotSpec, control_points, escaping_step, half_step, seen_in_scans
 from swarm.keys import Keys
-from swarm.transport import (Drops, StopFlag, add_zenoh_arguments, decoding_callback, open_session, qos,
+from swarm.transport import (Drops, StopFlag, add_zenoh_arguments, decoder, decoding_callback, open_session, qos,
                              setup_logging)
 
 log = logging.getLogger("swarm")
@@ -47,6 +48,10 @@ SENSE_MISSING_TICKS = 3
 # on while this robot was cut off for longer than that).
 MAX_TICK_JUMP = 100
 RESYNC_AFTER = 3
+# The main loop looks at the run (its end, a change of mode) at least this often (s).
+IDLE_CHECK_S = 0.5
+# Leader samples a realtime robot's ring keeps between two sense messages (the newest is used).
+LEADER_RING = 4
 
 
 class Brain:
@@ -127,9 +132,11 @@ class RobotNode:
 
     Each step runs in the zenoh callback of the message that completes it
     (the sense message, or in lockstep the leader of the same tick if it
-    comes second): on this machine every thread hand-off costs a wake-up of
-    0.1-1 ms (docs/benchmarks.md), more than the law itself. A lock keeps
-    steps one at a time, so the node behaves as a single thread.
+    comes second): a hand-off to another thread would cost a wake-up, more
+    than the law itself (docs/benchmarks.md). In realtime the leader's
+    messages wait in a ring (``leader_ring``) and only the newest is decoded,
+    when a sense message comes: no Python runs per leader message. A lock
+    keeps steps one at a time, so the node behaves as a single thread.
     """
 
     def __init__(self, brain: Brain, publisher, lockstep: bool, drops: Drops, cmd_key: str) -> None:
@@ -148,6 +155,8 @@ class RobotNode:
         self.jumps = 0  # sense messages in a row too far ahead of the last tick
         self.run: Run | None = None   # the run the world announced, once heard
         self.finished = False         # the world announced the end of that run
+        self.leader_ring = None       # realtime: a zenoh ring of leader samples, read at sense time
+        self.decode_leader = decoder(Leader, drops, self._file_leader)
 
     def on_run(self, run: Run, _key: str) -> None:
         """Follow the world's announcement: its mode, and a new run from a clean start."""
@@ -196,18 +205,33 @@ class RobotNode:
                 self.drops.add("stale tick", key, f"tick {sense.tick} after {self.last_tick}")
                 return
             self.waiting = sense
+            if self.leader_ring is not None:
+                self._newest_leader()
             self._step()
 
     def on_leader(self, leader: Leader, key: str) -> None:
         with self.lock:
-            problem = leader_problem(self.brain.spec.limits, leader.q, leader.p)
-            if problem is None and self.last_tick >= 0 and leader.tick > self.last_tick + MAX_TICK_JUMP:
-                problem = "tick jump"
-            if problem:
-                self.drops.add(problem, key)
-                return
-            self.leader = leader
-            self._step()
+            if self._file_leader(leader, key):
+                self._step()
+
+    def _newest_leader(self) -> None:
+        """Under the lock: decode the newest leader sample of the ring (older ones are superseded)."""
+        newest = None
+        while (sample := self.leader_ring.try_recv()) is not None:
+            newest = sample
+        if newest is not None:
+            self.decode_leader(str(newest.key_expr), newest.payload)
+
+    def _file_leader(self, leader: Leader, key: str) -> bool:
+        """Under the lock: keep a leader message that passes the checks."""
+        problem = leader_problem(self.brain.spec.limits, leader.q, leader.p)
+        if problem is None and self.last_tick >= 0 and leader.tick > self.last_tick + MAX_TICK_JUMP:
+            problem = "tick jump"
+        if problem:
+            self.drops.add(problem, key)
+            return False
+        self.leader = leader
+        return True
 
     def _step(self) -> None:
         sense = self.waiting
@@ -222,20 +246,26 @@ class RobotNode:
                                    model=self.brain.model).pack())
         self.last_tick, self.dt = sense.tick, sense.dt
 
-    def watchdog(self, timeout: float | None) -> None:
-        """Stop the robot if no sense message came for timeout (s), default 3 ticks."""
+    def watchdog(self, timeout: float | None) -> float:
+        """Stop the robot if no sense message came for timeout (s), default 3 ticks.
+        Returns how long (s) until it needs to look again: the main loop sleeps
+        that long, so a healthy robot's main thread wakes a few times a second,
+        not every tick."""
         with self.lock:
             if self.lockstep and self.run is not None:   # lockstep ticks have no wall period
                 timeout = timeout or SENSE_MISSING_TICKS * self.run.timeout
             timeout = timeout or (SENSE_MISSING_TICKS * self.dt if self.dt else None)
-            if timeout and not self.stopped and time.monotonic() - self.heard > timeout:
-                log.warning("robot %d: no sense message for %.2f s; commanding zero velocity",
-                            self.brain.robot, timeout)
-                stop = self.brain.stop()
-                if self.last_tick >= 0:  # a robot that never sensed has nothing to stop (and no tick)
-                    self.publisher.put(Command(self.brain.robot, self.last_tick, stop,
-                                               model=self.brain.model).pack())
-                self.stopped = True
+            if not timeout or self.stopped:
+                return IDLE_CHECK_S
+            left = self.heard + timeout - time.monotonic()
+            if left > 0:
+                return min(left, IDLE_CHECK_S)
+            log.warning("robot %d: no sense message for %.2f s; commanding zero velocity", self.brain.robot, timeout)
+            stop = self.brain.stop()
+            if self.last_tick >= 0:  # a robot that never sensed has nothing to stop (and no tick)
+                self.publisher.put(Command(self.brain.robot, self.last_tick, stop, model=self.brain.model).pack())
+            self.stopped = True
+            return IDLE_CHECK_S
 
 
 def main(args: argparse.Namespace, brain: Brain, digest: str = "") -> int:
@@ -255,18 +285,24 @@ def main(args: argparse.Namespace, brain: Brain, digest: str = "") -> int:
         log.info("robot %d: waiting for the world to announce a run on %s", robot, keys.run)
         while node.run is None and not stop.wait(0.05):
             pass
-        mode, warned, ended = None, None, None
+        mode, warned, ended, leader_sub = None, None, None, None
         greet = presence.Greeter(session.declare_publisher(keys.hello(robot)), "robot", robot, digest)
         while not stop:
             run = node.run
             if run.mode != mode:   # the first run, or a later one in the other mode
-                publisher = session.declare_publisher(keys.cmd(robot), **qos(run.mode == "lockstep"))
+                lockstep = run.mode == "lockstep"
+                publisher = session.declare_publisher(keys.cmd(robot), **qos(lockstep))
+                # lockstep waits for the leader of each tick: a callback; realtime reads a ring
+                subscriber = session.declare_subscriber(keys.leader, decoding_callback(
+                    Leader, drops, node.on_leader) if lockstep else zenoh.handlers.RingChannel(LEADER_RING))
                 with node.lock:
                     old, node.publisher = node.publisher, publisher
-                if old is not None:
-                    old.undeclare()
-                else:
-                    session.declare_subscriber(keys.leader, decoding_callback(Leader, drops, node.on_leader))
+                    old_sub, leader_sub = leader_sub, subscriber
+                    node.leader_ring = None if lockstep else subscriber
+                for entity in (old, old_sub):
+                    if entity is not None:
+                        entity.undeclare()
+                if old is None:
                     session.declare_subscriber(keys.sense(robot),
                                                decoding_callback(Sense, drops, node.on_sense, own_id))
                     token = session.liveliness().declare_token(keys.alive("robot", robot))
@@ -283,8 +319,7 @@ def main(args: argparse.Namespace, brain: Brain, digest: str = "") -> int:
                     log.info("robot %d: the world finished run %d; exiting", robot, run.run)
                     break
                 log.info("robot %d: the world finished run %d; waiting for the next", robot, run.run)
-            node.watchdog(args.sense_timeout)
-            stop.wait(min(node.dt or 0.1, 0.1))
+            stop.wait(min(node.watchdog(args.sense_timeout), greet.due(time.monotonic())))
         if token is not None:
             token.undeclare()
     finally:

@@ -49,11 +49,12 @@ class Children:
         self.log_dir = log_dir
         self.procs: dict[str, subprocess.Popen] = {}
 
-    def start(self, name: str, argv: list[str], host: list[str] = ()) -> subprocess.Popen:
-        """Start `swarm ARGV` as `name` (again, if it was started before: its log goes on).
-        host: a command prefix that runs it elsewhere, e.g. ["ip", "netns", "exec", NS]."""
+    def start(self, name: str, argv: list[str], host: list[str] = (), module: str = "swarm.cli") -> subprocess.Popen:
+        """Start `swarm ARGV` (or `python -m MODULE ARGV`) as `name` (again, if it was started
+        before: its log goes on). host: a command prefix that runs it elsewhere, e.g.
+        ["ip", "netns", "exec", NS]."""
         log = open(self.log_dir / f"{name}.log", "ab")
-        proc = subprocess.Popen([*host, sys.executable, "-m", "swarm.cli", *argv], stdout=log,
+        proc = subprocess.Popen([*host, sys.executable, "-m", module, *argv], stdout=log,
                                 stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL,
                                 preexec_fn=_die_with_parent if sys.platform == "linux" else None)
         log.close()

@@ -8,11 +8,7 @@ a shared 2-core machine are noisy.
 from __future__ import annotations
 
 import argparse
-import dataclasses
 import json
-import math
-import os
-import re
 import signal
 import statistics
 import subprocess
@@ -24,9 +20,11 @@ from pathlib import Path
 
 import numpy as np
 
-from swarm.config import read_source
 from swarm.keys import Keys
 from swarm.tools.run.children import free_port
+from swarm.tools.studies.procstat import cpu_s, rss_mb
+from swarm.tools.studies.runtime_bench import bench_runtime, run_up
+from swarm.tools.studies.scaling import scaled
 from swarm.world.engine import Engine
 from swarm.world.engine_loop import step_loop
 from swarm.world.model import WorldModel
@@ -40,9 +38,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("name", nargs="?", choices=BENCHES, default="engine")
     parser.add_argument("--robots", type=int, nargs="+", default=None,
                         help="engine: N values (default 20 100 1000); runtime: realtime N values "
-                             "(default 20 50 100 150); tls: N values (default 20)")
+                             "(default 20 50 100 150 200); tls: N values (default 20)")
     parser.add_argument("--duration", type=float, default=30.0,
                         help="runtime: simulated seconds per run (default 30)")
+    parser.add_argument("--lockstep-duration", type=float, default=120.0,
+                        help="runtime: simulated seconds of the lockstep runs (default 120)")
+    parser.add_argument("--raw", metavar="FILE.jsonl", help="runtime: append every run's row to this file")
     parser.add_argument("--repeats", type=int, default=5)
     parser.add_argument("--scenario", default="diamond", help="scenario file or built-in name (default: diamond)")
     parser.add_argument("--irsim-python", metavar="PY",
@@ -51,16 +52,6 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--minutes", type=float, default=60.0, help="soak: how long to run (default 60)")
     parser.add_argument("--interval", type=float, default=60.0, help="soak: seconds between RSS samples")
     parser.add_argument("--json", action="store_true")
-
-
-def scaled(scenario, n: int):
-    """The scenario with n robots at the density of its spawn box for its own count."""
-    (x0, y0), (x1, y1) = scenario.robots.spawn_box
-    per_robot = (x1 - x0) * (y1 - y0) / scenario.robots.count
-    side = math.sqrt(per_robot * n)
-    box = ((x1 - side, -side / 2), (x1, side / 2))
-    return dataclasses.replace(scenario, robots=dataclasses.replace(scenario.robots, count=n,
-                                                                      spawn_box=box))
 
 
 def _rate(fn, min_seconds: float) -> float:
@@ -104,14 +95,6 @@ def bench_engine(args) -> list[dict]:
     return rows
 
 
-def _rss_mb(pid: int) -> float | None:
-    try:
-        status = Path(f"/proc/{pid}/status").read_text()
-    except FileNotFoundError:
-        return None
-    return int(next(line for line in status.splitlines() if line.startswith("VmRSS:")).split()[1]) / 1024
-
-
 def bench_soak(args) -> dict:
     """An open-ended realtime `swarm up` for --minutes, the RSS of every process sampled
     every --interval s: each role's RSS after the first minute against its last."""
@@ -128,7 +111,7 @@ def bench_soak(args) -> dict:
         samples: list[tuple[float, dict[str, float | None]]] = []
         start = time.monotonic()
         while time.monotonic() - start < args.minutes * 60 and proc.poll() is None:
-            samples.append((time.monotonic() - start, {name: _rss_mb(pid) for name, pid in pids.items()}))
+            samples.append((time.monotonic() - start, {name: rss_mb(pid) for name, pid in pids.items()}))
             time.sleep(args.interval)
         proc.send_signal(signal.SIGTERM)
         _, err = proc.communicate(timeout=60)
@@ -148,12 +131,6 @@ def bench_soak(args) -> dict:
             "robot_rss_mb_last_max": max(v for k, v in last.items() if k.startswith("robot-") and v),
             "late_fraction": runtime["late_commands"] / max(1, runtime["expected_commands"]),
             "ticks_per_s": round(runtime["ticks_per_s"], 2), "skipped_ticks": runtime["skipped_ticks"]}
-
-
-def _cpu_s(pid: int) -> float:
-    """User + system CPU seconds of a process so far (/proc/PID/stat)."""
-    fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
-    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
 
 
 @contextmanager
@@ -198,14 +175,14 @@ def flood_run(scenario: str, robots: int, flood: bool, seconds: float) -> dict:
         _until_tick(latest, 50)
         publisher = session.declare_publisher(Keys().cmd(2), congestion_control=zenoh.CongestionControl.BLOCK)
         payload = Command(robot=2, tick=0, velocity=np.zeros(2)).pack()
-        first, cpu0, start, sent = latest.get(), _cpu_s(pids["world"]), time.monotonic(), 0
+        first, cpu0, start, sent = latest.get(), cpu_s(pids["world"]), time.monotonic(), 0
         while time.monotonic() - start < seconds:
             if flood:
                 publisher.put(payload)
                 sent += 1
             else:
                 time.sleep(0.01)
-        last, cpu1, elapsed = latest.get(), _cpu_s(pids["world"]), time.monotonic() - start
+        last, cpu1, elapsed = latest.get(), cpu_s(pids["world"]), time.monotonic() - start
     others = np.arange(robots) != 2
     ticks = last.tick - first.tick
     late = int((last.late.astype(np.int64) - first.late)[others].sum())
@@ -245,10 +222,10 @@ def view_run(scenario: str, robots: int, case: str, seconds: float) -> dict:
             thread.start()
         _until_tick(latest, 50)
         first, start = latest.get(), time.monotonic()
-        cpu0 = {name: _cpu_s(pids[name]) for name in ("world", "viewer") if name in pids}
+        cpu0 = {name: cpu_s(pids[name]) for name in ("world", "viewer") if name in pids}
         time.sleep(seconds)
         last, elapsed = latest.get(), time.monotonic() - start
-        cpu1 = {name: _cpu_s(pids[name]) for name in cpu0}
+        cpu1 = {name: cpu_s(pids[name]) for name in cpu0}
         if case == "watched":
             thread.join(timeout=30)
     ticks = max(last.tick - first.tick, 1)
@@ -295,76 +272,6 @@ def bench_spawn(args) -> list[dict]:
         rows.append({"robots": n, "placement_s": round(grid_s, 3),
                      "twin_placement_s": round(twin_s, 3) if twin_s is not None else None,
                      "steps_per_s": round(steps, 1)})
-    return rows
-
-
-def _sample_rss(log_dir: Path, proc: subprocess.Popen) -> dict:
-    """RSS and PSS (MB) of the robot processes of a running `swarm up`, sampled once mid-run."""
-    pids_file = log_dir / "pids.json"
-    while not pids_file.exists() and proc.poll() is None:
-        time.sleep(0.1)
-    time.sleep(3.0)  # let every robot import, connect and start stepping
-    rss, pss = [], []
-    for name, pid in json.loads(pids_file.read_text()).items():
-        if not name.startswith("robot-"):
-            continue
-        try:
-            status = Path(f"/proc/{pid}/status").read_text()
-            rollup = Path(f"/proc/{pid}/smaps_rollup").read_text()
-        except FileNotFoundError:
-            continue
-        rss.append(int(next(l for l in status.splitlines() if l.startswith("VmRSS:")).split()[1]) / 1024)
-        pss.append(int(next(l for l in rollup.splitlines() if l.startswith("Pss:")).split()[1]) / 1024)
-    return {"rss_mb_median": statistics.median(rss) if rss else None,
-            "rss_mb_max": max(rss) if rss else None,
-            "pss_mb_median": statistics.median(pss) if pss else None}
-
-
-def scaled_file(path: str, n: int, out: Path) -> Path:
-    """A copy of the scenario file with n robots in a spawn box scaled as ``scaled`` does."""
-    (x0, y0), (x1, y1) = scaled(load_scenario(path), n).robots.spawn_box
-    text = re.sub(r"(?m)^count\s*=.*$", f"count = {n}", read_source(path).text)
-    text = re.sub(r"(?m)^spawn_box\s*=.*$", f"spawn_box = [[{x0}, {y0}], [{x1}, {y1}]]", text)
-    out.write_text(text)
-    return out
-
-
-def run_up(scenario: str, mode: str, robots: int, duration: float, *extra: str) -> dict:
-    """One `swarm up` run (extra: more of its arguments): its runtime counts and the robots' memory."""
-    with tempfile.TemporaryDirectory(prefix="swarm-bench-") as tmp:
-        log_dir = Path(tmp)
-        path = scaled_file(scenario, robots, log_dir / "scenario.toml")
-        proc = subprocess.Popen([sys.executable, "-m", "swarm.cli", "up", str(path), "--mode", mode,
-                                 "--duration", str(duration), *extra,
-                                 "--logs", str(log_dir), "--metrics", str(log_dir / "m.json")],
-                                stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
-        memory = _sample_rss(log_dir, proc)
-        _, err = proc.communicate()
-        if proc.returncode != 0:
-            raise RuntimeError(f"swarm up failed with {robots} robots: {err.strip()[-2000:]}")
-        report = json.loads((log_dir / "m.json").read_text())
-    runtime = report["runtime"]
-    return {"robots": robots, "mode": mode, "ticks_per_s": round(runtime["ticks_per_s"], 1),
-            "late_fraction": runtime["late_commands"] / max(1, runtime["expected_commands"]),
-            "p50_ms": round(runtime["sense_to_command"].get("p50_ms", float("nan")), 2),
-            "p99_ms": round(runtime["sense_to_command"].get("p99_ms", float("nan")), 2),
-            "collisions": report["metrics"]["collisions"], **memory}
-
-
-def bench_runtime(args) -> list[dict]:
-    rows = []
-    # Baseline in the same run: the in-process engine on the same scenario.
-    scenario = load_scenario(args.scenario)
-    sim = Engine(scenario)
-    engine_rate = _rate(lambda steps: [sim.step() for _ in range(steps)], 1.0)
-    rows.append({"robots": scenario.robots.count, "mode": "in-process engine",
-                 "ticks_per_s": round(engine_rate, 1)})
-    rows.append(run_up(args.scenario, "lockstep", scenario.robots.count, args.duration))
-    for n in args.robots or [20, 50, 100, 150]:
-        # realtime is at the mercy of the machine's stalls: median of repeats
-        runs = sorted((run_up(args.scenario, "realtime", n, args.duration) for _ in range(args.repeats)),
-                      key=lambda r: r["late_fraction"])
-        rows.append({**runs[len(runs) // 2], "late_fractions": [r["late_fraction"] for r in runs]})
     return rows
 
 
@@ -491,6 +398,19 @@ def _report(args, rows: list[dict], head: tuple[str, ...], align: str, cells) ->
     return 0
 
 
+RUNTIME_HEAD = ("robots", "mode", "system", "ticks/s", "late commands (median)", "sense->cmd p50", "p99",
+                "robot CPU ms/tick", "world", "router", "leader", "robot RSS", "runs: late")
+
+
+def runtime_cells(r: dict) -> tuple:
+    def ms(key):
+        return "" if r.get(key) is None else f"{r[key]:.2f}"
+    return (r["robots"], r["mode"], r["system"], r["ticks_per_s"], f"{100 * r['late_fraction']:.2f}%",
+            f"{r['p50_ms']} ms", f"{r['p99_ms']} ms", ms("robot_cpu_ms"), ms("world_cpu_ms"), ms("router_cpu_ms"),
+            ms("leader_cpu_ms"), "" if r.get("robot_rss_mb") is None else f"{r['robot_rss_mb']:.1f} MB",
+            ", ".join(f"{100 * x:.1f}%" for x in r["late_fractions"]))
+
+
 def run(args: argparse.Namespace) -> int:
     if args.name == "spawn":
         return _report(args, bench_spawn(args), ("robots", "placement (grid)", "all-pairs twin", "engine steps/s"),
@@ -538,22 +458,7 @@ def run(args: argparse.Namespace) -> int:
         print(json.dumps(rows) if args.json else "\n".join(json.dumps(r) for r in rows))
         return 0
     if args.name == "runtime":
-        rows = bench_runtime(args)
-        if args.json:
-            print(json.dumps(rows))
-            return 0
-        print(f"runtime, {args.scenario}, {args.duration:.0f} s simulated per run")
-        print(markdown.header(("robots", "mode", "ticks/s", "late commands", "sense->cmd p50", "p99",
-                      "robot RSS median (max)", "robot PSS median"), "rlrrrrrr"))
-        for r in rows:
-            if "late_fraction" not in r:
-                print(markdown.row((r["robots"], r["mode"], r["ticks_per_s"], "", "", "", "", "")))
-                continue
-            print(markdown.row((r["robots"], r["mode"], r["ticks_per_s"], f"{100 * r['late_fraction']:.2f}%",
-                       f"{r['p50_ms']} ms", f"{r['p99_ms']} ms",
-                       f"{r['rss_mb_median']:.1f} ({r['rss_mb_max']:.1f}) MB", f"{r['pss_mb_median']:.1f} MB"))
-                  + (f" runs: {', '.join(f'{100 * x:.2f}%' for x in r['late_fractions'])}" if "late_fractions" in r else ""))
-        return 0
+        return _report(args, bench_runtime(args), RUNTIME_HEAD, "rllrrrrrrrrrl", runtime_cells)
     args.robots = args.robots or [20, 100, 1000]
     rows = bench_engine(args)
     if args.json:
