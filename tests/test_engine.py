@@ -156,3 +156,17 @@ def test_diamond_with_laser_sensing(diamond_lidar, seed):
     assert metrics["collisions"] == 0          # no two bodies overlap, no body enters the diamond
     assert metrics["min_distance"] > diamond_lidar.robots.radius
     assert metrics["final_velocity_error"] < 5e-2
+
+
+def test_each_sense_message_holds_exactly_its_robots_detections(diamond):
+    """sense_messages cuts the sorted detection list at once; the twin filters it robot by robot."""
+    from swarm.world.model import WorldModel
+    from swarm.world.outbound import sense_messages
+    world = WorldModel(diamond)
+    for _ in range(40):   # robots close enough to see each other and the obstacles
+        world.step(np.tile([0.5, 0.0], (len(world.q), 1)))
+    snapshot = world.snapshot()
+    detections = snapshot.detections
+    assert len(detections.owner) > len(world.q)
+    for sense in sense_messages(world, detections, None):
+        np.testing.assert_array_equal(sense.points, detections.points[detections.owner == sense.robot])

@@ -101,3 +101,14 @@ def test_the_world_survives_anything_that_decodes(per_tick):
             assert np.all(np.isfinite(model.q)) and np.all(np.isfinite(model.p))
             assert np.all(np.hypot(*model.p.T) <= scenario.robots.max_speed + 1e-12)
             assert np.all(np.abs(model.q) <= 1e4)
+
+
+@given(st.lists(st.integers(0, 10**12), max_size=50))
+def test_latency_bins_are_numpys_searchsorted(latencies_ns):
+    """The world's histogram bins a latency with bisect; the twin is numpy's searchsorted."""
+    from swarm.world.server import LatencyHistogram
+    histogram, twin = LatencyHistogram(), np.zeros(len(LatencyHistogram.EDGES_MS) + 1, dtype=np.int64)
+    for ns in latencies_ns:
+        histogram.add(ns)
+        twin[np.searchsorted(LatencyHistogram.EDGES_MS, ns / 1e6)] += 1
+    np.testing.assert_array_equal(histogram.counts, twin)

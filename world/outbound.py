@@ -30,10 +30,11 @@ def sense_messages(world: WorldModel, detections: Detections, ranges: np.ndarray
     scanner = world.scenario.sensing.scanner
     none = np.zeros((0, 2))
     messages = []
+    rows = detections.rows(len(world.q)) if ranges is None else None
     for i in range(len(world.q)):
         pose = np.array([world.q[i, 0], world.q[i, 1], world.headings[i]])
         if ranges is None:
-            points, scan = detections.points[detections.of(i)], None
+            points, scan = detections.points[rows[i]], None
         else:
             points = none
             scan = Scan(scanner.start, scanner.increment, scanner.range_min, scanner.range_max, ranges[i])

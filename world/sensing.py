@@ -32,10 +32,10 @@ class Detections:
     distance: np.ndarray
     inside: np.ndarray
 
-    def of(self, robot: int) -> slice:
-        """The rows of one robot (they are contiguous)."""
-        lo, hi = np.searchsorted(self.owner, [robot, robot + 1])
-        return slice(int(lo), int(hi))
+    def rows(self, n: int) -> list[slice]:
+        """The rows of each of robots 0 … n-1 (each robot's are contiguous), found at once."""
+        bounds = np.searchsorted(self.owner, np.arange(n + 1)).tolist()
+        return [slice(lo, hi) for lo, hi in zip(bounds[:-1], bounds[1:])]
 
 
 def robot_pairs(q: np.ndarray, reach: float) -> tuple[np.ndarray, np.ndarray]:

@@ -20,6 +20,7 @@ sense like any obstacle.
 from __future__ import annotations
 
 import argparse
+import bisect
 import json
 import logging
 import secrets
@@ -85,12 +86,13 @@ class LatencyHistogram:
     constant memory however long the run, percentiles to within a bin."""
 
     EDGES_MS = np.geomspace(1e-3, 1e5, 2801)
+    _EDGES = EDGES_MS.tolist()   # bisect on a list: a scalar search without numpy's call overhead
 
     def __init__(self) -> None:
         self.counts = np.zeros(len(self.EDGES_MS) + 1, dtype=np.int64)
 
     def add(self, latency_ns: int) -> None:
-        self.counts[np.searchsorted(self.EDGES_MS, latency_ns / 1e6)] += 1
+        self.counts[bisect.bisect_left(self._EDGES, latency_ns / 1e6)] += 1
 
     def percentiles(self) -> dict[str, float]:
         total = int(self.counts.sum())
@@ -146,6 +148,7 @@ class WorldServer:
         self.pending: dict[int, Command] = {}   # this tick's commands, in time
         self.delayed: dict[int, Command] = {}   # realtime: the newest of an earlier tick's, late
         self.alive = np.zeros(self.n, dtype=bool)
+        self.alive_count = 0
         self.leader_alive = False
         self.recorder_alive = False  # before the subscribers: their history callbacks set these
         self.phase = "waiting"       # read by those callbacks
@@ -267,6 +270,7 @@ class WorldServer:
             if present == self.alive[robot]:
                 return
             self.alive[robot] = present
+            self.alive_count = int(self.alive.sum())
             if not present:  # a lost robot is stopped; on its return it moves with its first command
                 self.last_velocity[robot] = 0.0
                 self.age[robot] = max(self.age[robot], HOLD_TICKS + 1)
@@ -285,8 +289,10 @@ class WorldServer:
         self.recorder_alive = sample.kind == zenoh.SampleKind.PUT
 
     def _signal_if_complete(self) -> None:
-        """Under the lock: lockstep tick complete = its leader and every live robot's command are in."""
-        if (self.leader is not None and self.leader.tick >= self.current_tick
+        """Under the lock: lockstep tick complete = its leader and every live robot's command are in.
+        (A realtime tick ends on the clock; the test over every robot runs only once enough are in.)"""
+        if (self.mode == "lockstep" and self.leader is not None and self.leader.tick >= self.current_tick
+                and len(self.pending) >= self.alive_count
                 and all(i in self.pending for i in np.nonzero(self.alive)[0].tolist())):
             self.tick_done.set()
 
