@@ -34,6 +34,8 @@ MAX_TEXT = 4096
 MAX_ITEMS = 1024
 DTYPES = {"<f8": np.float64, "<f4": np.float32, "|u1": np.uint8, "<i8": np.int64, "<u4": np.uint32}
 SCHEMA_DIALECT = "https://json-schema.org/draft/2020-12/schema"
+_NUMPY_DTYPES = {name: np.dtype(t) for name, t in DTYPES.items()}
+_ARRAY_KEYS = {"dtype", "shape", "data"}
 
 
 class BadMessage(ValueError):
@@ -202,13 +204,13 @@ class Array(Kind):
         return {"dtype": self.dtype, "shape": list(a.shape), "data": a.tobytes()}
 
     def decode(self, value, name, dims):
-        if not isinstance(value, dict) or set(value) != {"dtype", "shape", "data"}:
+        if not isinstance(value, dict) or value.keys() != _ARRAY_KEYS:
             raise BadMessage("bad field", f"{name} is not an array")
         if value["dtype"] != self.dtype:
             raise BadMessage("bad field", f"{name} dtype {value['dtype']!r}, expected {self.dtype}")
         shape = value["shape"]
-        if (not isinstance(shape, list) or len(shape) != len(self.shape)
-                or not all(isinstance(d, int) and not isinstance(d, bool) and d >= 0 for d in shape)):
+        if (type(shape) is not list or len(shape) != len(self.shape)
+                or not all(type(d) is int and d >= 0 for d in shape)):
             raise BadMessage("bad field", f"{name} shape {shape!r}, expected {self.shape}")
         count = math.prod(shape)
         if count > MAX_ELEMENTS:
@@ -219,10 +221,11 @@ class Array(Kind):
             if want is not None and d != want:
                 raise BadMessage("bad field", f"{name} shape {shape!r}, expected {self.shape}")
         data = value["data"]
-        if not isinstance(data, bytes) or len(data) != count * np.dtype(DTYPES[self.dtype]).itemsize:
+        dtype = _NUMPY_DTYPES[self.dtype]
+        if type(data) is not bytes or len(data) != count * dtype.itemsize:
             raise BadMessage("bad field", f"{name} size does not match its shape")
-        a = np.frombuffer(data, dtype=DTYPES[self.dtype]).reshape(shape)
-        if self.finite and a.dtype.kind == "f" and not np.all(np.isfinite(a)):
+        a = np.frombuffer(data, dtype=dtype).reshape(shape)
+        if self.finite and dtype.kind == "f" and not np.isfinite(a).all():
             raise BadMessage("not finite", name)
         return a
 
@@ -275,6 +278,14 @@ def _declared(cls) -> tuple[dataclasses.Field, ...]:
     return tuple(f for f in dataclasses.fields(cls) if "kind" in f.metadata)
 
 
+@functools.cache
+def _plan(cls) -> tuple[frozenset, tuple]:
+    """What from_map walks: the names a map may hold, and each field's (name, decode, absent)."""
+    fields = _declared(cls)
+    return (frozenset(f.name for f in fields) | cls._envelope(),
+            tuple((f.name, f.metadata["kind"].decode, f.metadata["absent"]) for f in fields))
+
+
 class Struct:
     """A declared map: fields, encoding, decoding and schema."""
 
@@ -285,20 +296,19 @@ class Struct:
     def from_map(cls, obj: Any, where: str = "") -> "Struct":
         if not isinstance(obj, dict):
             raise BadMessage("bad field", f"{where or cls.__name__} is not a map")
-        fields = _declared(cls)
-        unknown = set(obj) - {f.name for f in fields} - cls._envelope()
-        if unknown:
+        known, plan = _plan(cls)
+        if not known.issuperset(obj):
+            unknown = set(obj) - known
             raise BadMessage("bad field", f"unknown field {sorted(map(str, unknown))[0]!r}")
         dims: dict[str, int] = {}
         values = {}
-        for f in fields:
-            if f.name in obj:
-                values[f.name] = f.metadata["kind"].decode(obj[f.name], f.name, dims)
-            elif f.metadata["absent"] is not dataclasses.MISSING:
-                absent = f.metadata["absent"]
-                values[f.name] = absent(dims) if callable(absent) else absent
+        for name, decode, absent in plan:
+            if name in obj:
+                values[name] = decode(obj[name], name, dims)
+            elif absent is not dataclasses.MISSING:
+                values[name] = absent(dims) if callable(absent) else absent
             else:
-                raise BadMessage("missing field", f.name)
+                raise BadMessage("missing field", name)
         struct = cls(**values)
         problem = struct.problem()
         if problem:
