@@ -15,6 +15,7 @@ same robot inside a batch: the distributed runtime relies on it.
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 
 import numpy as np
@@ -131,6 +132,13 @@ def sum_per_robot(owner: np.ndarray, values: np.ndarray, n: int) -> np.ndarray:
                      np.bincount(owner, weights=values[:, 1], minlength=n)], axis=1)
 
 
+@functools.cache
+def _sigma_radii(params: LawParams) -> tuple[float, float]:
+    """||d||_sigma and ||r||_sigma of a parameter set, computed once."""
+    return (float(sigma_norm_scalar(params.d, params.eps1, params.eps2)),
+            float(sigma_norm_scalar(params.r, params.eps1, params.eps2)))
+
+
 def sakai(q: np.ndarray, p: np.ndarray, q_gamma: np.ndarray, p_gamma: np.ndarray,
           owner: np.ndarray, points: np.ndarray, params: LawParams,
           projection: bool = False) -> np.ndarray:
@@ -149,16 +157,16 @@ def sakai(q: np.ndarray, p: np.ndarray, q_gamma: np.ndarray, p_gamma: np.ndarray
     # sqrt(eps2^2 + eps1 |q_hat - q_i|^2) appears in eq. (8) and in its gradient.
     root = np.sqrt(params.eps2 * params.eps2 + params.eps1 * dist * dist)
     z = (root - params.eps2) / params.eps1
-    d_sigma = sigma_norm_scalar(params.d, params.eps1, params.eps2)
-    r_sigma = sigma_norm_scalar(params.r, params.eps1, params.eps2)
+    d_sigma, r_sigma = _sigma_radii(params)
     seen = dist < params.r
     # eq. (16), with s = 0 where q_hat = q_i
     s = np.where((dist > 0.0)[:, None], -diff / np.where(dist > 0.0, dist, 1.0)[:, None], 0.0)
+    # rho_h(z / d_sigma) and rho_h(z / r_sigma) in one call (elementwise: the same numbers)
+    rho_d, rho_r = bump(np.stack([z / d_sigma, z / r_sigma]), params.h)
     # -c1 grad_{q_i} psi(||q_hat - q_i||_sigma) = c1 phi(z) (q_hat - q_i) / root
-    push = np.where(seen, params.c1_beta * bump(z / d_sigma, params.h) * (-1.0 / (z + params.eps0)) / root, 0.0)
+    push = np.where(seen, params.c1_beta * rho_d * (-1.0 / (z + params.eps0)) / root, 0.0)
     # eq. (15) gives p_hat - p_i = s s^T (p_gamma - p_i); eq. (12) gives -s s^T p_i.
     towards = -p_i if projection else p_gamma - p_i
-    along = np.where(seen, params.c2_beta * bump(z / r_sigma, params.h)
-                     * (s[:, 0] * towards[:, 0] + s[:, 1] * towards[:, 1]), 0.0)
+    along = np.where(seen, params.c2_beta * rho_r * (s[:, 0] * towards[:, 0] + s[:, 1] * towards[:, 1]), 0.0)
     terms = push[:, None] * diff + along[:, None] * s
     return sum_per_robot(owner, terms, n) + gamma_term(q, p, q_gamma, p_gamma, params)

@@ -51,7 +51,7 @@ RESYNC_AFTER = 3
 # The main loop looks at the run (its end, a change of mode) at least this often (s).
 IDLE_CHECK_S = 0.5
 # Leader samples a realtime robot's ring keeps between two sense messages (the newest is used).
-LEADER_RING = 4
+LEADER_RING = 8
 
 
 class Brain:
@@ -215,12 +215,16 @@ class RobotNode:
                 self._step()
 
     def _newest_leader(self) -> None:
-        """Under the lock: decode the newest leader sample of the ring (older ones are superseded)."""
-        newest = None
+        """Under the lock: the newest leader sample of the ring that passes the checks
+        (older ones are superseded; a bad one, counted, does not hide a good one before it)."""
+        samples = []
         while (sample := self.leader_ring.try_recv()) is not None:
-            newest = sample
-        if newest is not None:
-            self.decode_leader(str(newest.key_expr), newest.payload)
+            samples.append(sample)
+        before = self.leader
+        for sample in reversed(samples):
+            self.decode_leader(str(sample.key_expr), sample.payload)
+            if self.leader is not before:
+                return
 
     def _file_leader(self, leader: Leader, key: str) -> bool:
         """Under the lock: keep a leader message that passes the checks."""

@@ -96,3 +96,35 @@ def test_a_robot_follows_the_announced_run_and_no_other_while_it_runs():
     assert node.run.run == 9 and not node.lockstep and not node.finished and node.last_tick == -1
     node.on_sense(_sense(0), "k")                       # realtime: no wait for the leader
     assert [c.tick for c in out.sent] == [0, 0]
+
+
+def test_realtime_reads_the_newest_good_leader_from_a_zenoh_ring():
+    """The ring a realtime robot reads at sense time (a real zenoh session delivering its
+    own puts): the newest leader is used; a bad one after it is dropped and does not hide it;
+    an empty ring keeps the last one."""
+    import json
+
+    import zenoh
+
+    from swarm.robot import LEADER_RING, RobotNode
+    from swarm.transport import Drops
+    config = zenoh.Config()
+    config.insert_json5("scouting/multicast/enabled", "false")
+    config.insert_json5("listen/endpoints", json.dumps([]))
+    out, drops = _Outbox(), Drops("test")
+    node = RobotNode(Brain(0, RobotSpec("sakai", LawParams())), out, False, drops, "k")
+    with zenoh.open(config) as session:
+        node.leader_ring = session.declare_subscriber("test/leader", zenoh.handlers.RingChannel(LEADER_RING))
+
+        def leader(tick, x):
+            session.put("test/leader", Leader(tick=tick, time=0.0, q=np.array([x, 0.0]), p=np.zeros(2)).pack())
+        for tick in range(3):
+            leader(tick, 1.0 + tick)
+        session.put("test/leader", Leader(tick=3, time=0.0, q=np.array([1e308, 0.0]), p=np.zeros(2)).pack())
+        node.on_sense(_sense(3), "k")
+        assert node.leader.tick == 2 and node.leader.q[0] == 3.0 and drops.as_dict() == {"out of bounds": 1}
+        node.on_sense(_sense(4), "k")          # nothing new: the last good leader stays
+        assert node.leader.tick == 2
+        leader(5, 9.0)
+        node.on_sense(_sense(5), "k")
+        assert node.leader.tick == 5 and [c.tick for c in out.sent] == [3, 4, 5]
