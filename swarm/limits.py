@@ -45,10 +45,15 @@ def clip_to_bounds(q: np.ndarray, limits: Limits) -> tuple[np.ndarray, np.ndarra
 
 
 def within(points: np.ndarray, limits: Limits) -> bool:
-    """Whether every point (..., 2) m lies within the world's bounds."""
+    """Whether every point (..., 2) m lies within the world's bounds (a NaN does not).
+    Two reductions and four float comparisons: a robot checks every message it
+    gets, and on a few points numpy's per-call cost is the whole cost."""
+    if points.size == 0:
+        return True
     (x0, y0), (x1, y1) = limits.bounds
-    x, y = points[..., 0], points[..., 1]
-    return bool(np.all((x >= x0) & (x <= x1) & (y >= y0) & (y <= y1)))
+    flat = points.reshape(-1, 2)
+    low, high = flat.min(axis=0), flat.max(axis=0)
+    return bool(low[0] >= x0 and low[1] >= y0 and high[0] <= x1 and high[1] <= y1)
 
 
 def leader_problem(limits: Limits, q: np.ndarray, p: np.ndarray) -> str | None:

@@ -112,3 +112,18 @@ def test_latency_bins_are_numpys_searchsorted(latencies_ns):
         histogram.add(ns)
         twin[np.searchsorted(LatencyHistogram.EDGES_MS, ns / 1e6)] += 1
     np.testing.assert_array_equal(histogram.counts, twin)
+
+
+@given(arrays(float, st.tuples(st.integers(0, 6), st.just(2)),
+              elements=st.one_of(finite, st.just(np.nan), st.just(np.inf), st.just(-np.inf),
+                                 st.floats(-2e4, 2e4))))
+def test_within_is_the_elementwise_test(points):
+    """swarm.limits.within by two reductions; the twin tests every coordinate."""
+    from swarm.limits import within
+    limits = Limits()
+    (x0, y0), (x1, y1) = limits.bounds
+    x, y = points[:, 0], points[:, 1]
+    twin = bool(np.all((x >= x0) & (x <= x1) & (y >= y0) & (y <= y1)))
+    assert within(points, limits) == twin
+    assert within(points[:1].reshape(-1), limits) == (len(points) == 0 or
+                                                     bool(x0 <= x[0] <= x1 and y0 <= y[0] <= y1))

@@ -19,6 +19,7 @@ from pathlib import Path
 
 from swarm.config import ConfigError
 from swarm.tools.run.children import free_port, wait_for_port
+from swarm.tools.studies.procstat import rss_mb
 
 
 def _source_root() -> Path:
@@ -42,11 +43,6 @@ def _venv(where: Path, wheel: Path | None, extra: str) -> Path:
         subprocess.run([str(where / "bin" / "pip"), "install", "-q", f"{wheel}{extra}"], check=True,
                        capture_output=True, timeout=1800)
     return where
-
-
-def _rss_mb(pid: int) -> float:
-    status = Path(f"/proc/{pid}/status").read_text()
-    return int(next(line for line in status.splitlines() if line.startswith("VmRSS:")).split()[1]) / 1024
 
 
 def _robot_rss(light: Path, full: Path, samples: int = 5) -> dict:
@@ -73,7 +69,7 @@ def _robot_rss(light: Path, full: Path, samples: int = 5) -> dict:
         rss = {name: [] for name in robots}
         for _ in range(samples):
             for name, proc in robots.items():
-                rss[name].append(_rss_mb(proc.pid))
+                rss[name].append(rss_mb(proc.pid))
             time.sleep(1.0)
         world.wait(timeout=120)
         return {name: round(statistics.median(values), 1) for name, values in rss.items()}

@@ -23,19 +23,20 @@ def cpu_s(pid: int) -> float:
         return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
 
 
-def rss_mb(pid: int) -> float | None:
-    """Resident memory (MB) of a process, or None if it is gone."""
+def _mb(path: str, field: str) -> float | None:
+    """A `Field:  N kB` line of a /proc file, in MB, or None if the process is gone."""
     try:
-        status = Path(f"/proc/{pid}/status").read_text()
+        text = Path(path).read_text()
     except FileNotFoundError:
         return None
-    return int(next(line for line in status.splitlines() if line.startswith("VmRSS:")).split()[1]) / 1024
+    return int(next(line for line in text.splitlines() if line.startswith(field)).split()[1]) / 1024
+
+
+def rss_mb(pid: int) -> float | None:
+    """Resident memory (MB) of a process, or None if it is gone."""
+    return _mb(f"/proc/{pid}/status", "VmRSS:")
 
 
 def pss_mb(pid: int) -> float | None:
     """Proportional set size (MB): shared library pages split between the processes that map them."""
-    try:
-        rollup = Path(f"/proc/{pid}/smaps_rollup").read_text()
-    except FileNotFoundError:
-        return None
-    return int(next(line for line in rollup.splitlines() if line.startswith("Pss:")).split()[1]) / 1024
+    return _mb(f"/proc/{pid}/smaps_rollup", "Pss:")
