@@ -15,7 +15,6 @@ same robot inside a batch: the distributed runtime relies on it.
 
 from __future__ import annotations
 
-import functools
 from dataclasses import dataclass
 
 import numpy as np
@@ -132,13 +131,6 @@ def sum_per_robot(owner: np.ndarray, values: np.ndarray, n: int) -> np.ndarray:
                      np.bincount(owner, weights=values[:, 1], minlength=n)], axis=1)
 
 
-@functools.cache
-def _sigma_radii(params: LawParams) -> tuple[float, float]:
-    """||d||_sigma and ||r||_sigma of a parameter set, computed once."""
-    return (float(sigma_norm_scalar(params.d, params.eps1, params.eps2)),
-            float(sigma_norm_scalar(params.r, params.eps1, params.eps2)))
-
-
 def sakai(q: np.ndarray, p: np.ndarray, q_gamma: np.ndarray, p_gamma: np.ndarray,
           owner: np.ndarray, points: np.ndarray, params: LawParams,
           projection: bool = False) -> np.ndarray:
@@ -157,7 +149,8 @@ def sakai(q: np.ndarray, p: np.ndarray, q_gamma: np.ndarray, p_gamma: np.ndarray
     # sqrt(eps2^2 + eps1 |q_hat - q_i|^2) appears in eq. (8) and in its gradient.
     root = np.sqrt(params.eps2 * params.eps2 + params.eps1 * dist * dist)
     z = (root - params.eps2) / params.eps1
-    d_sigma, r_sigma = _sigma_radii(params)
+    d_sigma = sigma_norm_scalar(params.d, params.eps1, params.eps2)
+    r_sigma = sigma_norm_scalar(params.r, params.eps1, params.eps2)
     seen = dist < params.r
     # eq. (16), with s = 0 where q_hat = q_i
     s = np.where((dist > 0.0)[:, None], -diff / np.where(dist > 0.0, dist, 1.0)[:, None], 0.0)
