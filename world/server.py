@@ -148,7 +148,6 @@ class WorldServer:
         self.pending: dict[int, Command] = {}   # this tick's commands, in time
         self.delayed: dict[int, Command] = {}   # realtime: the newest of an earlier tick's, late
         self.alive = np.zeros(self.n, dtype=bool)
-        self.alive_count = 0
         self.leader_alive = False
         self.recorder_alive = False  # before the subscribers: their history callbacks set these
         self.phase = "waiting"       # read by those callbacks
@@ -270,7 +269,6 @@ class WorldServer:
             if present == self.alive[robot]:
                 return
             self.alive[robot] = present
-            self.alive_count = int(self.alive.sum())
             if not present:  # a lost robot is stopped; on its return it moves with its first command
                 self.last_velocity[robot] = 0.0
                 self.age[robot] = max(self.age[robot], HOLD_TICKS + 1)
@@ -292,7 +290,7 @@ class WorldServer:
         """Under the lock: lockstep tick complete = its leader and every live robot's command are in.
         (A realtime tick ends on the clock; the test over every robot runs only once enough are in.)"""
         if (self.mode == "lockstep" and self.leader is not None and self.leader.tick >= self.current_tick
-                and len(self.pending) >= self.alive_count
+                and len(self.pending) >= np.count_nonzero(self.alive)
                 and all(i in self.pending for i in np.nonzero(self.alive)[0].tolist())):
             self.tick_done.set()
 
