@@ -215,16 +215,10 @@ class RobotNode:
                 self._step()
 
     def _newest_leader(self) -> None:
-        """Under the lock: the newest leader sample of the ring that passes the checks
-        (older ones are superseded; a bad one, counted, does not hide a good one before it)."""
-        samples = []
+        """Under the lock: every leader sample waiting in the ring is decoded and checked in
+        turn (so every bad one is counted); the newest good one is kept."""
         while (sample := self.leader_ring.try_recv()) is not None:
-            samples.append(sample)
-        before = self.leader
-        for sample in reversed(samples):
             self.decode_leader(str(sample.key_expr), sample.payload)
-            if self.leader is not before:
-                return
 
     def _file_leader(self, leader: Leader, key: str) -> bool:
         """Under the lock: keep a leader message that passes the checks."""
