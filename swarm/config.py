@@ -19,27 +19,13 @@ from importlib.resources.abc import Traversable
 from pathlib import Path
 from typing import Any
 
-from swarm.escape import METHODS as ESCAPE_METHODS, EscapeParams
+from swarm.escape import EscapeParams
 from swarm.gamma import LeaderParams
 from swarm.law import LawParams
-from swarm.laws import LAWS
-from swarm.messages import MODELS
 from swarm.limits import Limits
+from swarm.scenario_keys import (ABSENT, CONTROLLER_KEYS, ESCAPE_KEYS, LEADER_KEYS, MAX_COORDINATE, REQUIRED,
+                                 Derived, Key, read_by)
 from swarm.step import RobotSpec
-
-
-# Sane limits of a scenario's numbers (docs/contract.md): far beyond any robot
-# or arena, and small enough that nothing overflows on the way (a KD-tree of
-# 1e300 m, a run of 1e12 s).
-MAX_COORDINATE = 1e7      # m, any position in the file
-MAX_LENGTH = 1e4          # m, ranges, radii, spacings, d and r
-MAX_GAIN = 1e6            # the law's gains and epsilons
-MAX_SPEED = 1e3           # m/s or rad/s
-MAX_DT = 10.0             # s
-# The escape layer keeps window / dt distances per robot (80 kB at this cap);
-# a window of 10 s at dt = 0.1 s is 100.
-MAX_WINDOW_TICKS = 10_000
-MAX_ESCAPE_GAIN = 100.0   # multiples of c1_gamma
 
 
 class ConfigError(ValueError):
@@ -89,6 +75,55 @@ class Table:
         if choices is not None and value not in choices:
             raise self.error(key, f"must be one of {', '.join(choices)}; got {value!r}")
         return value
+
+    def key(self, declared: Key, default: Any = REQUIRED, dt: float | None = None) -> Any:
+        """The value of a declared key (swarm/scenario_keys.py), checked against its
+        declaration; default stands in for a Derived one, dt (s) is world.dt for a
+        maximum counted in ticks."""
+        name = declared.name
+        self.used.add(name)
+        if name not in self.data:
+            if default is REQUIRED and not isinstance(declared.default, Derived):
+                default = declared.default
+            if default is REQUIRED:
+                raise self.error(name, "missing")
+            return None if default is ABSENT else default
+        value = self.data[name]
+        if declared.kind in ("point", "points", "box"):
+            return self._points(declared, value)
+        kind = {"number": float, "integer": int, "string": str, "boolean": bool}[declared.kind]
+        if kind is float and declared.open_ended and value == math.inf:
+            return math.inf
+        maximum = declared.maximum
+        if declared.max_ticks is not None:
+            assert dt is not None, f"{declared.path} is counted in ticks of world.dt"
+            maximum = declared.max_ticks * dt
+        if declared.positive and declared.below is not None:
+            value = self.get(name, kind, maximum=maximum, choices=declared.choices)
+            if not 0.0 < value < declared.below:
+                raise self.error(name, f"must be in (0, {declared.below:g}), got {value!r}")
+            return value
+        return self.get(name, kind, minimum=declared.minimum, maximum=maximum, positive=declared.positive,
+                        choices=declared.choices)
+
+    def _points(self, declared: Key, value: Any) -> Any:
+        name = declared.name
+        if declared.kind == "point":
+            return self.point(name)
+        points = self.points(name)
+        if declared.kind == "box" and (len(points) != 2 or not (points[0][0] < points[1][0]
+                                                                and points[0][1] < points[1][1])):
+            raise self.error(name, f"expected [[xmin, ymin], [xmax, ymax]] with min < max, got {value!r}")
+        return points
+
+    def keys(self, declared: tuple[Key, ...], dt: float | None = None) -> dict[str, Any]:
+        """Every declared key of this table, by name, in declaration order (a Derived
+        default is computed from the key it names, read before it)."""
+        values: dict[str, Any] = {}
+        for k in declared:
+            default = k.default.compute(values[k.default.source]) if isinstance(k.default, Derived) else REQUIRED
+            values[k.name] = self.key(k, default, dt)
+        return values
 
     def point(self, key: str, default: Any = ...) -> tuple[float, float]:
         value = self.get(key, list, default)
@@ -193,77 +228,33 @@ class ControllerParams:
 
 
 def controller_from_table(t: Table) -> ControllerParams:
-    law = t.get("law", str, "sakai", choices=tuple(LAWS))
-    eps0 = t.get("eps0", float, 0.001, positive=True, maximum=MAX_GAIN)
-    eps1 = t.get("eps1", float, 0.1, positive=True, maximum=MAX_GAIN)
-    eps2 = t.get("eps2", float, 0.01, positive=True, maximum=MAX_GAIN)
-    h = t.get("h", float, 0.2, positive=True)
-    if not h < 1.0:
-        raise t.error("h", f"must be in (0, 1), got {h!r}")
-    r = t.get("r", float, 1.0, positive=True, maximum=MAX_LENGTH)
-    d = t.get("d", float, 0.8, positive=True)
-    if not d < r:
-        raise t.error("d", f"must be smaller than r = {r}, got {d!r}")
-    c1_beta = t.get("c1_beta", float, 2.5, positive=True, maximum=MAX_GAIN)
-    c1_gamma = t.get("c1_gamma", float, 0.2, positive=True, maximum=MAX_GAIN)
-    c2_beta = t.get("c2_beta", float, 2.0 * math.sqrt(c1_beta), positive=True, maximum=MAX_GAIN)
-    c2_gamma = t.get("c2_gamma", float, math.sqrt(c1_gamma), positive=True, maximum=MAX_GAIN)
+    values = t.keys(CONTROLLER_KEYS)
+    if not values["d"] < values["r"]:
+        raise t.error("d", f"must be smaller than r = {values['r']}, got {values['d']!r}")
     t.done()
-    return ControllerParams(law, LawParams(eps0=eps0, eps1=eps1, eps2=eps2, h=h, d=d, r=r,
-                                           c1_beta=c1_beta, c2_beta=c2_beta,
-                                           c1_gamma=c1_gamma, c2_gamma=c2_gamma))
+    law = values.pop("law")
+    return ControllerParams(law, LawParams(**values))
 
 
 def escape_from_table(t: Table, dt: float) -> EscapeParams:
     """The [escape] table, its durations counted in ticks of the scenario's
     world.dt (s); off by default, which is the paper's law to the bit."""
-    default = EscapeParams()
-    longest = MAX_WINDOW_TICKS * dt
-    escape = EscapeParams(
-        enabled=t.get("enabled", bool, default.enabled),
-        method=t.get("method", str, default.method, choices=ESCAPE_METHODS),
-        window=t.get("window", float, default.window, positive=True, maximum=longest),
-        far=t.get("far", float, default.far, minimum=0.0, maximum=MAX_LENGTH),
-        progress=t.get("progress", float, default.progress, minimum=0.0, maximum=MAX_LENGTH),
-        gain=t.get("gain", float, default.gain, minimum=1.0, maximum=MAX_ESCAPE_GAIN),
-        ramp=t.get("ramp", float, default.ramp, positive=True, maximum=longest),
-        circulation=t.get("circulation", float, default.circulation, minimum=0.0, maximum=MAX_GAIN),
-        release=t.get("release", float, default.release, minimum=0.0, maximum=MAX_LENGTH),
-        detour=t.get("detour", float, default.detour, positive=True, maximum=MAX_LENGTH),
-        timeout=t.get("timeout", float, default.timeout, positive=True, maximum=1e7),
-        dt=dt)
+    escape = EscapeParams(**t.keys(ESCAPE_KEYS, dt), dt=dt)
     t.done()
     return escape
 
 
-def drive_from_table(t: Table) -> tuple[str, float]:
-    """robots.model and robots.offset (m): what a robot drives."""
-    return t.get("model", str, "point", choices=MODELS), t.get("offset", float, 0.1, positive=True, maximum=MAX_LENGTH)
-
-
-def max_speed_from_table(robots: Table) -> float:
-    return robots.get("max_speed", float, Limits().max_speed, positive=True, maximum=MAX_SPEED)
-
-
-def bounds_from_table(world: Table) -> tuple[tuple[float, float], tuple[float, float]]:
-    bounds = world.points("bounds", Limits().bounds)
-    if len(bounds) != 2 or not (bounds[0][0] < bounds[1][0] and bounds[0][1] < bounds[1][1]):
-        raise world.error("bounds", f"expected [[xmin, ymin], [xmax, ymax]] with min < max, got {bounds!r}")
-    return tuple(bounds)
-
-
 def robot_spec_from_tables(top: Table) -> RobotSpec:
-    """What a robot reads of its scenario: [controller], [escape], robots.model/offset/max_speed,
-    world.bounds/dt and sensing.cluster_threshold (the world's tables say the rest)."""
+    """What a robot reads of its scenario: [controller], [escape], and of the
+    other tables the keys swarm/scenario_keys.py declares it a reader of
+    (robots.model/offset/max_speed, world.bounds/dt, sensing.cluster_threshold)."""
     controller = controller_from_table(top.table("controller"))
-    robots = top.table("robots")
-    model, offset = drive_from_table(robots)
-    threshold = top.table("sensing").get("cluster_threshold", float, 0.05, positive=True)
-    world = top.table("world")
-    limits = Limits(max_speed_from_table(robots), bounds_from_table(world))
-    dt = world.get("dt", float, 0.1, positive=True, maximum=MAX_DT)
-    return RobotSpec(controller.law, controller.gains, model, offset, threshold, limits,
-                     escape_from_table(top.table("escape"), dt))
+    robots = top.table("robots").keys(read_by("robots", "robot"))
+    sensing = top.table("sensing").keys(read_by("sensing", "robot"))
+    world = top.table("world").keys(read_by("world", "robot"))
+    return RobotSpec(controller.law, controller.gains, robots["model"], robots["offset"],
+                     sensing["cluster_threshold"], Limits(robots["max_speed"], world["bounds"]),
+                     escape_from_table(top.table("escape"), world["dt"]))
 
 
 def load_robot_spec(spec: str | Path) -> RobotSpec:
@@ -273,10 +264,7 @@ def load_robot_spec(spec: str | Path) -> RobotSpec:
 
 
 def leader_from_table(t: Table) -> LeaderParams:
-    leader = LeaderParams(position=t.point("position", (0.0, 0.0)),
-                          velocity=t.point("velocity", (0.1, 0.0)),
-                          waypoints=t.points("waypoints", ()),
-                          speed=t.get("speed", float, 0.1, positive=True, maximum=MAX_SPEED))
+    leader = LeaderParams(**t.keys(LEADER_KEYS))
     if leader.waypoints and "velocity" in t.data:
         raise t.error("velocity", "give either velocity or waypoints, not both")
     t.done()
@@ -287,7 +275,7 @@ def load_leader(spec: str | Path) -> tuple[LeaderParams, float]:
     """The [leader] table and world.dt of a scenario, as the leader process needs them."""
     source = read_source(spec)
     top = Table(source.data, "", source.name)
-    dt = top.table("world").get("dt", float, 0.1, positive=True, maximum=MAX_DT)
+    dt = top.table("world").keys(read_by("world", "leader"))["dt"]
     return leader_from_table(top.table("leader")), dt
 
 

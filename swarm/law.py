@@ -19,6 +19,16 @@ from dataclasses import dataclass
 
 import numpy as np
 
+def c2_beta_default(c1_beta: float) -> float:
+    """The damping of detected points the paper pairs with c1_beta (Sec. VI): 2 sqrt(c1_beta)."""
+    return float(2.0 * np.sqrt(c1_beta))
+
+
+def c2_gamma_default(c1_gamma: float) -> float:
+    """The damping towards gamma the paper pairs with c1_gamma (Sec. VI): sqrt(c1_gamma)."""
+    return float(np.sqrt(c1_gamma))
+
+
 @dataclass(frozen=True)
 class LawParams:
     """Design parameters of Sec. VI of the paper (m, s)."""
@@ -30,9 +40,9 @@ class LawParams:
     d: float = 0.8
     r: float = 1.0
     c1_beta: float = 2.5
-    c2_beta: float = 2.0 * np.sqrt(2.5)
+    c2_beta: float = c2_beta_default(c1_beta)
     c1_gamma: float = 0.2
-    c2_gamma: float = np.sqrt(0.2)
+    c2_gamma: float = c2_gamma_default(c1_gamma)
 
 
 def sigma_norm(z: np.ndarray, eps1: float, eps2: float) -> np.ndarray:

@@ -14,30 +14,19 @@ from pathlib import Path
 import numpy as np
 import tomli_w
 
-from swarm.config import (MAX_COORDINATE, MAX_DT, MAX_LENGTH, MAX_SPEED, ConfigError, ControllerParams, Table,
-                          bounds_from_table, controller_from_table, drive_from_table, escape_from_table,
-                          leader_from_table,
-                          max_speed_from_table, parse_toml, read_source)
+from swarm.config import (ConfigError, ControllerParams, Table, controller_from_table, escape_from_table,
+                          leader_from_table, parse_toml, read_source)
 from swarm.escape import EscapeParams
 from swarm.laws import LAWS
 from swarm.limits import Limits, within
+from swarm.scenario_keys import (MAX_COVERAGE, OBSTACLE_KEYS, OBSTACLE_TYPE, ROBOTS_KEYS, SENSING_KEYS,
+                                 WORLD_KEYS, default_of)
 from swarm.step import RobotSpec
 from swarm.gamma import LeaderParams
 from swarm.world.geometry import is_convex_ccw
 from swarm.world.raycast import Scanner
 
-SENSING_MODES = ("ideal", "lidar")
-# A scenario's robots and length of run are capped (docs/contract.md): more
-# robots than this, or a longer run, is a typo, not an experiment.
-MAX_ROBOTS = 100_000
-MAX_DURATION = 1e7        # s, about 116 days; inf is an open-ended run
 MAX_HISTORY_BYTES = 4 * 2**30
-MAX_BEAMS = 100_000
-# Random sequential placement of disks jams at about 54.7% of the plane
-# covered; past half (of the spawn box grown by half a spacing on every side,
-# where the disks of robots placed in the box lie) placement would take
-# forever or fail, so such a box is refused before anything starts.
-MAX_COVERAGE = 0.5
 
 
 @dataclass(frozen=True)
@@ -62,10 +51,10 @@ Obstacle = Circle | Polygon | Wall
 
 @dataclass(frozen=True)
 class WorldParams:
-    dt: float = 0.1
-    duration: float = 300.0
-    seed: int = 0
-    bounds: tuple[tuple[float, float], tuple[float, float]] = Limits().bounds
+    dt: float = default_of("world", "dt")
+    duration: float = default_of("world", "duration")
+    seed: int = default_of("world", "seed")
+    bounds: tuple[tuple[float, float], tuple[float, float]] = default_of("world", "bounds")
 
     @property
     def open_ended(self) -> bool:
@@ -96,15 +85,15 @@ def check_history(world: WorldParams, robots: int, path: str) -> None:
 class RobotParams:
     count: int
     spawn_box: tuple[tuple[float, float], tuple[float, float]] | None = None
-    min_spacing: float = 0.6
-    positions: tuple[tuple[float, float], ...] = ()
-    radius: float = 0.0
-    model: str = "point"
+    min_spacing: float = default_of("robots", "min_spacing")
+    positions: tuple[tuple[float, float], ...] = default_of("robots", "positions")
+    radius: float = default_of("robots", "radius")
+    model: str = default_of("robots", "model")
     # unicycle (Kobuki, paper Sec. VII): offset l of the controlled point and wheel limits
-    offset: float = 0.1
-    v_max: float = 0.7
-    omega_max: float = float(np.pi)
-    max_speed: float = Limits().max_speed
+    offset: float = default_of("robots", "offset")
+    v_max: float = default_of("robots", "v_max")
+    omega_max: float = default_of("robots", "omega_max")
+    max_speed: float = default_of("robots", "max_speed")
 
 
 @dataclass(frozen=True)
@@ -112,13 +101,13 @@ class SensingParams:
     """ideal: closest points (Sec. VI). lidar: a laser scan (Sec. VII), by default the
     paper's two URG-04LX giving 360 deg at 0.36 deg steps, 0.02-4.0 m."""
 
-    mode: str = "ideal"
-    beams: int = 1000
-    fov_deg: float = 360.0
-    range_min: float = 0.02
-    range_max: float = 4.0
-    noise_std: float = 0.0          # m, Gaussian, on beams that hit
-    cluster_threshold: float = 0.05  # m, the paper's grouping distance
+    mode: str = default_of("sensing", "mode")
+    beams: int = default_of("sensing", "beams")
+    fov_deg: float = default_of("sensing", "fov_deg")
+    range_min: float = default_of("sensing", "range_min")
+    range_max: float = default_of("sensing", "range_max")
+    noise_std: float = default_of("sensing", "noise_std")          # m, Gaussian, on beams that hit
+    cluster_threshold: float = default_of("sensing", "cluster_threshold")  # m, the paper's grouping distance
 
     @property
     def scanner(self) -> Scanner:
@@ -185,59 +174,30 @@ class Overrides:
 
 
 def _world(t: Table) -> WorldParams:
-    # inf (TOML's own, or --duration inf) is an open-ended run
-    open_ended = isinstance(t.data.get("duration"), float) and t.data["duration"] == math.inf
-    t.used.add("duration")
-    w = WorldParams(dt=t.get("dt", float, 0.1, positive=True, maximum=MAX_DT),
-                    duration=math.inf if open_ended else
-                    t.get("duration", float, 300.0, positive=True, maximum=MAX_DURATION),
-                    seed=t.get("seed", int, 0, minimum=0, maximum=2**63 - 1),
-                    bounds=bounds_from_table(t))
+    world = WorldParams(**t.keys(WORLD_KEYS))
     t.done()
-    return w
+    return world
 
 
 def _robots(t: Table) -> RobotParams:
-    positions = t.points("positions", ())
-    count = t.get("count", int, len(positions) if positions else ..., minimum=1, maximum=MAX_ROBOTS)
-    if positions and count != len(positions):
-        raise t.error("count", f"is {count} but positions lists {len(positions)} robots")
-    box = t.points("spawn_box", None) if "spawn_box" in t.data else None
-    if box is not None:
-        if len(box) != 2 or not (box[0][0] < box[1][0] and box[0][1] < box[1][1]):
-            raise t.error("spawn_box", f"expected [[xmin, ymin], [xmax, ymax]] with min < max, got {t.data['spawn_box']!r}")
-    if not positions and box is None:
+    robots = RobotParams(**t.keys(ROBOTS_KEYS))
+    if robots.positions and robots.count != len(robots.positions):
+        raise t.error("count", f"is {robots.count} but positions lists {len(robots.positions)} robots")
+    if not robots.positions and robots.spawn_box is None:
         raise t.error("spawn_box", "missing (give spawn_box or positions)")
-    spacing = t.get("min_spacing", float, 0.6, minimum=0.0, maximum=MAX_LENGTH)
-    if box is not None and not positions:
-        (x0, y0), (x1, y1) = box
+    if robots.spawn_box is not None and not robots.positions:
+        (x0, y0), (x1, y1) = robots.spawn_box
+        count, spacing = robots.count, robots.min_spacing
         covered, area = count * np.pi * (0.5 * spacing) ** 2, (x1 - x0 + spacing) * (y1 - y0 + spacing)
         if covered > MAX_COVERAGE * area:
             raise t.error("spawn_box", f"{count} robots {spacing} m apart cover {covered / area:.0%} of the box "
                                        f"(with half a spacing around it); at most {MAX_COVERAGE:.0%} can be placed")
-    model, offset = drive_from_table(t)
-    robots = RobotParams(count=count, spawn_box=box, positions=positions,
-                         min_spacing=spacing,
-                         radius=t.get("radius", float, 0.0, minimum=0.0, maximum=MAX_LENGTH),
-                         model=model, offset=offset,
-                         v_max=t.get("v_max", float, 0.7, positive=True, maximum=MAX_SPEED),
-                         omega_max=t.get("omega_max", float, float(np.pi), positive=True, maximum=MAX_SPEED),
-                         max_speed=max_speed_from_table(t))
     t.done()
     return robots
 
 
 def _sensing(t: Table) -> SensingParams:
-    sensing = SensingParams(mode=t.get("mode", str, "ideal", choices=SENSING_MODES),
-                            beams=t.get("beams", int, 1000, minimum=1, maximum=MAX_BEAMS),
-                            fov_deg=t.get("fov_deg", float, 360.0, positive=True),
-                            range_min=t.get("range_min", float, 0.02, minimum=0.0, maximum=MAX_LENGTH),
-                            range_max=t.get("range_max", float, 4.0, positive=True, maximum=MAX_LENGTH),
-                            noise_std=t.get("noise_std", float, 0.0, minimum=0.0, maximum=MAX_LENGTH),
-                            cluster_threshold=t.get("cluster_threshold", float, 0.05, positive=True,
-                                                    maximum=MAX_LENGTH))
-    if sensing.fov_deg > 360.0:
-        raise t.error("fov_deg", f"must be at most 360, got {sensing.fov_deg!r}")
+    sensing = SensingParams(**t.keys(SENSING_KEYS))
     if not sensing.range_min < sensing.range_max:
         raise t.error("range_max", f"must exceed range_min = {sensing.range_min}")
     t.done()
@@ -245,17 +205,18 @@ def _sensing(t: Table) -> SensingParams:
 
 
 def _obstacle(t: Table) -> Obstacle:
-    kind = t.get("type", str, choices=("circle", "polygon", "wall"))
+    kind = t.key(OBSTACLE_TYPE)
+    values = t.keys(OBSTACLE_KEYS[kind])
     if kind == "circle":
-        obstacle = Circle(center=t.point("center"), radius=t.get("radius", float, positive=True, maximum=MAX_COORDINATE))
+        obstacle: Obstacle = Circle(center=values["center"], radius=values["radius"])
     elif kind == "polygon":
-        vertices = t.points("vertices")
+        vertices = values["vertices"]
         if len(vertices) < 3 or not is_convex_ccw(np.array(vertices)):
             raise t.error("vertices", "must be a convex polygon with at least 3 vertices "
                                       "in counter-clockwise order")
         obstacle = Polygon(vertices=vertices)
     else:
-        start, end = t.point("from"), t.point("to")
+        start, end = values["from"], values["to"]
         if start == end:
             raise t.error("to", "a wall needs two different end points")
         obstacle = Wall(start=start, end=end)
