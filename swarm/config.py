@@ -12,6 +12,7 @@ import hashlib
 import json
 import math
 import re
+import sys
 import tomllib
 from dataclasses import dataclass
 from importlib import resources
@@ -26,6 +27,9 @@ from swarm.limits import Limits
 from swarm.scenario_keys import (ABSENT, CONTROLLER_KEYS, ESCAPE_KEYS, LEADER_KEYS, MAX_COORDINATE, REQUIRED,
                                  Derived, Key, read_by)
 from swarm.step import RobotSpec
+
+
+_LARGEST_FLOAT = int(sys.float_info.max)
 
 
 class ConfigError(ValueError):
@@ -61,6 +65,9 @@ class Table:
             return default
         value = self.data[key]
         if kind is float and isinstance(value, int) and not isinstance(value, bool):
+            # TOML integers have no size limit in tomllib; one past float's range is no number we run
+            if abs(value) > _LARGEST_FLOAT:
+                raise self.error(key, f"must be finite, got an integer of {len(str(abs(value)))} digits")
             value = float(value)
         if not isinstance(value, kind) or (kind is not bool and isinstance(value, bool)):
             raise self.error(key, f"expected {_TYPE_NAMES[kind]}, got {value!r}")
@@ -153,6 +160,8 @@ def as_point(value: Any, error) -> tuple[float, float]:
     if (not isinstance(value, list) or len(value) != 2
             or not all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in value)):
         raise error(f"expected [x, y], got {value!r}")
+    if any(isinstance(v, int) and abs(v) > _LARGEST_FLOAT for v in value):
+        raise error(f"must lie within ±{MAX_COORDINATE:g} m, got an integer past float's range")
     x, y = float(value[0]), float(value[1])
     if not (math.isfinite(x) and math.isfinite(y)):
         raise error(f"must be finite, got {value!r}")
@@ -244,17 +253,28 @@ def escape_from_table(t: Table, dt: float) -> EscapeParams:
     return escape
 
 
+# The tables whose robot-read keys are RobotSpec's own fields (swarm/step.py);
+# robots.max_speed and world.bounds are its Limits, [controller] and [escape] its law and escape.
+SPEC_TABLES = ("robots", "sensing")
+LIMITS_KEYS = ("max_speed",)
+
+
+def spec_fields(table: str, values: Any) -> dict[str, Any]:
+    """RobotSpec's fields of a SPEC_TABLES table, from its read values (a dict) or its params (a dataclass)."""
+    get = values.get if isinstance(values, dict) else lambda name: getattr(values, name)
+    return {k.name: get(k.name) for k in read_by(table, "robot") if k.name not in LIMITS_KEYS}
+
+
 def robot_spec_from_tables(top: Table) -> RobotSpec:
     """What a robot reads of its scenario: [controller], [escape], and of the
     other tables the keys swarm/scenario_keys.py declares it a reader of
     (robots.model/offset/max_speed, world.bounds/dt, sensing.cluster_threshold)."""
     controller = controller_from_table(top.table("controller"))
-    robots = top.table("robots").keys(read_by("robots", "robot"))
-    sensing = top.table("sensing").keys(read_by("sensing", "robot"))
+    read = {name: top.table(name).keys(read_by(name, "robot")) for name in SPEC_TABLES}
     world = top.table("world").keys(read_by("world", "robot"))
-    return RobotSpec(controller.law, controller.gains, robots["model"], robots["offset"],
-                     sensing["cluster_threshold"], Limits(robots["max_speed"], world["bounds"]),
-                     escape_from_table(top.table("escape"), world["dt"]))
+    fields = {name: value for table in SPEC_TABLES for name, value in spec_fields(table, read[table]).items()}
+    return RobotSpec(controller.law, controller.gains, limits=Limits(read["robots"]["max_speed"], world["bounds"]),
+                     escape=escape_from_table(top.table("escape"), world["dt"]), **fields)
 
 
 def load_robot_spec(spec: str | Path) -> RobotSpec:

@@ -296,26 +296,31 @@ class Rule:
     """A rule between keys (or within one) that the loaders check in code.
 
     where: the keys an error names (its message starts with one of them);
-    in_schema: docs/scenario.schema.json expresses it too.
+    schema: the part of docs/scenario.schema.json that says it too, merged into
+    the table `where` starts with (None: only the loaders check it).
     """
 
     where: tuple[str, ...]
     text: str
-    in_schema: bool = False
+    schema: dict[str, Any] | None = None
 
 
 RULES = (
     Rule(("controller.d",), "`d < r`"),
     Rule(("sensing.range_max",), "`range_min < range_max`"),
     Rule(("world.bounds", "robots.spawn_box"), "a box is [[xmin, ymin], [xmax, ymax]] with xmin < xmax and ymin < ymax"),
-    Rule(("world.duration",), "`duration` is a whole number of `dt`; `inf` is an open-ended run, which keeps no "
-                              "per-tick history (no `--out`)"),
-    Rule(("robots.spawn_box", "robots.count"),
-         "give `positions` (then `count`, if given, equals their number) or `count` and `spawn_box`", in_schema=True),
+    Rule(("world.duration",), "`duration` is a whole number of `dt`, and at most "
+                              f"{MAX_DURATION:.0e} s".replace("e+0", "e") + " unless `inf`: an open-ended run, "
+                              "which keeps no per-tick history (no `--out`); the schema says only > 0, since JSON "
+                              "has no inf"),
+    Rule(("robots.spawn_box", "robots.count"), "give `positions`, or `count` and `spawn_box`",
+         {"anyOf": [{"required": ["positions"], "properties": {"positions": {"minItems": 1}}},
+                    {"required": ["count", "spawn_box"]}]}),
     Rule(("robots.count",), "`count` equals the number of `positions` when both are given"),
     Rule(("robots.spawn_box",), f"the robots at `min_spacing` cover at most {MAX_COVERAGE:.0%} of the spawn box "
                                 "(grown by half a spacing on every side)"),
-    Rule(("leader.velocity",), "give either `velocity` or `waypoints`, not both", in_schema=True),
+    Rule(("leader.velocity",), "give either `velocity` or `waypoints`, not both",
+         {"not": {"required": ["velocity", "waypoints"], "properties": {"waypoints": {"minItems": 1}}}}),
     Rule(("leader",), "the leader's speed (`|velocity|`, or `speed` along waypoints) is at most `robots.max_speed`"),
     Rule(("leader.position", "leader.waypoints", "robots.positions", "robots.spawn_box"),
          "every position lies within `world.bounds`"),
@@ -323,6 +328,104 @@ RULES = (
     Rule(("controller.law",), "with lidar sensing, only a law that needs no robot/obstacle labels (`laser sensing` "
                               "in the law table)"),
     Rule(("robots.radius",), "lidar sensing needs `radius > 0` (a laser cannot see particles)"),
-    Rule(("obstacles",), "a polygon has at least 3 vertices, strictly convex, counter-clockwise; a wall's ends differ"),
+    Rule(("obstacles.vertices", "obstacles.to"), "a polygon has at least 3 vertices, strictly convex, counter-clockwise; a wall's ends differ"),
     Rule(("escape.window", "escape.ramp"), f"at most {MAX_WINDOW_TICKS:,} ticks of `world.dt`".replace(",", " ")),
 )
+
+
+# ---- the JSON Schema of a scenario file (docs/scenario.schema.json) ----
+
+SCHEMA_DIALECT = "https://json-schema.org/draft/2020-12/schema"
+TABLE_DOCS = {
+    "world": "the run: its tick, length, seed and extent",
+    "leader": "the gamma agent (virtual leader, eq. 5)",
+    "robots": "how many robots, where they start, and their drive",
+    "controller": "the flocking law and its design parameters (Sec. VI)",
+    "sensing": "what a robot detects: ideal closest points or a laser scan",
+    "escape": "the optional deadlock escape layer",
+    "obstacles": "the obstacles, one table each ([[obstacles]])",
+}
+
+
+def _point_schema() -> dict[str, Any]:
+    return {"type": "array", "minItems": 2, "maxItems": 2,
+            "items": {"type": "number", "minimum": -MAX_COORDINATE, "maximum": MAX_COORDINATE}}
+
+
+def json_default(value: Any) -> Any:
+    """A default as JSON (tuples become arrays), or None when it has no value of its own."""
+    if isinstance(value, (Required, Absent, Derived)):
+        return None
+    if isinstance(value, tuple):
+        return [json_default(v) for v in value]
+    return value
+
+
+def key_schema(k: Key) -> dict[str, Any]:
+    """The JSON Schema of one key's value, its description with unit and default."""
+    if k.kind == "point":
+        schema = _point_schema()
+    elif k.kind == "points":
+        schema = {"type": "array", "items": _point_schema()}
+    elif k.kind == "box":
+        schema = {"type": "array", "minItems": 2, "maxItems": 2, "items": _point_schema()}
+    else:
+        schema = {"type": k.kind}
+    if k.choices is not None:
+        schema["enum"] = list(k.choices)
+    if k.positive:
+        schema["exclusiveMinimum"] = 0
+    if k.minimum is not None:
+        schema["minimum"] = k.minimum
+    # an open-ended key's maximum would refuse inf, which JSON cannot spell
+    if k.maximum is not None and not k.open_ended:
+        schema["maximum"] = k.maximum
+    if k.max_ticks is not None:
+        # the loosest bound any world.dt allows; the loaders check the one of the file's dt
+        schema["maximum"] = k.max_ticks * MAX_DT
+    if k.below is not None:
+        schema["exclusiveMaximum"] = k.below
+    unit = f" ({k.unit})" if k.unit else ""
+    default = json_default(k.default)
+    said = (f" Default: {k.default.text}." if isinstance(k.default, Derived) else
+            " Required." if k.default is REQUIRED else "" if default is None or default == [] else
+            f" Default: {default}.")
+    ticks = f" At most {MAX_WINDOW_TICKS} ticks of world.dt." if k.max_ticks is not None else ""
+    schema["description"] = f"{k.doc}{unit}.{said}{ticks}"
+    if default is not None:
+        schema["default"] = default
+    return schema
+
+
+def _table_schema(name: str, keys: tuple[Key, ...], required: tuple[str, ...] = ()) -> dict[str, Any]:
+    schema: dict[str, Any] = {"type": "object", "description": TABLE_DOCS.get(name, name),
+                              "additionalProperties": False,
+                              "properties": {k.name: key_schema(k) for k in keys}}
+    if required:
+        schema["required"] = list(required)
+    rules = [rule.schema for rule in RULES if rule.schema is not None and rule.where[0].split(".")[0] == name]
+    if rules:
+        schema["allOf"] = rules
+    return schema
+
+
+def _obstacle_schema(kind: str) -> dict[str, Any]:
+    keys = OBSTACLE_KEYS[kind]
+    schema = _table_schema("obstacles", keys, ("type", *(k.name for k in keys if k.default is REQUIRED)))
+    schema["description"] = f"a {kind}"
+    schema["properties"] = {"type": {"const": kind, "description": OBSTACLE_TYPE.doc}, **schema["properties"]}
+    return schema
+
+
+def json_schema() -> dict[str, Any]:
+    """The JSON Schema (draft 2020-12) of a scenario file as TOML editors read it (Taplo,
+    Even Better TOML). It says every key, type, bound and choice; the rules between
+    keys it cannot say (RULES without a schema) only the loaders check."""
+    properties: dict[str, Any] = {name: _table_schema(name, keys) for name, keys in TABLES.items()}
+    properties["obstacles"] = {"type": "array", "description": TABLE_DOCS["obstacles"],
+                               "items": {"oneOf": [_obstacle_schema(kind) for kind in OBSTACLE_TYPES]}}
+    return {"$schema": SCHEMA_DIALECT, "title": "swarm scenario file",
+            "description": "A scenario of the swarm runtime (docs/contract.md, \"Scenario files\"); "
+                           "generated by `swarm contract --scenario-schema` from swarm/scenario_keys.py.",
+            "type": "object", "additionalProperties": False, "required": list(REQUIRED_TABLES),
+            "properties": properties}

@@ -15,7 +15,7 @@ import numpy as np
 import tomli_w
 
 from swarm.config import (ConfigError, ControllerParams, Table, controller_from_table, escape_from_table,
-                          leader_from_table, parse_toml, read_source)
+                          leader_from_table, parse_toml, read_source, spec_fields)
 from swarm.escape import EscapeParams
 from swarm.laws import LAWS
 from swarm.limits import Limits, within
@@ -135,8 +135,8 @@ class Scenario:
     @property
     def robot_spec(self) -> RobotSpec:
         """What each robot knows of itself (the tables a robot process reads)."""
-        return RobotSpec(self.controller.law, self.controller.gains, self.robots.model, self.robots.offset,
-                         self.sensing.cluster_threshold, self.limits, self.escape)
+        fields = {**spec_fields("robots", self.robots), **spec_fields("sensing", self.sensing)}
+        return RobotSpec(self.controller.law, self.controller.gains, limits=self.limits, escape=self.escape, **fields)
 
     def with_seed(self, seed: int) -> "Scenario":
         return replace(self, world=replace(self.world, seed=seed))
