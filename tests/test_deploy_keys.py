@@ -14,7 +14,7 @@ import pytest
 from cryptography import x509
 from cryptography.x509.oid import ExtendedKeyUsageOID, NameOID
 
-from swarm.tools.deploy.keys import DeployError, processes, revoke, role_rules, rotate, write_keys
+from swarm.tools.deploy.bundles import DeployError, processes, revoke, role_rules, rotate, write_keys
 
 ENDPOINT = "tls/192.0.2.10:7447"
 

@@ -21,7 +21,7 @@ from swarm.transport import client_args, open_session
 from test_runtime import Watch, _compare
 from relay import Relay
 from swarm.tools.deploy.certs import utcnow
-from swarm.tools.deploy.keys import revoke, rotate, write_keys
+from swarm.tools.deploy.bundles import add, revoke, rotate, write_keys
 from swarm.world.engine import simulate
 
 pytestmark = pytest.mark.integration

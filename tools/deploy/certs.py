@@ -145,10 +145,3 @@ def host_name(host: str) -> x509.GeneralName:
 def utcnow() -> dt.datetime:
     return dt.datetime.now(dt.timezone.utc)
 
-
-def not_after(cert: bytes) -> dt.datetime:
-    return x509.load_pem_x509_certificate(cert).not_valid_after_utc
-
-
-def common_name(cert: bytes) -> str:
-    return x509.load_pem_x509_certificate(cert).subject.get_attributes_for_oid(NameOID.COMMON_NAME)[0].value

@@ -98,7 +98,7 @@ def run(args: argparse.Namespace) -> int:
     port = args.port or free_port()
     endpoint = f"{'tls' if args.secure else 'tcp'}/127.0.0.1:{port}"
     if args.secure:
-        from swarm.tools.deploy.keys import write_keys
+        from swarm.tools.deploy.bundles import write_keys
         configs = write_keys(scenario.robots.count, endpoint, log_dir / "keys")
 
         def client(stem: str) -> list[str]:
