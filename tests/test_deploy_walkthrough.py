@@ -8,11 +8,14 @@ its own directory under the test's, and `scp X host:/path` is a copy into
 that host's directory (the hosts share this machine's file system, and
 have no ssh). Only the system's part (packages, user, systemd, firewall)
 is not run; the by-hand commands must be the systemd units' ExecStart lines.
+Every copy of a bundle the README makes must then be that bundle's files,
+as the keys now have them (a copy nested one level deeper is not).
 """
 
 import json
 import os
 import re
+import signal
 import subprocess
 import sys
 import time
@@ -59,6 +62,35 @@ def unit_commands() -> set[str]:
         line = re.sub(r"^/bin/sh -c 'exec (.*)'$", r"\1", line)
         found |= {line.replace("%i", str(i)) for i in (0, 1)}
     return found
+
+
+def copied_as_described(root: Path) -> None:
+    """Each host's /etc/swarm/NAME that copies a bundle holds exactly that bundle's files,
+    byte for byte as the keys have them now: not one level deeper, not an older copy."""
+    keys = root / "hub" / "etc" / "swarm" / "keys" / "hosts"
+    copies = [(host, name) for host in HOSTS for name in os.listdir(keys)
+              if (root / host / "etc" / "swarm" / name).is_dir()]
+    assert {name for _, name in copies} >= {"router", "world", "leader", "recorder", "robot-0"}, copies
+    for host, name in copies:
+        copy = root / host / "etc" / "swarm" / name
+        assert {p.name: p.read_bytes() if p.is_file() else "a directory" for p in copy.iterdir()} == \
+            {p.name: p.read_bytes() for p in (keys / name).iterdir()}, (host, name, sorted(os.listdir(copy)))
+
+
+def test_the_walkthroughs_copies_make_the_layout_it_describes(tmp_path):
+    """The file part of the walkthrough (every block that starts no process and asks no
+    running swarm), run as written on one machine: each copy, first and after a
+    revocation, lands where the processes read it."""
+    root = tmp_path / "hosts"
+    env = {**os.environ, "PATH": f"{Path(sys.executable).parent}:{os.environ['PATH']}"}
+    for lang, tag, body in blocks():
+        if lang == "sh" and tag in HOSTS and not starts(body) and not body.startswith("swarm status"):
+            text = on_host(body, tag, root, "127.0.0.1")
+            done = subprocess.run(["bash", "-euo", "pipefail", "-c", text], capture_output=True, text=True,
+                                  env=env, timeout=120, cwd=tmp_path)
+            assert done.returncode == 0, (text, done.stderr)
+    assert "robot-1" in json.loads((root / "hub/etc/swarm/keys/ca/revoked.json").read_text())
+    copied_as_described(root)
 
 
 def same_shape(expected: str, got: str) -> None:
@@ -129,6 +161,18 @@ def test_the_deploy_walkthrough_runs_as_written_on_three_hosts(tmp_path):
         assert all(procs.procs[name].poll() is None for name in ("hub-leader", "robot-a-robot", "robot-b-robot"))
         for name in ("robot-a-robot", "robot-b-robot"):
             assert procs.log(name).count("the world finished run") == 2 and "Traceback" not in procs.log(name)
+
+        # The README revoked robot 1 and copied the router's bundle; the router's restart applies it.
+        copied_as_described(root)
+        for name in ("hub-router", "robot-b-robot"):
+            os.killpg(procs.procs[name].pid, signal.SIGKILL)
+            procs.procs[name].wait()
+        procs.command("hub-router", [*prefix["hub"], "bash", "-c", f"exec {started['hub-router']}"], env=env)
+        time.sleep(0.3)
+        # admitted, it would wait for the next run (--persist) until this times out
+        done = subprocess.run([*prefix["robot-b"], "bash", "-c", f"exec {started['robot-b-robot']}"],
+                              capture_output=True, text=True, env=env, timeout=60)
+        assert done.returncode == 2 and "revoked" in done.stderr, (done.returncode, done.stderr)
 
     recordings = sorted((root / "hub" / "var" / "lib" / "swarm").glob("run-*.mcap"))
     assert len(recordings) == 2, recordings

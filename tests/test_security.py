@@ -21,7 +21,7 @@ from swarm.transport import client_args, open_session
 from test_runtime import Watch, _compare
 from relay import Relay
 from swarm.tools.deploy.certs import utcnow
-from swarm.tools.deploy.bundles import add, revoke, rotate, write_keys
+from swarm.tools.deploy.bundles import revoke, rotate, write_keys
 from swarm.world.engine import simulate
 
 pytestmark = pytest.mark.integration
@@ -269,3 +269,31 @@ def test_a_refused_certificate_says_which_in_one_line(tmp_path):
     revoke(keys, "robot-0")
     with _router(configs["router"], port):
         _refused_in_one_line(kept, "refused this process's certificate", "revoked")
+
+
+def test_a_robot_added_later_logs_in_and_speaks_only_for_itself(tmp_path):
+    """`swarm deploy add` after the fact: the new robot's bundle gets it in with its
+    own rights, and the bundles already on their hosts still work unchanged."""
+    port = free_port()
+    keys = tmp_path / "keys"
+    configs = write_keys(2, f"tls/127.0.0.1:{port}", keys)
+    shipped = {name: configs[name].read_bytes() for name in ("world", "robot-0")}
+    added = subprocess.run([sys.executable, "-m", "swarm.cli", "deploy", "add", "--robots", "1", "--out", str(keys)],
+                           capture_output=True, text=True, timeout=60)
+    assert added.returncode == 0, added.stderr
+    assert {name: configs[name].read_bytes() for name in shipped} == shipped
+    with _router(configs["router"], port):
+        with session_as(configs["world"]) as world, session_as(keys / "hosts/robot-2/zenoh.json5") as robot, \
+                session_as(configs["robot-0"]) as robot_0:
+            commands = _received(world, "swarm/robot/*/cmd")
+            time.sleep(0.5)
+            for _ in range(10):
+                robot.put("swarm/robot/2/cmd", b"its own")
+                robot.put("swarm/robot/0/cmd", b"as robot 0")
+                robot_0.put("swarm/robot/0/cmd", b"robot 0's own")
+                time.sleep(0.02)
+            assert _until(lambda: sum(payload == b"its own" for _, payload in commands) >= 10
+                          and sum(payload == b"robot 0's own" for _, payload in commands) >= 10), commands
+            time.sleep(0.3)
+            assert b"as robot 0" not in {payload for _, payload in commands}
+            assert {k for k, _ in commands} == {"swarm/robot/2/cmd", "swarm/robot/0/cmd"}

@@ -140,6 +140,10 @@ def replacing(target: Path, owned: set[str], keep_owned: bool) -> Iterator[Path]
             if not os.path.lexists(root / rel) or _identity(root / rel) != identity:
                 raise DeployError(f"{target / rel} was not written by swarm deploy, and the new deployment "
                                   f"writes that path: move it away first")
+        tools = _parents(owned)
+        for rel in dirs[::-1]:   # a directory the tool made and no longer uses goes with its files
+            if rel in tools and os.path.isdir(root / rel) and not os.listdir(root / rel):
+                os.rmdir(root / rel)
         old = _swap(root, target, existed)
     except OSError as e:
         shutil.rmtree(root, ignore_errors=True)
