@@ -279,11 +279,13 @@ BAD_KEYS = [
 def test_every_argument_is_checked_before_a_deployment_is_touched(tmp_path, capsys, bad):
     out = made(tmp_path)
     before = snapshot(out)
-    args = {"--robots": "3", "--router": ENDPOINT, **dict([bad])}
-    refused(capsys, "keys", *[x for kv in args.items() for x in kv], "--out", str(out), "--force")
+    argv = [x for kv in {"--robots": "3", "--router": ENDPOINT, **dict([bad])}.items() for x in kv]
+    assert "already holds" not in refused(capsys, "keys", *argv, "--out", str(out))   # the argument is refused
+    assert snapshot(out) == before
+    refused(capsys, "keys", *argv, "--out", str(out), "--force")
     assert snapshot(out) == before
     fresh = tmp_path / "fresh"
-    refused(capsys, "keys", *[x for kv in args.items() for x in kv], "--out", str(fresh))
+    refused(capsys, "keys", *argv, "--out", str(fresh))
     assert not fresh.exists() and snapshot(out) == before
 
 

@@ -463,10 +463,10 @@ def _write_router(store: Store, deployment: Deployment, revoked: set[str]) -> Pa
         # the router reads the dictionary by name: where it will be, not where it is being made
         transport = _link(None, {"usrpwd": {"user": "router", "password": passwords["router"],
                                             "dictionary_file": str((store.home / dictionary).resolve())}})
-    config = {"mode": "router", "listen": {"endpoints": [deployment.listen or deployment.router]},
-              "scouting": {"multicast": {"enabled": False}}, "transport": transport,
-              "access_control": {"enabled": True, "default_permission": "deny",
-                                 "rules": rules, "subjects": subjects, "policies": policies}}
+    config: dict[str, Any] = {"mode": "router", "listen": {"endpoints": [deployment.listen or deployment.router]},
+                              "scouting": {"multicast": {"enabled": False}}, "transport": transport,
+                              "access_control": {"enabled": True, "default_permission": "deny",
+                                                 "rules": rules, "subjects": subjects, "policies": policies}}
     if deployment.rate_limit:
         config["downsampling"] = rate_limits(Keys(deployment.prefix), deployment.robots, deployment.rate_limit)
     store.write(_bundle("router", "zenoh.json5"), json.dumps(config, indent=2), SECRET)

@@ -56,7 +56,8 @@ def cert_pem(cert: x509.Certificate) -> bytes:
     return cert.public_bytes(serialization.Encoding.PEM)
 
 
-def _builder(subject: str, issuer: x509.Name, public_key, now: dt.datetime, days: float) -> x509.CertificateBuilder:
+def _builder(subject: str, issuer: x509.Name, public_key: ec.EllipticCurvePublicKey, now: dt.datetime,
+             days: float) -> x509.CertificateBuilder:
     return (x509.CertificateBuilder().subject_name(_name(subject)).issuer_name(issuer)
             .public_key(public_key).serial_number(x509.random_serial_number())
             .not_valid_before(now - CLOCK_SKEW).not_valid_after(now + dt.timedelta(days=days))
@@ -70,7 +71,7 @@ def _ca(builder: x509.CertificateBuilder, path_length: int) -> x509.CertificateB
                                          crl_sign=True, encipher_only=False, decipher_only=False), critical=True))
 
 
-def _end(builder: x509.CertificateBuilder, usage) -> x509.CertificateBuilder:
+def _end(builder: x509.CertificateBuilder, usage: x509.ObjectIdentifier) -> x509.CertificateBuilder:
     return (builder.add_extension(x509.BasicConstraints(ca=False, path_length=None), critical=True)
             .add_extension(x509.KeyUsage(digital_signature=True, content_commitment=False, key_encipherment=False,
                                          data_encipherment=False, key_agreement=False, key_cert_sign=False,
@@ -94,7 +95,11 @@ class Authority:
 
     @classmethod
     def from_pem(cls, key: bytes, cert: bytes) -> Authority:
-        return cls(serialization.load_pem_private_key(key, password=None), x509.load_pem_x509_certificate(cert))
+        """The CA from its files; ValueError if they are not a key this module made and a certificate."""
+        private = serialization.load_pem_private_key(key, password=None)
+        if not isinstance(private, ec.EllipticCurvePrivateKey):
+            raise ValueError("the CA's key is not an ECDSA key")
+        return cls(private, x509.load_pem_x509_certificate(cert))
 
     def key_pem(self) -> bytes:
         return key_pem(self.key)
@@ -106,7 +111,7 @@ class Authority:
         return (builder.add_extension(x509.AuthorityKeyIdentifier.from_issuer_public_key(self.key.public_key()),
                                       critical=False).sign(self.key, hashes.SHA256()))
 
-    def _issue(self, common_name: str, usage, days: float, now: dt.datetime | None,
+    def _issue(self, common_name: str, usage: x509.ObjectIdentifier, days: float, now: dt.datetime | None,
                san: x509.SubjectAlternativeName | None = None) -> Issued:
         """A key and an end certificate (CN = common_name) under a fresh issuer for it
         alone; the issuer's key is dropped here, so it signs nothing else, ever."""
