@@ -7,9 +7,11 @@ import base64
 import datetime
 import json
 import os
+import signal
 import stat
 import subprocess
 import sys
+import time
 from pathlib import Path
 
 import pytest
@@ -459,3 +461,45 @@ def test_every_file_written_is_one_the_deployment_owns(tmp_path, scheme):
     rotate(out, "router")
     assert files() == owned(Deployment(3, deployment.router), set())
     assert sorted(p.name for p in tmp_path.iterdir()) == ["keys"]    # no tree left beside it
+
+
+def test_interrupted_midway_the_deployment_is_the_old_one_or_the_new_one_whole(tmp_path):
+    """Ctrl-C while `keys --force` is making its bundles: DIR is exactly as before (or, if
+    the signal came after the swap, the new deployment complete), and nothing is left beside it."""
+    out = tmp_path / "keys"
+    write_keys(2, ENDPOINT, out)
+    before = snapshot(out)
+    proc = subprocess.Popen([sys.executable, "-m", "swarm.cli", "deploy", "keys", "--robots", "200", "--router",
+                             ENDPOINT, "--out", str(out), "--force"], stderr=subprocess.PIPE, text=True)
+    try:
+        while not list(tmp_path.glob(".keys.*/hosts/robot-3/zenoh.json5")) and proc.poll() is None:
+            time.sleep(0.01)
+        proc.send_signal(signal.SIGINT)
+        _, err = proc.communicate(timeout=300)
+    finally:
+        proc.kill()
+    assert "Traceback" not in err, err
+    files = {str(p.relative_to(out)) for p in out.rglob("*") if p.is_file()}
+    print(f"exit {proc.returncode}")
+    if proc.returncode == 130:
+        assert snapshot(out) == before
+    else:
+        assert proc.returncode == 0 and files == owned(Deployment(200, ENDPOINT), set())
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["keys"]
+
+
+def test_without_an_atomic_exchange_two_renames_do_the_same(tmp_path, monkeypatch):
+    """Where renameat2 is missing (not Linux, an old C library, a file system without
+    RENAME_EXCHANGE) the fallback swaps with two renames; same result, nothing beside."""
+    from swarm.tools.deploy import staging
+    monkeypatch.setattr(staging, "_renameat2", lambda src, dst, flags: False)
+    out = tmp_path / "keys"
+    write_keys(2, ENDPOINT, out)
+    (out / "NOTES").write_text("mine")
+    robot_0 = _bundles(out)["robot-0"]
+    add(out, 1)
+    revoke(out, "robot-1")
+    assert _bundles(out)["robot-0"] == robot_0 and (out / "NOTES").read_text() == "mine"
+    files = {str(p.relative_to(out)) for p in out.rglob("*") if p.is_file()}
+    assert files == owned(Deployment(3, ENDPOINT), {"robot-1"}) | {"NOTES"}
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["keys"]

@@ -147,7 +147,8 @@ def replacing(target: Path, owned: set[str], keep_owned: bool) -> Iterator[Path]
         old = _swap(root, target, existed)
     except OSError as e:
         shutil.rmtree(root, ignore_errors=True)
-        raise DeployError(f"{e.filename or target}: {e.strerror}; {target} is unchanged") from None
+        where = str(e.filename).replace(str(root), str(target), 1) if e.filename else target   # as the user knows it
+        raise DeployError(f"{where}: {e.strerror}; {target} is unchanged") from None
     except BaseException:
         shutil.rmtree(root, ignore_errors=True)
         raise

@@ -99,7 +99,7 @@ def run(args: argparse.Namespace) -> int:
     endpoint = f"{'tls' if args.secure else 'tcp'}/127.0.0.1:{port}"
     if args.secure:
         from swarm.tools.deploy.bundles import write_keys
-        configs = write_keys(scenario.robots.count, endpoint, log_dir / "keys")
+        configs = write_keys(scenario.robots.count, endpoint, log_dir / "keys", force=True)  # a --logs reused: new keys
 
         def client(stem: str) -> list[str]:
             return ["--zenoh-config", str(configs[stem])]
