@@ -385,6 +385,11 @@ def test_an_out_of_another_users_is_refused(tmp_path, capsys):
         assert "belongs to user 4242" in refused(capsys, *argv, "--out", str(out))
     assert snapshot(out) == before
     os.chown(out, 0, 0)
+    os.chown(tmp_path, 4242, 4242)                                 # who owns the directory above may swap DIR
+    before = snapshot(out)
+    assert "belongs to user 4242" in refused(capsys, "add", "--robots", "1", "--out", str(out))
+    assert snapshot(out) == before
+    os.chown(tmp_path, 0, 0)
     os.chown(out / "hosts" / "robot-0" / "key.pem", 4242, 4242)   # a file of the tool's, now someone else's
     before = snapshot(out)
     assert "belongs to user 4242" in refused(capsys, "rotate", "robot-0", "--out", str(out))

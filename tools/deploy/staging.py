@@ -39,9 +39,19 @@ class DeployError(ValueError):
 def inspect(target: Path) -> bool:
     """Whether target exists. Refuses, before anything is touched, what must not be
     replaced: a symbolic link, something that is not a directory, a directory of
-    another user's, a path with no parent to build beside."""
+    another user's or in one, a path with no name of its own."""
     if not target.name or target.name in (".", ".."):
         raise DeployError(f"--out {target}: give a directory by its own name (e.g. /etc/swarm/keys)")
+    try:
+        above = os.stat(target.parent)
+    except FileNotFoundError:
+        above = None   # made by the command, as this user's
+    except OSError as e:
+        raise DeployError(f"{target.parent}: {e.strerror}") from None
+    if above is not None and above.st_uid not in (0, os.geteuid()):
+        raise DeployError(f"{target.parent} belongs to user {above.st_uid}, who could replace {target.name} in it "
+                          f"while swarm deploy writes keys there: give a directory in one of this user's or "
+                          f"root's")
     try:
         st = os.lstat(target)
     except FileNotFoundError:
