@@ -356,8 +356,8 @@ class Store:
 
 
 def _revoked(store: Store, deployment: Deployment) -> set[str]:
-    names = store.json("ca/revoked.json")
-    if not isinstance(names, list) or not all(isinstance(n, str) and n in deployment.names() for n in names):
+    names, known = store.json("ca/revoked.json"), set(deployment.names())
+    if not isinstance(names, list) or not all(isinstance(n, str) and n in known for n in names):
         raise DeployError(f"{store.home / 'ca/revoked.json'} is not a list of this deployment's process names")
     return set(names)
 
