@@ -98,8 +98,8 @@ def run(args: argparse.Namespace) -> int:
     port = args.port or free_port()
     endpoint = f"{'tls' if args.secure else 'tcp'}/127.0.0.1:{port}"
     if args.secure:
-        from swarm.tools.deploy.keys import write_keys
-        configs = write_keys(scenario.robots.count, endpoint, log_dir / "keys")
+        from swarm.tools.deploy.bundles import write_keys
+        configs = write_keys(scenario.robots.count, endpoint, log_dir / "keys", force=True)  # a --logs reused: new keys
 
         def client(stem: str) -> list[str]:
             return ["--zenoh-config", str(configs[stem])]
