@@ -18,6 +18,7 @@ from pathlib import Path
 
 from swarm.transport import client_args, open_session
 from swarm.tools.run.children import free_port  # noqa: F401  (tests import it from here)
+from swarm.tools.run.children import read_pids, spawn, stop, swarm_command
 
 
 def alive(pid: int) -> bool:
@@ -51,13 +52,10 @@ class SwarmUp:
         return f"tcp/127.0.0.1:{self.port}"
 
     def pids(self, timeout: float = 60.0) -> dict[str, int]:
-        path = self.logs / "pids.json"
-        deadline = time.monotonic() + timeout
-        while not path.exists():
-            assert time.monotonic() < deadline, "swarm up never wrote pids.json"
-            assert self.proc.poll() is None, f"swarm up exited early: {self.output()}"
-            time.sleep(0.05)
-        return json.loads(path.read_text())
+        pids = read_pids(self.logs, self.proc, timeout)
+        assert self.proc.poll() is None or pids, f"swarm up exited early: {self.output()}"
+        assert pids, "swarm up never wrote pids.json"
+        return pids
 
     def wait(self, timeout: float) -> tuple[int, str, str]:
         out, err = self.proc.communicate(timeout=timeout)
@@ -82,13 +80,12 @@ def swarm_verb(tmp_path: Path, verb: str, *args: str):
     """`swarm VERB ARGS --logs DIR` in its own session; afterwards none of
     its children (pids.json in DIR) may be left, whatever happened."""
     logs = tmp_path / "logs"
-    proc = subprocess.Popen([sys.executable, "-m", "swarm.cli", verb, *args, "--logs", str(logs)],
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-                            start_new_session=True)
+    proc = spawn(swarm_command([verb, *args, "--logs", str(logs)]), stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                 text=True)
     try:
         yield proc, logs
     finally:
-        if proc.poll() is None:
+        if proc.poll() is None:   # killed hard: its children must still go by themselves (PR_SET_PDEATHSIG)
             os.killpg(proc.pid, signal.SIGKILL)
             proc.communicate()
         pids = json.loads((logs / "pids.json").read_text()) if (logs / "pids.json").exists() else {}
@@ -124,9 +121,7 @@ class Started:
 
     def command(self, name: str, command: list[str], env: dict | None = None) -> subprocess.Popen:
         """Any command, as `name` (its log goes on if the name was used before)."""
-        with open(self.logs / f"{name}.log", "ab") as log:
-            proc = subprocess.Popen(command, stdout=log, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL,
-                                    start_new_session=True, env=env)
+        proc = spawn(command, self.logs / f"{name}.log", env)
         self.procs[name] = proc
         return proc
 
@@ -145,10 +140,4 @@ class Started:
         return self
 
     def __exit__(self, *exc) -> None:
-        for proc in self.procs.values():
-            if proc.poll() is None:
-                try:
-                    os.killpg(proc.pid, signal.SIGKILL)
-                except ProcessLookupError:
-                    pass
-            proc.wait()
+        stop(self.procs.values(), grace=0.0)

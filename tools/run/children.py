@@ -1,30 +1,65 @@
-"""Child processes of a run: start `swarm VERB` with a log file, stop them all,
-and the socket helpers a launcher needs (a free port, waiting for one).
+"""The one launcher of a run's processes: router, world, leader, robots,
+recorder and view (`swarm up`, `swarm faults`, `swarm bench` and the tests).
 
-Children get PR_SET_PDEATHSIG, so none outlives a launcher that is itself
-killed; stop_all gives SIGTERM, then SIGKILL after the grace period.
+Every child is its own process group with its log file, and gets
+PR_SET_PDEATHSIG, so none outlives a launcher that is itself killed. There is
+one stop idiom, `stop`: SIGTERM to each group, the grace period, then SIGKILL
+of every group still there. `Children` is a context manager that stops all it
+started on the way out, whether by the run's end, an exception or Ctrl-C.
+
+It also writes and reads pids.json (who is who, for operators and fault
+tests), builds the router's argv, refuses a router port something else
+already listens on, waits for the router and says which child left early.
 """
 
 from __future__ import annotations
 
 import ctypes
 import json
+import os
 import signal
 import socket
 import subprocess
 import sys
 import time
+from collections.abc import Callable, Iterable, Iterator, Sequence
+from contextlib import contextmanager
 from pathlib import Path
+from typing import IO, Any
+
+from swarm.config import ConfigError
+from swarm.transport import RATE_FACTOR
 
 # Every child must be gone this long after the run ends.
 GRACE_S = 3.0
 PR_SET_PDEATHSIG = 1
+# How long a router may take to open its port on a loaded machine, s.
+ROUTER_START_S = 20.0
+POLL_S = 0.05
+
+
+class LaunchFailed(ConfigError):
+    """A process of the run could not be started or left early; the message is one line.
+    A ConfigError, so `swarm VERB` prints it as one line with exit 2."""
 
 
 def free_port() -> int:
     with socket.socket() as s:
         s.bind(("127.0.0.1", 0))
         return s.getsockname()[1]
+
+
+def port_taken(port: int, host: str = "127.0.0.1") -> bool:
+    """Whether something already listens on host:port. SO_REUSEADDR, as zenoh's own
+    listener has it: a port with only TIME_WAIT connections left (a restarted router)
+    is free, one with a listening socket is not."""
+    with socket.socket() as s:
+        s.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+        try:
+            s.bind((host, port))
+        except OSError:
+            return True
+    return False
 
 
 def _die_with_parent() -> None:
@@ -38,27 +73,142 @@ def wait_for_port(port: int, timeout: float, host: str = "127.0.0.1") -> bool:
         with socket.socket() as s:
             if s.connect_ex((host, port)) == 0:
                 return True
-        time.sleep(0.05)
+        time.sleep(POLL_S)
     return False
 
 
+def spawn(command: Sequence[str], log: Path | None = None, env: dict[str, str] | None = None,
+          stdout: int | IO[Any] | None = None, stderr: int | IO[Any] | None = None,
+          text: bool = False) -> subprocess.Popen:
+    """Any command as its own process group (so that `stop` reaches its children too),
+    stdin closed; its output appended to `log`, or to stdout/stderr as given."""
+    handle = open(log, "ab") if log is not None else None
+    try:
+        return subprocess.Popen(list(command), stdin=subprocess.DEVNULL,
+                                stdout=handle if handle is not None else stdout,
+                                stderr=subprocess.STDOUT if handle is not None else stderr,
+                                env=env, text=text, start_new_session=True,
+                                preexec_fn=_die_with_parent if sys.platform == "linux" else None)
+    finally:
+        if handle is not None:
+            handle.close()
+
+
+def swarm_command(argv: Sequence[str], host: Sequence[str] = (), module: str = "swarm.cli") -> list[str]:
+    """`swarm ARGV` (or `python -m MODULE ARGV`) with this interpreter, under an optional
+    command prefix that runs it elsewhere, e.g. ["ip", "netns", "exec", NS]."""
+    return [*host, sys.executable, "-m", module, *argv]
+
+
+def _signal_group(proc: subprocess.Popen, signum: int) -> None:
+    try:
+        os.killpg(proc.pid, signum)
+    except (ProcessLookupError, PermissionError):
+        pass   # the group is gone (PermissionError: macOS says so for a reaped leader)
+
+
+def stop(procs: Iterable[subprocess.Popen], grace: float = GRACE_S) -> None:
+    """The one stop idiom: SIGTERM (and SIGCONT, for a paused one) to each process's group,
+    up to `grace` s for all to leave, then SIGKILL of every group; each one is reaped."""
+    procs = list(procs)
+    for proc in procs:
+        if proc.poll() is None:
+            _signal_group(proc, signal.SIGTERM)
+            _signal_group(proc, signal.SIGCONT)
+    deadline = time.monotonic() + grace
+    for proc in procs:
+        try:
+            proc.wait(timeout=max(0.0, deadline - time.monotonic()))
+        except subprocess.TimeoutExpired:
+            pass
+    for proc in procs:
+        _signal_group(proc, signal.SIGKILL)   # a leader gone early may have left its own children
+        proc.wait()
+
+
+@contextmanager
+def started(command: Sequence[str], **popen: Any) -> Iterator[subprocess.Popen]:
+    """One command (spawn's arguments) that is stopped on the way out, whatever happened."""
+    proc = spawn(command, **popen)
+    try:
+        yield proc
+    finally:
+        stop([proc])
+
+
+def read_pids(log_dir: Path, proc: subprocess.Popen | None = None, timeout: float = 60.0) -> dict[str, int]:
+    """The pids.json a launcher writes into log_dir, once it is there; empty if `proc`
+    (the launcher) exits first or timeout s pass."""
+    path = log_dir / "pids.json"
+    deadline = time.monotonic() + timeout
+    while not path.exists():
+        if (proc is not None and proc.poll() is not None) or time.monotonic() > deadline:
+            return {}
+        time.sleep(POLL_S)
+    return json.loads(path.read_text())
+
+
+def router_argv(*, listen: str | None = None, zenoh_config: Path | None = None, realtime: bool = False,
+                dt: float = 0.1, robots: int = 0) -> list[str]:
+    """`swarm router`'s argv: listening on an endpoint, or by a config file (--secure);
+    in realtime, with the rate limits that drop a flood before it reaches anyone."""
+    argv = ["router", "--zenoh-config", str(zenoh_config)] if zenoh_config is not None else \
+        ["router", "--listen", str(listen)]
+    if realtime:
+        argv += ["--rate-limit", str(RATE_FACTOR / dt), "--robots", str(robots)]
+    return argv
+
+
+def describe_exit(code: int) -> str:
+    return f"killed by signal {-code}" if code < 0 else f"exit {code}"
+
+
 class Children:
-    """The processes of one run, with their logs."""
+    """The processes of one run, each by name with its log in log_dir.
+    As a context manager, stops every one of them on the way out."""
 
     def __init__(self, log_dir: Path) -> None:
         self.log_dir = log_dir
         self.procs: dict[str, subprocess.Popen] = {}
 
-    def start(self, name: str, argv: list[str], host: list[str] = (), module: str = "swarm.cli") -> subprocess.Popen:
+    def __enter__(self) -> Children:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.stop_all()
+
+    def start(self, name: str, argv: Sequence[str], host: Sequence[str] = (),
+              module: str = "swarm.cli") -> subprocess.Popen:
         """Start `swarm ARGV` (or `python -m MODULE ARGV`) as `name` (again, if it was started
         before: its log goes on). host: a command prefix that runs it elsewhere, e.g.
         ["ip", "netns", "exec", NS]."""
-        log = open(self.log_dir / f"{name}.log", "ab")
-        proc = subprocess.Popen([*host, sys.executable, "-m", module, *argv], stdout=log,
-                                stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL,
-                                preexec_fn=_die_with_parent if sys.platform == "linux" else None)
-        log.close()
+        return self.command(name, swarm_command(argv, host, module))
+
+    def command(self, name: str, command: Sequence[str], env: dict[str, str] | None = None) -> subprocess.Popen:
+        """Any command as `name`, its output in name.log."""
+        proc = spawn(command, self.log_dir / f"{name}.log", env)
         self.procs[name] = proc
+        return proc
+
+    def start_router(self, argv: Sequence[str], port: int, host: str = "127.0.0.1",
+                     prefix: Sequence[str] = (), check_free: bool = True) -> subprocess.Popen:
+        """Start the router as "router" and wait until it listens on host:port. Raises
+        LaunchFailed at once if something else listens there already (a run owns its port;
+        its robots must not join another's router) or the router exits first.
+        check_free=False where this process cannot see the router's port (another network
+        namespace)."""
+        if check_free and port_taken(port, host):
+            raise LaunchFailed(f"the router's port {host}:{port} is taken by another process; "
+                               "choose another --port, or none for a free one")
+        proc = self.start("router", argv, prefix)
+        deadline = time.monotonic() + ROUTER_START_S
+        while not wait_for_port(port, POLL_S, host):
+            if proc.poll() is not None:
+                raise LaunchFailed(f"the router exited ({describe_exit(proc.returncode)}): "
+                                   f"{self.tail('router', 1)}")
+            if time.monotonic() > deadline:
+                raise LaunchFailed(f"the router did not open {host}:{port} in {ROUTER_START_S:.0f} s; "
+                                   f"see {self.log_dir / 'router.log'}")
         return proc
 
     def write_pids(self) -> None:
@@ -67,18 +217,20 @@ class Children:
         pids.write_text(json.dumps({name: proc.pid for name, proc in self.procs.items()}))
         pids.rename(self.log_dir / "pids.json")  # atomic: a reader never sees half a file
 
+    def exited(self, names: Callable[[str], bool] = lambda _name: True) -> tuple[str, int] | None:
+        """The first child (in start order) among those `names` selects that has exited,
+        with its exit code (negative: the signal that killed it); None if all still run."""
+        for name, proc in self.procs.items():
+            if names(name) and proc.poll() is not None:
+                return name, proc.returncode
+        return None
+
     def stop_all(self) -> None:
-        for proc in self.procs.values():
-            if proc.poll() is None:
-                proc.send_signal(signal.SIGTERM)
-        deadline = time.monotonic() + GRACE_S
-        for proc in self.procs.values():
-            try:
-                proc.wait(timeout=max(0.0, deadline - time.monotonic()))
-            except subprocess.TimeoutExpired:
-                proc.kill()
-                proc.wait()
+        stop(self.procs.values())
 
     def tail(self, name: str, lines: int = 15) -> str:
-        text = (self.log_dir / f"{name}.log").read_text(errors="replace").splitlines()
+        try:
+            text = (self.log_dir / f"{name}.log").read_text(errors="replace").splitlines()
+        except FileNotFoundError:
+            return ""
         return "\n".join(text[-lines:])

@@ -2,7 +2,8 @@
 each its own OS process on this machine, supervised until the run ends.
 
 On the end of the run, Ctrl-C or SIGTERM every child is stopped
-(swarm/tools/run/children.py).
+(tools/run/children.py). A robot, the leader, the recorder, the view or the
+router that leaves before the world's finish fails the run, by name.
 """
 
 from __future__ import annotations
@@ -21,9 +22,9 @@ from swarm.config import ConfigError
 from swarm.keys import Keys
 from swarm.laws import LAWS
 from swarm.messages import WorldState
-from swarm.transport import RATE_FACTOR, Drops, Latest, client_args, decoding_callback, open_session
+from swarm.transport import Drops, Latest, client_args, decoding_callback, open_session
 from swarm.tools.progress import Progress
-from swarm.tools.run.children import Children, free_port, wait_for_port
+from swarm.tools.run.children import Children, describe_exit, free_port, router_argv
 from swarm.world.scenario import Scenario, add_scenario_overrides, check_history, load_with_overrides
 
 
@@ -46,6 +47,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     add_scenario_overrides(parser)
 
 
+MAX_PORT = 65535
 # One OS process per robot: more than this on one machine is a typo (or a fork bomb).
 MAX_LOCAL_ROBOTS = 1000
 
@@ -91,6 +93,8 @@ def prepare(scenario: Scenario, logs: str | None, prefix: str) -> tuple[dict, Pa
 
 
 def run(args: argparse.Namespace) -> int:
+    if not 0 <= args.port <= MAX_PORT:
+        raise ConfigError(f"--port {args.port}: a TCP port is 1 … {MAX_PORT} (0: a free one)")
     scenario = load_with_overrides(args)  # fail here, in one line, on a bad file
     if args.out:
         check_history(scenario.world, scenario.robots.count, scenario.path)
@@ -103,41 +107,42 @@ def run(args: argparse.Namespace) -> int:
 
         def client(stem: str) -> list[str]:
             return ["--zenoh-config", str(configs[stem])]
-        router_argv = ["router", "--zenoh-config", str(configs["router"])]
+        router = router_argv(zenoh_config=configs["router"], realtime=args.mode == "realtime",
+                             dt=scenario.world.dt, robots=scenario.robots.count)
         observer = configs["observer"]
     else:
         def client(stem: str) -> list[str]:
             return ["--connect", endpoint]
-        router_argv = ["router", "--listen", endpoint]
+        router = router_argv(listen=endpoint, realtime=args.mode == "realtime", dt=scenario.world.dt,
+                             robots=scenario.robots.count)
         observer = None
-    if args.mode == "realtime":  # the router drops a flood before it reaches anyone
-        router_argv += ["--rate-limit", str(RATE_FACTOR / scenario.world.dt), "--robots", str(scenario.robots.count)]
     metrics_path = Path(args.metrics) if args.metrics else log_dir / "metrics.json"
+    metrics_path.unlink(missing_ok=True)   # its appearance is the world's finish (see supervise)
     spec = RunSpec(scenario_file, scenario.robots.count, metrics_path, args.mode, args.timeout, args.record, args.out,
                    args.view)
     argvs = role_argvs(spec, client)
-    children = Children(log_dir)
-    try:
-        children.start("router", router_argv)
-        if not wait_for_port(port, 20.0):
-            print(f"swarm up: error: the router did not open {endpoint}\n{children.tail('router')}",
-                  file=sys.stderr)
-            return 1
+    with Children(log_dir) as children:
+        children.start_router(router, port)
+        print(f"swarm up: router {endpoint}; logs in {log_dir}", file=sys.stderr, flush=True)
         for name, argv in argvs.items():
             children.start(name, argv)
-        world, recorder = children.procs["world"], children.procs.get("recorder")
+        recorder = children.procs.get("recorder")
         children.write_pids()
-        code = supervise(world, scenario, endpoint, stop, observer)
-        if recorder is not None and code == 0:
+        code, early = supervise(children, scenario, endpoint, stop, observer, metrics_path)
+        if recorder is not None and code == 0 and early is None:
             try:  # it leaves by itself once the 'finished' event is in the file
                 recorder.wait(timeout=10.0)
             except subprocess.TimeoutExpired:
                 pass
-    finally:
-        children.stop_all()
     if stop["signal"] is not None and not scenario.world.open_ended:
         print(f"swarm up: stopped by signal {stop['signal']}; logs in {log_dir}", file=sys.stderr)
         return 128 + stop["signal"]
+    if early is not None:
+        name, exit_code = early
+        said = f": {children.tail(name, 1)}" if exit_code > 0 and children.tail(name, 1) else ""
+        print(f"swarm up: error: {name} left before the world's finish ({describe_exit(exit_code)}){said}; "
+              f"logs in {log_dir}", file=sys.stderr)
+        return 1
     if code != 0:
         print(f"swarm up: error: the world exited with {code}; logs in {log_dir}\n{children.tail('world')}",
               file=sys.stderr)
@@ -179,15 +184,24 @@ def role_argvs(spec: RunSpec, client) -> dict[str, list[str]]:
     return argvs
 
 
-def supervise(world: subprocess.Popen, scenario, endpoint: str, stop: dict, config: Path | None = None) -> int:
-    """Show progress until the world exits or a signal arrives; the world's exit code.
-    A signal ends an open-ended run the way its end would: the world finishes it."""
+def supervise(children: Children, scenario: Scenario, endpoint: str, stop: dict, config: Path | None,
+              metrics: Path) -> tuple[int, tuple[str, int] | None]:
+    """Show progress until the world exits, a signal arrives or another process leaves
+    before the world's finish: (the world's exit code, or -1 if it did not exit by itself;
+    the process that left early and its exit code, or None). A signal ends an open-ended
+    run the way its end would: the world finishes it.
+
+    The world's finish is its metrics file appearing: the world writes it before it
+    announces the end that robots, the leader and the recorder leave on, and no peer on
+    the network can forge a file (a forged announcement can make them leave early)."""
+    world = children.procs["world"]
     open_ended = scenario.world.open_ended
     latest = Latest()
     options = client_args(endpoint)
     if config is not None:  # --secure: the observer's credentials and rights
         options.connect, options.zenoh_config = [], str(config)
     session = open_session(options)
+    early = None
     try:
         session.declare_subscriber(Keys().state, decoding_callback(WorldState, Drops("up"), latest.put))
         bar = Progress(None if scenario.world.open_ended else scenario.world.ticks, "tick", "up")
@@ -197,6 +211,9 @@ def supervise(world: subprocess.Popen, scenario, endpoint: str, stop: dict, conf
                 world.send_signal(signal.SIGTERM)
                 ending = True
             time.sleep(0.1)
+            early = _left_early(children, metrics)
+            if early is not None:
+                break
             state = latest.get()
             if state is not None:
                 bar.postfix(f"t={state.time:.1f}s min_dist={state.min_distance:.3f}m")
@@ -204,4 +221,14 @@ def supervise(world: subprocess.Popen, scenario, endpoint: str, stop: dict, conf
         bar.close()
     finally:
         session.close()
-    return world.wait() if stop["signal"] is None or open_ended else -1
+    if early is None and world.poll() is not None:  # one that left in the world's last 0.1 s
+        early = _left_early(children, metrics)
+    if early is not None or not (stop["signal"] is None or open_ended):
+        return -1, early
+    return world.wait(), None
+
+
+def _left_early(children: Children, metrics: Path) -> tuple[str, int] | None:
+    """A process other than the world that has exited while the world has not finished."""
+    gone = children.exited(lambda name: name != "world")
+    return gone if gone is not None and not metrics.exists() else None

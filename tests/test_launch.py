@@ -1,0 +1,135 @@
+"""The launcher (tools/run/children.py) and `swarm up`'s verdict on a run, with real processes."""
+
+from __future__ import annotations
+
+import os
+import signal
+import socket
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+from processes import alive, observer, swarm_up
+from swarm.keys import Keys
+from swarm.messages import WorldState
+from swarm.tools.run.children import Children, LaunchFailed, free_port, read_pids, router_argv
+from swarm.transport import Drops, Latest, decoding_callback
+
+pytestmark = pytest.mark.integration
+
+# A child that ignores SIGTERM and starts a grandchild in its own group, printing both pids.
+STUBBORN = ("import os, signal, subprocess, sys, time\n"
+            "signal.signal(signal.SIGTERM, signal.SIG_IGN)\n"
+            "g = subprocess.Popen([sys.executable, '-c', 'import signal, time; "
+            "signal.signal(signal.SIGTERM, signal.SIG_IGN); time.sleep(600)'])\n"
+            "print(os.getpid(), g.pid, flush=True)\n"
+            "time.sleep(600)\n")
+
+
+def _pids_in_log(path: Path, timeout: float = 20.0) -> list[int]:
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        words = path.read_text().split() if path.exists() else []
+        if len(words) == 2:
+            return [int(w) for w in words]
+        time.sleep(0.05)
+    raise AssertionError(f"no pids in {path}")
+
+
+def test_children_stops_a_stubborn_child_and_its_group_even_on_an_exception(tmp_path):
+    with pytest.raises(RuntimeError):
+        with Children(tmp_path) as children:
+            children.command("stubborn", [sys.executable, "-c", STUBBORN])
+            pids = _pids_in_log(tmp_path / "stubborn.log")
+            assert all(alive(p) for p in pids)
+            raise RuntimeError("the run failed")
+    deadline = time.monotonic() + 5.0   # SIGKILL of the group is delivered, not awaited, for the grandchild
+    while any(alive(p) for p in pids) and time.monotonic() < deadline:
+        time.sleep(0.05)
+    assert not any(alive(p) for p in pids), "a child or grandchild outlived its launcher"
+
+
+def test_children_stops_a_paused_child(tmp_path):
+    with Children(tmp_path) as children:
+        proc = children.command("paused", [sys.executable, "-c", "import time; time.sleep(600)"])
+        os.kill(proc.pid, signal.SIGSTOP)
+    assert proc.returncode is not None and not alive(proc.pid)
+
+
+def test_pids_json_is_written_and_read_back(tmp_path):
+    with Children(tmp_path) as children:
+        children.command("a", [sys.executable, "-c", "import time; time.sleep(600)"])
+        children.command("b", [sys.executable, "-c", "pass"])
+        children.write_pids()
+        assert read_pids(tmp_path) == {name: proc.pid for name, proc in children.procs.items()}
+        children.procs["b"].wait()
+        assert children.exited() == ("b", 0)
+        assert children.exited(lambda name: name == "a") is None
+
+
+def test_a_router_on_a_taken_port_is_refused_before_it_starts(tmp_path):
+    with socket.socket() as other:
+        other.bind(("127.0.0.1", 0))
+        other.listen()
+        port = other.getsockname()[1]
+        with Children(tmp_path) as children:
+            with pytest.raises(LaunchFailed, match=f"127.0.0.1:{port} is taken"):
+                children.start_router(router_argv(listen=f"tcp/127.0.0.1:{port}"), port)
+            assert "router" not in children.procs
+
+
+def test_a_router_that_exits_at_start_fails_at_once_with_its_last_line(tmp_path):
+    port = free_port()
+    start = time.monotonic()
+    with Children(tmp_path) as children:
+        with pytest.raises(LaunchFailed, match="the router exited"):
+            children.start_router(["router", "--listen", "nonsense/127.0.0.1:1"], port)
+    assert time.monotonic() - start < 15.0
+
+
+def test_the_router_argv_carries_the_rate_limit_in_realtime_only():
+    assert router_argv(listen="tcp/127.0.0.1:1") == ["router", "--listen", "tcp/127.0.0.1:1"]
+    realtime = router_argv(zenoh_config=Path("r.json5"), realtime=True, dt=0.1, robots=5)
+    assert realtime[:3] == ["router", "--zenoh-config", "r.json5"]
+    assert realtime[realtime.index("--robots") + 1] == "5" and float(realtime[realtime.index("--rate-limit") + 1]) > 10
+
+
+def test_swarm_up_fails_naming_a_robot_killed_mid_run(tmp_path):
+    with swarm_up(tmp_path, "diamond", "--duration", "60") as up:
+        pids = up.pids()
+        with observer(up) as session:
+            latest = Latest()
+            session.declare_subscriber(Keys().state, decoding_callback(WorldState, Drops("test"), latest.put))
+            deadline = time.monotonic() + 60
+            while (latest.get() is None or latest.get().tick < 20) and time.monotonic() < deadline:
+                time.sleep(0.05)
+            assert latest.get() is not None, "the run never started"
+            os.kill(pids["robot-2"], signal.SIGKILL)
+            code, _, stderr = up.wait(timeout=60)
+    assert code != 0
+    assert "robot-2 left before the world's finish (killed by signal 9)" in stderr
+    assert not any(alive(p) for p in pids.values())
+
+
+def test_swarm_up_says_where_it_runs_and_a_normal_run_exits_0(tmp_path):
+    with swarm_up(tmp_path, "diamond", "--duration", "2") as up:
+        code, _, stderr = up.wait(timeout=120)
+    assert code == 0, stderr
+    assert f"swarm up: router tcp/127.0.0.1:{up.port}; logs in {up.logs}" in stderr
+
+
+def test_swarm_up_on_a_taken_port_fails_in_one_line_at_once(tmp_path):
+    import subprocess
+    with socket.socket() as other:
+        other.bind(("127.0.0.1", 0))
+        other.listen()
+        port = other.getsockname()[1]
+        start = time.monotonic()
+        done = subprocess.run([sys.executable, "-m", "swarm.cli", "up", "diamond", "--port", str(port),
+                               "--logs", str(tmp_path / "logs")], capture_output=True, text=True, timeout=60)
+    assert done.returncode == 2 and time.monotonic() - start < 5.0
+    lines = done.stderr.strip().splitlines()
+    assert len(lines) == 1 and f"127.0.0.1:{port} is taken" in lines[0]
+    assert not (tmp_path / "logs" / "pids.json").exists()
