@@ -30,13 +30,13 @@ from pathlib import Path
 from swarm.config import ConfigError
 from swarm.messages import Event, WorldState
 from swarm.keys import Keys
-from swarm.transport import RATE_FACTOR, Drops, client_args, decoding_callback, open_session
+from swarm.transport import Drops, client_args, decoding_callback, open_session
 from swarm.tools.faults import hosts as hosts_module
 from swarm.tools.faults.plan import LINK_KINDS, Fault, FaultPlan, load_plan
 from swarm.tools.faults.report import Injected, Sample, report, table
 from swarm.tools.faults.proxy import FaultProxy, LinkFaults
 from swarm.tools.progress import Progress
-from swarm.tools.run.children import Children, free_port, wait_for_port
+from swarm.tools.run.children import Children, free_port, router_argv
 from swarm.tools.run.up import RunSpec, prepare, role_argvs
 from swarm.world.scenario import add_scenario_overrides, load_with_overrides
 
@@ -184,9 +184,11 @@ class Faults:
             self.restarts += 1
             out = argv.index("--out") + 1
             argv[out] = str(Path(argv[out]).with_suffix(f".restart-{self.restarts}.mcap"))
-        self.children.start(name, argv, self.links.host(name))
-        if name == "router":
-            wait_for_port(self.links.port, 20.0, self.links.router[0])
+        if name == "router":   # its port is its own again: nothing else may have taken it meanwhile
+            self.children.start_router(argv, self.links.port, self.links.router[0], self.links.host(name),
+                                       check_free=self.links.hosts is None)
+        else:
+            self.children.start(name, argv, self.links.host(name))
         self.children.write_pids()
 
 
@@ -206,17 +208,16 @@ def run(args: argparse.Namespace) -> int:
         hosts = stack.enter_context(hosts_module.Hosts(scenario.robots.count)) if args.hosts else None
         links = Links(plan, hosts)
         stack.callback(links.close)
-        stack.callback(children.stop_all)  # runs first: processes go before their namespaces
-        rates = (["--rate-limit", str(RATE_FACTOR / scenario.world.dt), "--robots", str(scenario.robots.count)]
-                 if args.mode == "realtime" else [])
-        argvs = {"router": ["router", "--listen", links.listen, *rates],
+        stack.enter_context(children)  # leaves first: processes go before their namespaces
+        argvs = {"router": router_argv(listen=links.listen, realtime=args.mode == "realtime", dt=scenario.world.dt,
+                                       robots=scenario.robots.count),
                  **role_argvs(spec, lambda name: ["--connect", links.endpoint(name)])}
+        # in its own namespace the hub's port is not this process's to check
+        children.start_router(argvs["router"], links.port, links.router[0], links.host("router"),
+                              check_free=hosts is None)
         for name, argv in argvs.items():
-            children.start(name, argv, links.host(name))
-            if name == "router" and not wait_for_port(links.port, 20.0, links.router[0]):
-                print(f"swarm faults: error: the router did not start\n{children.tail('router')}",
-                      file=sys.stderr)
-                return 1
+            if name != "router":
+                children.start(name, argv, links.host(name))
         children.write_pids()
         session = stack.enter_context(open_session(client_args(links.observer)))
         observer = Observer(session, Keys())

@@ -12,16 +12,16 @@ import json
 import signal
 import statistics
 import subprocess
-import sys
 import tempfile
 import time
+from collections.abc import Callable
 from contextlib import contextmanager
 from pathlib import Path
 
 import numpy as np
 
 from swarm.keys import Keys
-from swarm.tools.run.children import free_port
+from swarm.tools.run.children import Children, free_port, read_pids, router_argv, started, swarm_command
 from swarm.tools.studies.procstat import cpu_s, rss_mb
 from swarm.tools.studies.runtime_bench import bench_runtime, run_up
 from swarm.tools.studies.scaling import scaled
@@ -31,27 +31,36 @@ from swarm.world.model import WorldModel
 from swarm.world.scenario import load_scenario
 from swarm.tools import markdown
 
-BENCHES = ("engine", "runtime", "recorder", "raycast", "soak", "flood", "spawn", "tls", "view", "footprint")
-
-
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("name", nargs="?", choices=BENCHES, default="engine")
-    parser.add_argument("--robots", type=int, nargs="+", default=None,
-                        help="engine: N values (default 20 100 1000); runtime: realtime N values "
-                             "(default 20 50 100 150 200); tls: N values (default 20)")
-    parser.add_argument("--duration", type=float, default=30.0,
-                        help="runtime: simulated seconds per run (default 30)")
-    parser.add_argument("--lockstep-duration", type=float, default=120.0,
-                        help="runtime: simulated seconds of the lockstep runs (default 120)")
-    parser.add_argument("--raw", metavar="FILE.jsonl", help="runtime: append every run's row to this file")
-    parser.add_argument("--repeats", type=int, default=5)
-    parser.add_argument("--scenario", default="diamond", help="scenario file or built-in name (default: diamond)")
-    parser.add_argument("--irsim-python", metavar="PY",
-                        help="raycast: also time ir-sim's Lidar2D on the same scene with this Python "
-                             "(one that has `pip install ir-sim`)")
-    parser.add_argument("--minutes", type=float, default=60.0, help="soak: how long to run (default 60)")
-    parser.add_argument("--interval", type=float, default=60.0, help="soak: seconds between RSS samples")
-    parser.add_argument("--json", action="store_true")
+    benches = parser.add_subparsers(dest="name", required=True, metavar="BENCH")
+    for name, (add, run_bench) in BENCHES.items():
+        summary = (run_bench.__doc__ or "").split("\n\n")[0].replace("\n", " ")
+        sub = benches.add_parser(name, help=summary, description=summary)
+        add(sub)
+        sub.add_argument("--json", action="store_true", help="print the rows as JSON")
+        sub.set_defaults(bench=run_bench)
+
+
+def _scenario(p: argparse.ArgumentParser, default: str = "diamond") -> None:
+    p.add_argument("--scenario", default=default, help=f"scenario file or built-in name (default: {default})")
+
+
+def _repeats(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--repeats", type=int, default=5, metavar="R", help="runs of each case (default 5)")
+
+
+def _robot_counts(p: argparse.ArgumentParser, default: list[int]) -> None:
+    p.add_argument("--robots", type=int, nargs="+", default=default, metavar="N",
+                   help=f"robot counts (default {' '.join(map(str, default))})")
+
+
+def _robots(p: argparse.ArgumentParser, default: int = 20) -> None:
+    p.add_argument("--robots", type=int, default=default, metavar="N", help=f"robots (default {default})")
+
+
+def _duration(p: argparse.ArgumentParser, default: float = 30.0) -> None:
+    p.add_argument("--duration", type=float, default=default, metavar="S",
+                   help=f"simulated seconds per run (default {default:g})")
 
 
 def _rate(fn, min_seconds: float) -> float:
@@ -100,21 +109,18 @@ def bench_soak(args) -> dict:
     every --interval s: each role's RSS after the first minute against its last."""
     with tempfile.TemporaryDirectory(prefix="swarm-soak-") as tmp:
         log_dir = Path(tmp)
-        robots = (args.robots or [20])[0]
-        proc = subprocess.Popen([sys.executable, "-m", "swarm.cli", "up", args.scenario, "--robots", str(robots),
-                                 "--mode", "realtime", "--duration", "inf", "--logs", str(log_dir),
-                                 "--metrics", str(log_dir / "m.json")],
-                                stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
-        while not (log_dir / "pids.json").exists() and proc.poll() is None:
-            time.sleep(0.1)
-        pids = json.loads((log_dir / "pids.json").read_text())
-        samples: list[tuple[float, dict[str, float | None]]] = []
-        start = time.monotonic()
-        while time.monotonic() - start < args.minutes * 60 and proc.poll() is None:
-            samples.append((time.monotonic() - start, {name: rss_mb(pid) for name, pid in pids.items()}))
-            time.sleep(args.interval)
-        proc.send_signal(signal.SIGTERM)
-        _, err = proc.communicate(timeout=60)
+        robots = args.robots
+        up = swarm_command(["up", args.scenario, "--robots", str(robots), "--mode", "realtime", "--duration", "inf",
+                            "--logs", str(log_dir), "--metrics", str(log_dir / "m.json")])
+        with started(up, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True) as proc:
+            pids = read_pids(log_dir, proc)
+            samples: list[tuple[float, dict[str, float | None]]] = []
+            start = time.monotonic()
+            while pids and time.monotonic() - start < args.minutes * 60 and proc.poll() is None:
+                samples.append((time.monotonic() - start, {name: rss_mb(pid) for name, pid in pids.items()}))
+                time.sleep(args.interval)
+            proc.send_signal(signal.SIGTERM)   # an open-ended run finishes on it, with its metrics
+            _, err = proc.communicate(timeout=60)
         if proc.returncode != 0:
             raise RuntimeError(f"swarm up failed: {err.strip()[-2000:]}")
         runtime = json.loads((log_dir / "m.json").read_text())["runtime"]
@@ -142,23 +148,17 @@ def watched_up(scenario: str, robots: int, seconds: float, prefix: str, *extra: 
     with tempfile.TemporaryDirectory(prefix=prefix) as tmp:
         log_dir = Path(tmp)
         port = free_port()
-        proc = subprocess.Popen([sys.executable, "-m", "swarm.cli", "up", scenario, "--robots", str(robots),
-                                 "--mode", "realtime", "--duration", str(seconds), "--port", str(port),
-                                 "--logs", str(log_dir), *extra], stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
-                                text=True)
-        try:
-            while not (log_dir / "pids.json").exists() and proc.poll() is None:
-                time.sleep(0.1)
-            pids = json.loads((log_dir / "pids.json").read_text())
+        up = swarm_command(["up", scenario, "--robots", str(robots), "--mode", "realtime", "--duration", str(seconds),
+                            "--port", str(port), "--logs", str(log_dir), *extra])
+        with started(up, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True) as proc:
+            pids = read_pids(log_dir, proc)
+            if not pids:
+                raise RuntimeError(f"swarm up failed: {proc.communicate()[1].strip()[-2000:]}")
             with open_session(client_args(f"tcp/127.0.0.1:{port}")) as session:
                 latest = Latest()
                 session.declare_subscriber(Keys().state, decoding_callback(WorldState, Drops("bench"), latest.put))
                 yield pids, session, latest
             proc.communicate(timeout=120)
-        finally:
-            if proc.poll() is None:
-                proc.kill()
-                proc.wait()
 
 
 def _until_tick(latest, tick: int) -> None:
@@ -193,7 +193,7 @@ def flood_run(scenario: str, robots: int, flood: bool, seconds: float) -> dict:
 
 def bench_flood(args) -> list[dict]:
     """The cost of a flood from one robot: the same run without and with it, alternated."""
-    n = (args.robots or [20])[0]
+    n = args.robots
     rows = []
     for _ in range(args.repeats):
         rows += [flood_run(args.scenario, n, False, args.duration), flood_run(args.scenario, n, True, args.duration)]
@@ -244,7 +244,7 @@ def view_run(scenario: str, robots: int, case: str, seconds: float) -> dict:
 def bench_view(args) -> list[dict]:
     """The cost of a live view: the same run without a view, with an idle one and with a
     connected client, in turn, `--repeats` times."""
-    n = (args.robots or [20])[0]
+    n = args.robots
     return [view_run(args.scenario, n, case, args.duration) for _ in range(args.repeats) for case in VIEW_CASES]
 
 
@@ -256,7 +256,7 @@ def bench_spawn(args) -> list[dict]:
     from swarm.world.spawn_loop import spawn_twin
     base = load_scenario(args.scenario)
     rows = []
-    for n in args.robots or [1000, 4000, 16000]:
+    for n in args.robots:
         scenario = scaled(base, n)
         obstacles = ObstacleArrays.from_scenario(scenario.obstacles)
         start = time.perf_counter()
@@ -279,7 +279,7 @@ def bench_tls(args) -> list[dict]:
     """The cost of encryption: `swarm up --secure` (mutual TLS, per-process ACL) against
     plain TCP, runs interleaved so that the machine's drift hits both alike."""
     rows = []
-    for n in args.robots or [20]:
+    for n in args.robots:
         for mode in ("lockstep", "realtime"):
             runs: dict[str, list[dict]] = {"tcp": [], "tls": []}
             for _ in range(args.repeats):
@@ -305,7 +305,6 @@ def bench_recorder(args) -> list[dict]:
     """Messages/s that `swarm record` writes without loss, against the bare MCAP writer."""
     import msgpack
     from swarm.transport import client_args, open_session
-    from swarm.tools.run.children import Children, wait_for_port
     from swarm.tools.record.mcap_file import RecordingWriter, read_recording
 
     count = 20000
@@ -325,11 +324,9 @@ def bench_recorder(args) -> list[dict]:
         for attempt in range(args.repeats):
             port = free_port()
             endpoint = f"tcp/127.0.0.1:{port}"
-            children = Children(Path(tmp))
             out = Path(tmp) / f"rec{attempt}.mcap"
-            try:
-                children.start("router", ["router", "--listen", endpoint])
-                wait_for_port(port, 20.0)
+            with Children(Path(tmp)) as children:
+                children.start_router(router_argv(listen=endpoint), port)
                 children.start("recorder", ["record", "--out", str(out), "--connect", endpoint])
                 with open_session(client_args(endpoint)) as session:
                     import zenoh
@@ -344,8 +341,6 @@ def bench_recorder(args) -> list[dict]:
                         pubs[key].put(payload)
                     sent_s = time.perf_counter() - start
                     time.sleep(2.0)
-            finally:
-                children.stop_all()
             messages = read_recording(out).messages
             span = (messages[-1].log_time - messages[0].log_time) / 1e9 if len(messages) > 1 else float("nan")
             rows.append({"path": "publisher -> router -> swarm record", "sent": count, "recorded": len(messages),
@@ -362,7 +357,7 @@ def bench_raycast(args) -> list[dict]:
 
     base = load_scenario("diamond_lidar")
     rows = []
-    for n in args.robots or [20, 100, 500]:
+    for n in args.robots:
         scenario = scaled(base, n)
         world = WorldModel(scenario)
         lidar: LidarWorld = world.lidar
@@ -412,54 +407,17 @@ def runtime_cells(r: dict) -> tuple:
 
 
 def run(args: argparse.Namespace) -> int:
-    if args.name == "spawn":
-        return _report(args, bench_spawn(args), ("robots", "placement (grid)", "all-pairs twin", "engine steps/s"),
-                       "rrrr", lambda r: (r["robots"], f"{r['placement_s']} s", "not run" if r["twin_placement_s"]
-                                          is None else f"{r['twin_placement_s']} s", r["steps_per_s"]))
-    if args.name == "tls":
-        return _report(args, bench_tls(args), ("robots", "mode", "link", "ticks/s", "late commands",
-                                               "sense->cmd p50", "p99", "runs"), "rllrrrrr",
-                       lambda r: (r["robots"], r["mode"], r["link"], r["ticks_per_s"],
-                                  f"{100 * r['late_fraction']:.2f}%", f"{r['p50_ms']} ms", f"{r['p99_ms']} ms",
-                                  r["runs"]))
-    if args.name == "flood":
-        return _report(args, bench_flood(args), ("robots", "flood on robot 2's key", "messages/s", "ticks",
-                                                 "world CPU ms/tick", "others' late commands"), "rlrrrr",
-                       lambda r: (r["robots"], "yes" if r["flood"] else "no", r["sent_per_s"], r["ticks"],
-                                  r["world_cpu_ms_per_tick"], f"{100 * r['others_late_fraction']:.2f}%"))
-    if args.name == "view":
-        return _report(args, bench_view(args), ("robots", "view", "ticks", "world CPU ms/tick", "view CPU ms/tick",
-                                                "late commands", "scenes/s received", "scans/s received"), "rlrrrrrr",
-                       lambda r: (r["robots"], r["case"], r["ticks"], r["world_cpu_ms_per_tick"],
-                                  "" if r["view_cpu_ms_per_tick"] is None else r["view_cpu_ms_per_tick"],
-                                  f"{100 * r['late_fraction']:.2f}%", r["scenes_per_s"] or "", r["scans_per_s"] or ""))
-    if args.name == "footprint":
-        from swarm.tools.studies.footprint import bench_footprint
-        r = bench_footprint()
-        if args.json:
-            print(json.dumps(r))
-            return 0
-        print(markdown.table(("install", "adds to a fresh venv", "robot RSS (median of 5)", "packages"),
-                             ((name, f"{r['install_mb'][name]} MB", f"{r['robot_rss_mb'][name]} MB",
-                               ", ".join(r["packages"][name])) for name in ("light", "full")), "lrrl"))
-        print(f"full / light install: {r['install_ratio']}x")
-        return 0
-    if args.name == "soak":
-        print(json.dumps(bench_soak(args), indent=None if args.json else 1))
-        return 0
-    if args.name == "raycast":
-        return _report(args, bench_raycast(args), ("robots", "beams", "raycaster rays/s", "per-ray loop rays/s",
-                                                   "speed-up", "one scan of every robot", "ir-sim Lidar2D rays/s"),
-                       "rrrrrrr", lambda r: (r["robots"], r["beams"], f"{r['rays_per_s']:,}",
-                                             f"{r['loop_rays_per_s']:,}", f"{r['speedup']}x", f"{r['tick_ms']} ms",
-                                             r.get("irsim_rays_per_s", "not run")))
-    if args.name == "recorder":
-        rows = bench_recorder(args)
-        print(json.dumps(rows) if args.json else "\n".join(json.dumps(r) for r in rows))
-        return 0
-    if args.name == "runtime":
-        return _report(args, bench_runtime(args), RUNTIME_HEAD, "rllrrrrrrrrrl", runtime_cells)
-    args.robots = args.robots or [20, 100, 1000]
+    return args.bench(args)
+
+
+def _engine_args(p: argparse.ArgumentParser) -> None:
+    _robot_counts(p, [20, 100, 1000])
+    _repeats(p)
+    _scenario(p)
+
+
+def run_engine(args: argparse.Namespace) -> int:
+    """Engine steps/s against the per-robot loop twin."""
     rows = bench_engine(args)
     if args.json:
         print(json.dumps(rows))
@@ -469,3 +427,144 @@ def run(args: argparse.Namespace) -> int:
                 ((r["robots"], r["engine_steps_per_s"], r["loop_steps_per_s"], f"{r['speedup']}x") for r in rows),
                 "rrrr"))
     return 0
+
+
+def _runtime_args(p: argparse.ArgumentParser) -> None:
+    _robot_counts(p, [20, 50, 100, 150, 200])
+    p.add_argument("--duration", type=float, default=30.0, metavar="S",
+                   help="simulated seconds of each realtime run (default 30)")
+    p.add_argument("--lockstep-duration", type=float, default=120.0, metavar="S",
+                   help="simulated seconds of the lockstep runs (default 120)")
+    p.add_argument("--raw", metavar="FILE.jsonl", help="append every run's row to this file")
+    _repeats(p)
+    _scenario(p)
+
+
+def run_runtime(args: argparse.Namespace) -> int:
+    """`swarm up` beside a bare-zenoh floor of the same topology, alternated: lockstep at the
+    scenario's N, realtime at each --robots N."""
+    return _report(args, bench_runtime(args), RUNTIME_HEAD, "rllrrrrrrrrrl", runtime_cells)
+
+
+def run_recorder(args: argparse.Namespace) -> int:
+    """Messages/s that `swarm record` writes without loss, against the bare MCAP writer."""
+    rows = bench_recorder(args)
+    print(json.dumps(rows) if args.json else "\n".join(json.dumps(r) for r in rows))
+    return 0
+
+
+def _raycast_args(p: argparse.ArgumentParser) -> None:
+    _robot_counts(p, [20, 100, 500])
+    _repeats(p)
+    p.add_argument("--irsim-python", metavar="PY",
+                   help="also time ir-sim's Lidar2D on the same scene with this Python "
+                        "(one that has `pip install ir-sim`)")
+
+
+def run_raycast(args: argparse.Namespace) -> int:
+    """Rays/s of the world's raycaster against the per-ray loop twin (and ir-sim's Lidar2D)."""
+    return _report(args, bench_raycast(args), ("robots", "beams", "raycaster rays/s", "per-ray loop rays/s",
+                                               "speed-up", "one scan of every robot", "ir-sim Lidar2D rays/s"),
+                   "rrrrrrr", lambda r: (r["robots"], r["beams"], f"{r['rays_per_s']:,}", f"{r['loop_rays_per_s']:,}",
+                                         f"{r['speedup']}x", f"{r['tick_ms']} ms",
+                                         r.get("irsim_rays_per_s", "not run")))
+
+
+def _run_args(p: argparse.ArgumentParser) -> None:
+    """A bench of realtime `swarm up` runs of one size."""
+    _robots(p)
+    _duration(p)
+    _repeats(p)
+    _scenario(p)
+
+
+def run_flood(args: argparse.Namespace) -> int:
+    """World CPU per tick and the others' late commands without and with a flood on robot 2's key."""
+    return _report(args, bench_flood(args), ("robots", "flood on robot 2's key", "messages/s", "ticks",
+                                             "world CPU ms/tick", "others' late commands"), "rlrrrr",
+                   lambda r: (r["robots"], "yes" if r["flood"] else "no", r["sent_per_s"], r["ticks"],
+                              r["world_cpu_ms_per_tick"], f"{100 * r['others_late_fraction']:.2f}%"))
+
+
+def _spawn_args(p: argparse.ArgumentParser) -> None:
+    _robot_counts(p, [1000, 4000, 16000])
+    _scenario(p)
+
+
+def run_spawn(args: argparse.Namespace) -> int:
+    """Spawn placement time against the all-pairs twin, and the engine's steps/s once placed."""
+    return _report(args, bench_spawn(args), ("robots", "placement (grid)", "all-pairs twin", "engine steps/s"),
+                   "rrrr", lambda r: (r["robots"], f"{r['placement_s']} s", "not run" if r["twin_placement_s"]
+                                      is None else f"{r['twin_placement_s']} s", r["steps_per_s"]))
+
+
+def _tls_args(p: argparse.ArgumentParser) -> None:
+    _robot_counts(p, [20])
+    _duration(p)
+    _repeats(p)
+    _scenario(p)
+
+
+def run_tls(args: argparse.Namespace) -> int:
+    """Lockstep ticks/s and realtime late commands over mutual TLS against plain TCP, interleaved."""
+    return _report(args, bench_tls(args), ("robots", "mode", "link", "ticks/s", "late commands",
+                                           "sense->cmd p50", "p99", "runs"), "rllrrrrr",
+                   lambda r: (r["robots"], r["mode"], r["link"], r["ticks_per_s"],
+                              f"{100 * r['late_fraction']:.2f}%", f"{r['p50_ms']} ms", f"{r['p99_ms']} ms",
+                              r["runs"]))
+
+
+def run_view(args: argparse.Namespace) -> int:
+    """World CPU per tick and late commands with no view, an idle view and a watched one."""
+    return _report(args, bench_view(args), ("robots", "view", "ticks", "world CPU ms/tick", "view CPU ms/tick",
+                                            "late commands", "scenes/s received", "scans/s received"), "rlrrrrrr",
+                   lambda r: (r["robots"], r["case"], r["ticks"], r["world_cpu_ms_per_tick"],
+                              "" if r["view_cpu_ms_per_tick"] is None else r["view_cpu_ms_per_tick"],
+                              f"{100 * r['late_fraction']:.2f}%", r["scenes_per_s"] or "", r["scans_per_s"] or ""))
+
+
+def _soak_args(p: argparse.ArgumentParser) -> None:
+    _robots(p)
+    p.add_argument("--minutes", type=float, default=60.0, help="how long to run (default 60)")
+    p.add_argument("--interval", type=float, default=60.0, metavar="S",
+                   help="seconds between RSS samples (default 60)")
+    _scenario(p)
+
+
+def run_soak(args: argparse.Namespace) -> int:
+    """An open-ended realtime run; every process's RSS over time."""
+    print(json.dumps(bench_soak(args), indent=None if args.json else 1))
+    return 0
+
+
+def run_footprint(args: argparse.Namespace) -> int:
+    """Install size of a robot host (base package) against the full install, and robot RSS from each."""
+    from swarm.tools.studies.footprint import bench_footprint
+    r = bench_footprint()
+    if args.json:
+        print(json.dumps(r))
+        return 0
+    print(markdown.table(("install", "adds to a fresh venv", "robot RSS (median of 5)", "packages"),
+                         ((name, f"{r['install_mb'][name]} MB", f"{r['robot_rss_mb'][name]} MB",
+                           ", ".join(r["packages"][name])) for name in ("light", "full")), "lrrl"))
+    print(f"full / light install: {r['install_ratio']}x")
+    return 0
+
+
+def _no_args(_p: argparse.ArgumentParser) -> None:
+    pass
+
+
+# name -> (its own arguments, the bench); `swarm bench NAME --help` shows only that bench's flags.
+BENCHES: dict[str, tuple[Callable[[argparse.ArgumentParser], None], Callable[[argparse.Namespace], int]]] = {
+    "engine": (_engine_args, run_engine),
+    "runtime": (_runtime_args, run_runtime),
+    "recorder": (_repeats, run_recorder),
+    "raycast": (_raycast_args, run_raycast),
+    "flood": (_run_args, run_flood),
+    "spawn": (_spawn_args, run_spawn),
+    "tls": (_tls_args, run_tls),
+    "view": (_run_args, run_view),
+    "soak": (_soak_args, run_soak),
+    "footprint": (_no_args, run_footprint),
+}

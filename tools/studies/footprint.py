@@ -18,7 +18,7 @@ import time
 from pathlib import Path
 
 from swarm.config import ConfigError
-from swarm.tools.run.children import free_port, wait_for_port
+from swarm.tools.run.children import Children, free_port, router_argv
 from swarm.tools.studies.procstat import rss_mb
 
 
@@ -45,39 +45,29 @@ def _venv(where: Path, wheel: Path | None, extra: str) -> Path:
     return where
 
 
-def _robot_rss(light: Path, full: Path, samples: int = 5) -> dict:
+def _robot_rss(light: Path, full: Path, logs: Path, samples: int = 5) -> dict:
     """A realtime run of 2 robots, robot 0 from the light venv and robot 1 from the full one."""
     port = free_port()
-    connect = ["--connect", f"tcp/127.0.0.1:{port}"]
-    procs = []
+    endpoint = f"tcp/127.0.0.1:{port}"
+    connect = ["--connect", endpoint]
+    with Children(logs) as children:
+        def start(name: str, venv: Path, *argv: str) -> subprocess.Popen:
+            return children.command(name, [str(venv / "bin" / "swarm"), *argv])
 
-    def start(venv: Path, *argv: str) -> subprocess.Popen:
-        proc = subprocess.Popen([str(venv / "bin" / "swarm"), *argv], stdout=subprocess.DEVNULL,
-                                stderr=subprocess.DEVNULL)
-        procs.append(proc)
-        return proc
-
-    try:
-        start(light, "router", "--listen", f"tcp/127.0.0.1:{port}")
-        if not wait_for_port(port, 20.0):
-            raise RuntimeError("the router did not start")
-        world = start(full, "world", "faults", "--robots", "2", "--mode", "realtime", "--duration", "20", *connect)
-        start(full, "leader", "faults", *connect)
-        robots = {"light": start(light, "robot", "--id", "0", "--scenario", "faults", *connect),
-                  "full": start(full, "robot", "--id", "1", "--scenario", "faults", *connect)}
+        children.start_router(router_argv(listen=endpoint), port)   # not measured: any install's router
+        world = start("world", full, "world", "faults", "--robots", "2", "--mode", "realtime", "--duration", "20",
+                      *connect)
+        start("leader", full, "leader", "faults", *connect)
+        robots = {"light": start("robot-0", light, "robot", "--id", "0", "--scenario", "faults", *connect),
+                  "full": start("robot-1", full, "robot", "--id", "1", "--scenario", "faults", *connect)}
         time.sleep(8.0)
-        rss = {name: [] for name in robots}
+        rss: dict[str, list[float | None]] = {name: [] for name in robots}
         for _ in range(samples):
             for name, proc in robots.items():
                 rss[name].append(rss_mb(proc.pid))
             time.sleep(1.0)
         world.wait(timeout=120)
-        return {name: round(statistics.median(values), 1) for name, values in rss.items()}
-    finally:
-        for proc in procs:
-            if proc.poll() is None:
-                proc.kill()
-            proc.wait()
+        return {name: round(statistics.median(v for v in values if v is not None), 1) for name, values in rss.items()}
 
 
 def bench_footprint() -> dict:
@@ -101,6 +91,7 @@ def bench_footprint() -> dict:
                  (("light", light), ("full", full))}
         packages = {name: sorted(p.name.split("-")[0] for p in _site(venv).glob("*.dist-info"))
                     for name, venv in (("light", light), ("full", full))}
-        rss = _robot_rss(light, full)
+        (tmp_path / "logs").mkdir()
+        rss = _robot_rss(light, full, tmp_path / "logs")
     return {"install_mb": sizes, "robot_rss_mb": rss, "packages": packages,
             "install_ratio": round(sizes["full"] / sizes["light"], 1)}

@@ -13,7 +13,6 @@ from __future__ import annotations
 import json
 import statistics
 import subprocess
-import sys
 import tempfile
 import time
 from pathlib import Path
@@ -22,8 +21,8 @@ import numpy as np
 
 from swarm.keys import Keys
 from swarm.messages import Command, now_ns
-from swarm.transport import RATE_FACTOR, client_args, open_session
-from swarm.tools.run.children import Children, free_port, wait_for_port
+from swarm.transport import client_args, open_session
+from swarm.tools.run.children import Children, free_port, read_pids, router_argv, started, swarm_command
 from swarm.tools.studies.procstat import cpu_s, pss_mb, rss_mb
 from swarm.tools.studies.scaling import scaled, scaled_file
 from swarm.world.model import WorldModel
@@ -100,22 +99,14 @@ def run_up(scenario: str, mode: str, robots: int, duration: float, *extra: str) 
         path = scaled_file(scenario, robots, log_dir / "scenario.toml")
         port = free_port()
         secure = "--secure" in extra
-        proc = subprocess.Popen([sys.executable, "-m", "swarm.cli", "up", str(path), "--mode", mode,
-                                 "--duration", str(duration), "--port", str(port), *extra,
-                                 "--logs", str(log_dir), "--metrics", str(log_dir / "m.json")],
-                                stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
-        try:
-            while not (log_dir / "pids.json").exists() and proc.poll() is None:
-                time.sleep(0.1)
-            pids = json.loads((log_dir / "pids.json").read_text()) if proc.poll() is None else {}
+        up = swarm_command(["up", str(path), "--mode", mode, "--duration", str(duration), "--port", str(port), *extra,
+                            "--logs", str(log_dir), "--metrics", str(log_dir / "m.json")])
+        with started(up, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True) as proc:
+            pids = read_pids(log_dir, proc, timeout=duration * 4 + 300)
             # under --secure an observer needs credentials: only the world's counts are read
             measured = watch(f"tcp/127.0.0.1:{port}", pids, proc, _window(mode, duration)) \
                 if pids and not secure else {}
             _, err = proc.communicate(timeout=duration * 4 + 300)
-        finally:
-            if proc.poll() is None:
-                proc.kill()
-                proc.wait()
         if proc.returncode != 0:
             raise RuntimeError(f"swarm up failed with {robots} robots: {err.strip()[-2000:]}")
         report = json.loads((log_dir / "m.json").read_text())
@@ -130,15 +121,11 @@ def run_floor(scenario: str, mode: str, robots: int, duration: float) -> dict:
     with tempfile.TemporaryDirectory(prefix="swarm-floor-") as tmp:
         port = free_port()
         endpoint = f"tcp/127.0.0.1:{port}"
-        children = Children(Path(tmp))
         lockstep = ["--lockstep"] if mode == "lockstep" else []
-        router = ["router", "--listen", endpoint]
-        if mode == "realtime":   # the router swarm up starts, with the same rules
-            router += ["--rate-limit", str(RATE_FACTOR / dt), "--robots", str(robots)]
-        try:
-            children.start("router", router)
-            if not wait_for_port(port, 20.0):
-                raise RuntimeError(f"the floor's router did not open {endpoint}")
+        # the router swarm up starts, with the same rules
+        router = router_argv(listen=endpoint, realtime=mode == "realtime", dt=dt, robots=robots)
+        with Children(Path(tmp)) as children:
+            children.start_router(router, port)
             metrics = Path(tmp) / "m.json"
             world = children.start("world", ["world", "--robots", str(robots), "--ticks", str(round(duration / dt) + 1),
                                              "--dt", str(dt), "--connect", endpoint, "--metrics", str(metrics),
@@ -153,8 +140,6 @@ def run_floor(scenario: str, mode: str, robots: int, duration: float) -> dict:
             if world.returncode != 0:
                 raise RuntimeError(f"the floor's world failed with {robots} robots: {children.tail('world')}")
             report = json.loads(metrics.read_text())
-        finally:
-            children.stop_all()
     return {"system": "floor", "robots": robots, "mode": mode, **_runtime_row(report), **measured, "sizes": sizes}
 
 
