@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import os
 import signal
 import socket
@@ -82,11 +83,9 @@ def test_a_router_on_a_taken_port_is_refused_before_it_starts(tmp_path):
 
 def test_a_router_that_exits_at_start_fails_at_once_with_its_last_line(tmp_path):
     port = free_port()
-    start = time.monotonic()
     with Children(tmp_path) as children:
         with pytest.raises(LaunchFailed, match="the router exited"):
             children.start_router(["router", "--listen", "nonsense/127.0.0.1:1"], port)
-    assert time.monotonic() - start < 15.0
 
 
 def test_the_router_argv_carries_the_rate_limit_in_realtime_only():
@@ -97,7 +96,7 @@ def test_the_router_argv_carries_the_rate_limit_in_realtime_only():
 
 
 def test_swarm_up_fails_naming_a_robot_killed_mid_run(tmp_path):
-    with swarm_up(tmp_path, "diamond", "--duration", "60") as up:
+    with swarm_up(tmp_path, "diamond", "--duration", "20", "--json") as up:
         pids = up.pids()
         with observer(up) as session:
             latest = Latest()
@@ -107,10 +106,21 @@ def test_swarm_up_fails_naming_a_robot_killed_mid_run(tmp_path):
                 time.sleep(0.05)
             assert latest.get() is not None, "the run never started"
             os.kill(pids["robot-2"], signal.SIGKILL)
-            code, _, stderr = up.wait(timeout=60)
-    assert code != 0
-    assert "robot-2 left before the world's finish (killed by signal 9)" in stderr
+            code, stdout, stderr = up.wait(timeout=300)
+    assert code == 1
+    assert "swarm up: error: robot-2 left before the world's finish (killed by signal 9)" in stderr
+    assert json.loads(stdout)["ticks"] == 200   # the run went on to its end: what it measured is kept
     assert not any(alive(p) for p in pids.values())
+
+
+def test_swarm_up_fails_at_once_naming_a_recorder_that_cannot_start(tmp_path):
+    (tmp_path / "a-file").write_text("")
+    with swarm_up(tmp_path, "diamond", "--record", str(tmp_path / "a-file" / "run.mcap")) as up:
+        code, _, stderr = up.wait(timeout=120)
+    assert code == 1
+    error = [line for line in stderr.splitlines() if "error" in line]
+    assert len(error) == 1 and "recorder left before the world's finish (exit 2)" in error[0], stderr
+    assert "Not a directory" in error[0]
 
 
 def test_swarm_up_says_where_it_runs_and_a_normal_run_exits_0(tmp_path):

@@ -77,7 +77,8 @@ def test_a_killed_robot_stays_as_a_body_and_the_others_avoid_it(tmp_path):
             os.kill(pids["robot-7"], signal.SIGKILL)
             code, stdout, stderr = up.wait(timeout=300)
             lost = watch.kinds("lost")
-        assert code == 0, stderr
+        # the run goes on to its end, and then says it was not the run asked for
+        assert code == 1 and "robot-7 left before the world's finish" in stderr, stderr
     metrics = json.loads(stdout)
     assert [e.robot for e in lost] == [7]
     killed_at = lost[0].tick
@@ -249,7 +250,7 @@ def test_when_the_leader_dies_the_robots_come_to_rest(tmp_path):
             assert all(alive(pid) for name, pid in pids.items() if name != "leader")   # no survivor crashed
             code, _, stderr = up.wait(timeout=300)
             assert not watch.kinds("collision")
-        assert code == 0, stderr
+        assert code == 1 and "leader left before the world's finish" in stderr, stderr
     p = np.load(out)["p"]
     speed = np.linalg.norm(p, axis=2)
     assert np.median(speed[killed_at - 5]) > 0.05          # flocking with the leader before

@@ -24,12 +24,16 @@ KEYS = Keys()
 DATA = Path(__file__).resolve().parent / "data"
 
 
-def _stop(up) -> None:
-    """SIGTERM ends an open-ended run as its end would; every child must go with it."""
+def _stop(up, left: str | None = None) -> None:
+    """SIGTERM ends an open-ended run as its end would; every child must go with it.
+    left: the process the test killed, which fails the run by name."""
     pids = up.pids()
     up.proc.send_signal(signal.SIGTERM)
     code, _, stderr = up.wait(timeout=60)
-    assert code == 0, stderr
+    if left:
+        assert code == 1 and left in stderr, stderr
+    else:
+        assert code == 0, stderr
     assert not any(alive(pid) for pid in pids.values())
     assert "Traceback" not in up.log("viewer")
 
@@ -43,7 +47,7 @@ def test_a_foxglove_client_sees_a_realtime_laser_run_of_4_robots_live(tmp_path):
         os.kill(up.pids()["robot-3"], signal.SIGKILL)
         time.sleep(2.0)                                          # its liveliness lease (1 s) runs out
         after = watch(f"ws://127.0.0.1:{port}", seconds=2.0)
-        _stop(up)
+        _stop(up, left="robot-3 left before the world's finish")
     assert after.last_json["/swarm/metrics"]["robots"] == 3 and after.counts["/swarm/scene"] >= 10
     assert after.counts["/robot_0/scan"] >= 10
     assert seen.subprotocol == SUBPROTOCOL

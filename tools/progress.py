@@ -62,6 +62,13 @@ class Progress:
               file=self.stream, flush=True)
         self.lines += 1
 
+    def write(self, line: str) -> None:
+        """A line of its own on the stream, above the bar (which stays drawn)."""
+        if self.bar is not None:
+            self.bar.write(line, file=self.stream)
+        else:
+            print(line, file=self.stream, flush=True)
+
     def close(self) -> None:
         if self.bar is not None:
             self.bar.close()

@@ -129,7 +129,7 @@ def run(args: argparse.Namespace) -> int:
         recorder = children.procs.get("recorder")
         children.write_pids()
         code, early = supervise(children, scenario, endpoint, stop, observer, metrics_path)
-        if recorder is not None and code == 0 and early is None:
+        if recorder is not None and code == 0:
             try:  # it leaves by itself once the 'finished' event is in the file
                 recorder.wait(timeout=10.0)
             except subprocess.TimeoutExpired:
@@ -137,13 +137,9 @@ def run(args: argparse.Namespace) -> int:
     if stop["signal"] is not None and not scenario.world.open_ended:
         print(f"swarm up: stopped by signal {stop['signal']}; logs in {log_dir}", file=sys.stderr)
         return 128 + stop["signal"]
-    if early is not None:
-        name, exit_code = early
-        said = f": {children.tail(name, 1)}" if exit_code > 0 and children.tail(name, 1) else ""
-        print(f"swarm up: error: {name} left before the world's finish ({describe_exit(exit_code)}){said}; "
-              f"logs in {log_dir}", file=sys.stderr)
-        return 1
     if code != 0:
+        if early is not None:   # the cause, rather than what the world made of it
+            return _left(early, children, log_dir)
         print(f"swarm up: error: the world exited with {code}; logs in {log_dir}\n{children.tail('world')}",
               file=sys.stderr)
         return 1
@@ -154,11 +150,22 @@ def run(args: argparse.Namespace) -> int:
         for key, value in report["metrics"].items():
             print(f"{key:>22}: {value}")
     print(f"swarm up: runtime {json.dumps(report['runtime'])}; logs in {log_dir}", file=sys.stderr)
+    if early is not None and not (early[0] == "recorder" and early[1] != 0):   # that one is said below
+        return _left(early, children, log_dir)
     if recorder is not None and recorder.returncode not in (0, -signal.SIGTERM):
         print(f"swarm up: error: the recorder failed (exit {recorder.returncode}): {children.tail('recorder', 1)}; "
               f"logs in {log_dir}", file=sys.stderr)
         return 1
     return 0
+
+
+def _left(early: tuple[str, int], children: Children, log_dir: Path) -> int:
+    """The verdict on a run that a process left before the world's finish: one line, exit 1."""
+    name, code = early
+    said = f": {children.tail(name, 1)}" if code > 0 and children.tail(name, 1) else ""
+    print(f"swarm up: error: {name} left before the world's finish ({describe_exit(code)}){said}; logs in {log_dir}",
+          file=sys.stderr)
+    return 1
 
 
 def role_argvs(spec: RunSpec, client) -> dict[str, list[str]]:
@@ -186,10 +193,14 @@ def role_argvs(spec: RunSpec, client) -> dict[str, list[str]]:
 
 def supervise(children: Children, scenario: Scenario, endpoint: str, stop: dict, config: Path | None,
               metrics: Path) -> tuple[int, tuple[str, int] | None]:
-    """Show progress until the world exits, a signal arrives or another process leaves
-    before the world's finish: (the world's exit code, or -1 if it did not exit by itself;
-    the process that left early and its exit code, or None). A signal ends an open-ended
-    run the way its end would: the world finishes it.
+    """Show progress until the world exits or a signal arrives: (the world's exit code, or
+    -1 if it did not exit by itself; the first process that left before the world's
+    finish and its exit code, or None). A signal ends an open-ended run the way its end
+    would: the world finishes it.
+
+    One that leaves before the first tick ends the run at once (the world would wait for
+    it to its start timeout); one that leaves later is said at once, and the run goes on
+    to its end, so that what it measures and writes is not lost, and then fails.
 
     The world's finish is its metrics file appearing: the world writes it before it
     announces the end that robots, the leader and the recorder leave on, and no peer on
@@ -211,10 +222,14 @@ def supervise(children: Children, scenario: Scenario, endpoint: str, stop: dict,
                 world.send_signal(signal.SIGTERM)
                 ending = True
             time.sleep(0.1)
-            early = _left_early(children, metrics)
-            if early is not None:
-                break
             state = latest.get()
+            if early is None:
+                early = _left_early(children, metrics)
+                if early is not None and state is None:
+                    break
+                if early is not None:
+                    bar.write(f"swarm up: {early[0]} left before the world's finish ({describe_exit(early[1])}); "
+                              "the run goes on, and will fail")
             if state is not None:
                 bar.postfix(f"t={state.time:.1f}s min_dist={state.min_distance:.3f}m")
                 bar.set(state.tick)
@@ -223,9 +238,9 @@ def supervise(children: Children, scenario: Scenario, endpoint: str, stop: dict,
         session.close()
     if early is None and world.poll() is not None:  # one that left in the world's last 0.1 s
         early = _left_early(children, metrics)
-    if early is not None or not (stop["signal"] is None or open_ended):
+    if world.poll() is None and (early is not None or not (stop["signal"] is None or open_ended)):
         return -1, early
-    return world.wait(), None
+    return world.wait(), early
 
 
 def _left_early(children: Children, metrics: Path) -> tuple[str, int] | None:
