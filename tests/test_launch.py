@@ -127,7 +127,11 @@ def test_swarm_up_says_where_it_runs_and_a_normal_run_exits_0(tmp_path):
     with swarm_up(tmp_path, "diamond", "--duration", "2") as up:
         code, _, stderr = up.wait(timeout=120)
     assert code == 0, stderr
-    assert f"swarm up: router tcp/127.0.0.1:{up.port}; logs in {up.logs}" in stderr
+    lines = stderr.splitlines()
+    assert lines[0] == f"swarm up: router tcp/127.0.0.1:{up.port}; logs in {up.logs}"
+    run = next(line for line in lines if line.startswith("swarm up: run "))
+    assert run.endswith("(lockstep, 20 robots)") and int(run.split()[3]) >= 0
+    assert "error" not in stderr
 
 
 def test_swarm_up_on_a_taken_port_fails_in_one_line_at_once(tmp_path):

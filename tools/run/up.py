@@ -21,7 +21,7 @@ from pathlib import Path
 from swarm.config import ConfigError
 from swarm.keys import Keys
 from swarm.laws import LAWS
-from swarm.messages import WorldState
+from swarm.messages import Run, WorldState
 from swarm.transport import Drops, Latest, client_args, decoding_callback, open_session
 from swarm.tools.progress import Progress
 from swarm.tools.run.children import Children, describe_exit, free_port, router_argv
@@ -123,7 +123,8 @@ def run(args: argparse.Namespace) -> int:
     argvs = role_argvs(spec, client)
     with Children(log_dir) as children:
         children.start_router(router, port)
-        print(f"swarm up: router {endpoint}; logs in {log_dir}", file=sys.stderr, flush=True)
+        view = f"; view ws://127.0.0.1:{args.view}" if args.view is not None else ""
+        print(f"swarm up: router {endpoint}{view}; logs in {log_dir}", file=sys.stderr, flush=True)
         for name, argv in argvs.items():
             children.start(name, argv)
         recorder = children.procs.get("recorder")
@@ -214,15 +215,20 @@ def supervise(children: Children, scenario: Scenario, endpoint: str, stop: dict,
     session = open_session(options)
     early = None
     try:
-        session.declare_subscriber(Keys().state, decoding_callback(WorldState, Drops("up"), latest.put))
+        drops, runs = Drops("up"), Latest()
+        session.declare_subscriber(Keys().state, decoding_callback(WorldState, drops, latest.put))
+        session.declare_subscriber(Keys().run, decoding_callback(Run, drops, runs.put))
         bar = Progress(None if scenario.world.open_ended else scenario.world.ticks, "tick", "up")
-        ending = False
+        ending, announced = False, False
         while world.poll() is None and (stop["signal"] is None or open_ended):
             if stop["signal"] is not None and not ending:  # an open-ended run: the world finishes it
                 world.send_signal(signal.SIGTERM)
                 ending = True
             time.sleep(0.1)
-            state = latest.get()
+            state, run = latest.get(), runs.get()
+            if not announced and run is not None and run.pid == world.pid:   # our world's, not another's
+                bar.write(f"swarm up: run {run.run} ({run.mode}, {run.robots} robots)")
+                announced = True
             if early is None:
                 early = _left_early(children, metrics)
                 if early is not None and state is None:
