@@ -147,3 +147,19 @@ def test_swarm_up_on_a_taken_port_fails_in_one_line_at_once(tmp_path):
     lines = done.stderr.strip().splitlines()
     assert len(lines) == 1 and f"127.0.0.1:{port} is taken" in lines[0]
     assert not (tmp_path / "logs" / "pids.json").exists()
+
+
+def test_a_second_run_on_the_first_runs_port_leaves_it_unaffected(tmp_path):
+    import subprocess
+    (tmp_path / "first").mkdir()
+    with swarm_up(tmp_path / "first", "diamond", "--duration", "5", "--timeout", "10", "--json") as first:
+        first.pids()
+        second = subprocess.run([sys.executable, "-m", "swarm.cli", "up", "diamond", "--duration", "5",
+                                 "--port", str(first.port), "--logs", str(tmp_path / "second")],
+                                capture_output=True, text=True, timeout=60)
+        code, stdout, stderr = first.wait(timeout=300)
+    assert second.returncode == 2 and f"127.0.0.1:{first.port} is taken" in second.stderr
+    assert code == 0, stderr
+    alone = subprocess.run([sys.executable, "-m", "swarm.cli", "sim", "diamond", "--duration", "5", "--json"],
+                           capture_output=True, text=True, timeout=120)
+    assert json.loads(stdout) == json.loads(alone.stdout)   # lockstep: bit for bit the lone in-process run

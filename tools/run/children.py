@@ -190,24 +190,24 @@ class Children:
         self.procs[name] = proc
         return proc
 
-    def start_router(self, argv: Sequence[str], port: int, host: str = "127.0.0.1",
+    def start_router(self, argv: Sequence[str], port: int, address: str = "127.0.0.1",
                      prefix: Sequence[str] = (), check_free: bool = True) -> subprocess.Popen:
-        """Start the router as "router" and wait until it listens on host:port. Raises
-        LaunchFailed at once if something else listens there already (a run owns its port;
-        its robots must not join another's router) or the router exits first.
-        check_free=False where this process cannot see the router's port (another network
-        namespace)."""
-        if check_free and port_taken(port, host):
-            raise LaunchFailed(f"the router's port {host}:{port} is taken by another process; "
+        """Start the router as "router" (prefix: as `start`'s host) and wait until it listens
+        on address:port. Raises LaunchFailed at once if something else listens there already
+        (a run owns its port; its robots must not join another's router) or if the router
+        exits first. check_free=False where this process cannot see the router's port (it
+        listens in another network namespace)."""
+        if check_free and port_taken(port, address):
+            raise LaunchFailed(f"the router's port {address}:{port} is taken by another process; "
                                "choose another --port, or none for a free one")
         proc = self.start("router", argv, prefix)
         deadline = time.monotonic() + ROUTER_START_S
-        while not wait_for_port(port, POLL_S, host):
+        while not wait_for_port(port, POLL_S, address):
             if proc.poll() is not None:
                 raise LaunchFailed(f"the router exited ({describe_exit(proc.returncode)}): "
                                    f"{self.tail('router', 1)}")
             if time.monotonic() > deadline:
-                raise LaunchFailed(f"the router did not open {host}:{port} in {ROUTER_START_S:.0f} s; "
+                raise LaunchFailed(f"the router did not open {address}:{port} in {ROUTER_START_S:.0f} s; "
                                    f"see {self.log_dir / 'router.log'}")
         return proc
 

@@ -114,9 +114,11 @@ def bench_soak(args) -> dict:
                             "--logs", str(log_dir), "--metrics", str(log_dir / "m.json")])
         with started(up, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True) as proc:
             pids = read_pids(log_dir, proc)
+            if not pids:
+                raise RuntimeError(f"swarm up failed: {proc.communicate()[1].strip()[-2000:]}")
             samples: list[tuple[float, dict[str, float | None]]] = []
             start = time.monotonic()
-            while pids and time.monotonic() - start < args.minutes * 60 and proc.poll() is None:
+            while time.monotonic() - start < args.minutes * 60 and proc.poll() is None:
                 samples.append((time.monotonic() - start, {name: rss_mb(pid) for name, pid in pids.items()}))
                 time.sleep(args.interval)
             proc.send_signal(signal.SIGTERM)   # an open-ended run finishes on it, with its metrics
