@@ -1,8 +1,10 @@
-"""`swarm bench [NAME]`: the benchmarks quoted in docs/benchmarks.md.
+"""`swarm bench NAME`: the benchmarks quoted in docs/benchmarks.md.
 
 Each benchmark runs the fast path and its baseline side by side in the same
 run and reports medians over repeats and their ratio, since absolute times on
-a shared 2-core machine are noisy.
+a shared 2-core machine are noisy. Each is a subcommand with only its own
+flags (BENCHES: its arguments and its function); the processes of the runs
+it measures are started by tools/run/children.py.
 """
 
 from __future__ import annotations
