@@ -14,14 +14,13 @@ from typing import ClassVar
 
 import numpy as np
 
+from swarm.drive import DRIVES, MODELS, Point
 from swarm.wire import (MAX_ELEMENTS, Array, BadMessage, Counts, Int, Label, Message, Nested, Real, Struct, Map,
                         Text, now_ns, wire)
 
 __all__ = ["MAX_ELEMENTS", "BadMessage", "Scan", "Sense", "Command", "Leader", "WorldState", "Event", "Run",
            "Hello", "EVENT_KINDS", "RUN_MODES", "RUN_PHASES", "MESSAGES", "MODELS", "encode_array", "now_ns"]
 
-# The robot models a command can be for.
-MODELS = ("point", "unicycle")
 EVENT_KINDS = ("joined", "lost", "late", "stopped", "collision", "started", "finished", "mismatch")
 RUN_MODES = ("lockstep", "realtime")
 HELLO_ROLES = ("robot", "leader", "recorder")
@@ -33,7 +32,7 @@ MAX_RUN_DT = 10.0
 MAX_RUN_TIMEOUT = 60.0
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, kw_only=True)
 class Scan(Struct):
     """A laser scan in the robot frame: beam k points at heading + start + k * increment;
     a beam that hit nothing reads range_max."""
@@ -52,7 +51,7 @@ class Scan(Struct):
         return None if 0.0 <= self.range_min < self.range_max else "scan geometry"
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, kw_only=True)
 class Sense(Message):
     """World -> robot: one tick's odometry and what the robot senses.
 
@@ -76,12 +75,13 @@ class Sense(Message):
                              "older than laser sensing", default=None, absent=None)
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, kw_only=True)
 class Command(Message):
     """Robot -> world: the command for the tick it echoes.
 
-    model "point": velocity is p_i (m/s, world frame); model "unicycle":
-    velocity is the wheel command (v m/s, omega rad/s) of eq. (32).
+    What velocity means is the drive model's (swarm/drive.py): p_i (m/s,
+    world frame) for a point robot, the wheel command (v m/s, omega rad/s)
+    of eq. (32) for a unicycle.
     """
 
     TYPE: ClassVar[str] = "cmd"
@@ -89,14 +89,14 @@ class Command(Message):
     MAX_BYTES: ClassVar[int] = 512
     robot: int = wire(Int(), "robot id, as in the key")
     tick: int = wire(Int(), "tick of the sense message answered")
-    velocity: np.ndarray = wire(Array("<f8", (2,)), "p_i in m/s (point), or (v m/s, omega rad/s) (unicycle)")
+    velocity: np.ndarray = wire(Array("<f8", (2,)), ", or ".join(f"{d.carries} ({d.name})" for d in DRIVES.values()))
     stamp_ns: int = wire(Int(), "sender's wall clock, ns since the epoch", default_factory=now_ns)
     sense_stamp_ns: int = wire(Int(), "stamp_ns of the sense message answered (0: none)", default=0)
     model: str = wire(Text(MODELS), "what velocity means; absent in recordings older than the unicycle",
-                      default="point", absent="point")
+                      default=Point.name, absent=Point.name)
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, kw_only=True)
 class Leader(Message):
     """Leader -> all: the gamma agent at a tick, world frame."""
 
@@ -114,7 +114,7 @@ def _zeros_per_robot(dims: dict[str, int]) -> np.ndarray:
     return np.zeros(dims.get("N", 0), np.uint32)
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, kw_only=True)
 class WorldState(Message):
     """World -> observers: the truth at a tick.
 
@@ -145,7 +145,7 @@ class WorldState(Message):
                 object.__setattr__(self, name, np.zeros(len(self.q), np.uint32))
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, kw_only=True)
 class Event(Message):
     """World -> observers: something happened at a tick."""
 
@@ -158,7 +158,7 @@ class Event(Message):
     stamp_ns: int = wire(Int(), "sender's wall clock, ns since the epoch", default_factory=now_ns)
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, kw_only=True)
 class Run(Message):
     """World -> all: the run this world is serving, announced at each change of
     phase and every half second, so a process started at any time learns it."""
@@ -184,7 +184,7 @@ class Run(Message):
         return None if self.dt <= MAX_RUN_DT and self.timeout <= MAX_RUN_TIMEOUT else "run timing"
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, kw_only=True)
 class Hello(Message):
     """Robot (leader, recorder) -> world, observers: who this process is and what it
     follows; sent when it joins and every second after."""

@@ -240,8 +240,8 @@ class RobotNode:
             log.info("robot %d: sense messages are back at tick %d", self.brain.robot, sense.tick)
             self.stopped = False
         command = self.brain.step(sense, self.leader)
-        self.publisher.put(Command(self.brain.robot, sense.tick, command, sense_stamp_ns=sense.stamp_ns,
-                                   model=self.brain.model).pack())
+        self.publisher.put(Command(robot=self.brain.robot, tick=sense.tick, velocity=command,
+                                   sense_stamp_ns=sense.stamp_ns, model=self.brain.model).pack())
         self.last_tick, self.dt = sense.tick, sense.dt
 
     def watchdog(self, timeout: float | None) -> float:
@@ -261,7 +261,8 @@ class RobotNode:
             log.warning("robot %d: no sense message for %.2f s; commanding zero velocity", self.brain.robot, timeout)
             stop = self.brain.stop()
             if self.last_tick >= 0:  # a robot that never sensed has nothing to stop (and no tick)
-                self.publisher.put(Command(self.brain.robot, self.last_tick, stop, model=self.brain.model).pack())
+                self.publisher.put(Command(robot=self.brain.robot, tick=self.last_tick, velocity=stop,
+                                           model=self.brain.model).pack())
             self.stopped = True
             return IDLE_CHECK_S
 

@@ -12,12 +12,12 @@ the command its drive takes (p itself, or the unicycle's wheels, eq. 32).
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
+from swarm.drive import Drive, Point, make_drive
 from swarm.escape import EscapeParams, EscapeState, escape_input
-from swarm.kinematics import offset_point, wheel_command
 from swarm.law import LawParams
 from swarm.laws import LAWS, Seen
 from swarm.limits import Limits, clamp_speed
@@ -29,22 +29,27 @@ class RobotSpec:
     """What a robot knows of itself, from its scenario: its law and gains
     ([controller]), its drive (robots.model, robots.offset in m) and how it
     groups a scan (sensing.cluster_threshold, m); the run's physical limits
-    (robots.max_speed, world.bounds)."""
+    (robots.max_speed, world.bounds). ``drive`` is the model's class
+    (swarm/drive.py), built from model and offset."""
 
     law: str
     gains: LawParams
-    model: str = "point"
+    model: str = Point.name
     offset: float = 0.1
     cluster_threshold: float = 0.05
     limits: Limits = Limits()
     escape: EscapeParams = EscapeParams()
+    drive: Drive = field(init=False, repr=False, compare=False)
+
+    def __post_init__(self) -> None:
+        # built once: a robot process asks it for its control point and command every tick
+        object.__setattr__(self, "drive", make_drive(self.model, self.offset))
 
 
 def control_points(spec: RobotSpec, centres: np.ndarray, headings: np.ndarray) -> np.ndarray:
-    """q_i (N, 2) m: the body centres (N, 2), or for unicycles the point l ahead of the axle (eq. 31)."""
-    if spec.model == "unicycle":
-        return offset_point(centres, headings, spec.offset)
-    return centres
+    """q_i (N, 2) m: the point each robot's law controls, of body centres (N, 2) m with
+    headings (N,) rad (the centre itself, or the unicycle's offset point, eq. 31)."""
+    return spec.drive.control_points(centres, headings)
 
 
 def seen_in_scans(spec: RobotSpec, centres: np.ndarray, headings: np.ndarray, q: np.ndarray, start: float,
@@ -84,6 +89,4 @@ def _integrate(spec: RobotSpec, u: np.ndarray, headings: np.ndarray, p: np.ndarr
     # never integrate what is not a number; never go faster than the run allows
     u = np.where(np.isfinite(u), u, 0.0)
     p_next, _ = clamp_speed(p + u * dt, spec.limits.max_speed)
-    if spec.model == "unicycle":
-        return p_next, wheel_command(p_next, headings, spec.offset)
-    return p_next, p_next
+    return p_next, spec.drive.command(p_next, headings)

@@ -125,8 +125,8 @@ def test_report_rows():
     n = scenario.robots.count
     moving = [[0.1, 0.0]] * n
     samples = [Sample(0.1 * k, _state(k, moving)) for k in range(100)]
-    events = [(5.05, Event("stopped", 50, robot=3)), (5.5, Event("lost", 55, robot=3)),
-              (7.0, Event("joined", 70, robot=3)), (7.5, Event("collision", 75, robot=3))]
+    events = [(5.05, Event(kind="stopped", tick=50, robot=3)), (5.5, Event(kind="lost", tick=55, robot=3)),
+              (7.0, Event(kind="joined", tick=70, robot=3)), (7.5, Event(kind="collision", tick=75, robot=3))]
     rows = report(samples, events, [Injected(None, 0.0, 0.0), Injected(load_plan(
         ROOT / "scenarios" / "plans" / "partition.toml").faults[0], 5.0, 6.0, frames_dropped=4)],
         9.95, scenario, tolerance=0.02, hold=1.0)

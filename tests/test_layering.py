@@ -9,9 +9,8 @@ import pytest
 
 ROOT = Path(__file__).resolve().parent.parent
 PURE = ["swarm.law", "swarm.escape", "swarm.escape_loop", "swarm.olfati_saber", "swarm.laws", "swarm.step", "swarm.limits", "swarm.law_loop", "swarm.hamiltonian",
-        "swarm.gamma", "swarm.perception", "swarm.kinematics", "swarm.world.geometry", "swarm.world.obstacles",
-        "swarm.world.metrics", "swarm.world.layouts", "swarm.world.raycast", "swarm.world.raycast_loop",
-        "swarm.world.dynamics"]
+        "swarm.gamma", "swarm.perception", "swarm.kinematics", "swarm.drive", "swarm.world.geometry", "swarm.world.obstacles",
+        "swarm.world.metrics", "swarm.world.layouts", "swarm.world.raycast", "swarm.world.raycast_loop"]
 ALLOWED = {"numpy", "math", "dataclasses", "typing", "__future__"}
 
 

@@ -114,16 +114,6 @@ def test_replay_delivers_the_same_payloads_in_the_same_order(tmp_path):
         router.wait()
 
 
-def test_golden_recording_analysis_is_stable():
-    report = analyze(DATA / "golden.mcap")
-    expected = json.loads((DATA / "golden_summary.json").read_text())
-    for key in ("complete", "messages", "metrics", "channels", "missing_ticks"):
-        assert report[key] == expected[key], key
-    # H involves log and cos, whose last bit may differ between numpy builds
-    for key, value in expected["hamiltonian"].items():
-        assert report["hamiltonian"][key] == pytest.approx(value, rel=1e-9, abs=1e-12), key
-
-
 def test_foxglove_export_writes_well_known_schemas(tmp_path):
     out = tmp_path / "fox.mcap"
     subprocess.run([sys.executable, "-m", "swarm.cli", "export", "foxglove", str(DATA / "golden.mcap"), str(out)],

@@ -6,8 +6,7 @@ from hypothesis import given, settings, strategies as st
 from hypothesis.extra.numpy import arrays
 
 from conftest import SCENARIOS
-from swarm.kinematics import offset_point, offset_velocity, wheel_command
-from swarm.world.dynamics import integrate_unicycle, saturate
+from swarm.kinematics import integrate_unicycle, offset_point, offset_velocity, saturate, wheel_command
 from swarm.world.engine import simulate
 from swarm.world.scenario import load_scenario
 

@@ -10,9 +10,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from swarm.kinematics import offset_point
-from swarm.limits import clamp_speed, clip_to_bounds
-from swarm.world.dynamics import integrate_unicycle, saturate
+from swarm.drive import make_drive
+from swarm.limits import clip_to_bounds
 from swarm.world.lidar import LidarWorld
 from swarm.world.metrics import MetricsTracker
 from swarm.world.obstacles import ObstacleArrays
@@ -39,10 +38,11 @@ class WorldModel:
         rng = np.random.default_rng(scenario.world.seed)
         self.q = spawn_positions(scenario, self.obstacles, rng)
         self.p = np.zeros_like(self.q)
-        self.unicycle = scenario.robots.model == "unicycle"
+        robots = scenario.robots
+        self.drive = make_drive(robots.model, robots.offset, robots.v_max, robots.omega_max)
         # headings drawn after the positions, from the same seeded generator
-        self.heading = rng.uniform(-np.pi, np.pi, len(self.q)) if self.unicycle else np.zeros(len(self.q))
-        self.saturated = {"v": 0, "omega": 0}
+        self.heading = self.drive.initial_headings(rng, len(self.q))
+        self.saturated = dict.fromkeys(self.drive.saturation, 0)   # robot-ticks clipped by the drive's limits
         self.limits = scenario.limits
         self.clamped = {"speed": 0, "bounds": 0}  # robot-ticks moved slower, or kept inside, than commanded
         self.tick = 0
@@ -70,12 +70,6 @@ class WorldModel:
         """Heading (N,) of every robot (and its scanner), rad; point robots face +x."""
         return self.heading
 
-    def control_points(self) -> np.ndarray:
-        """q_i (N, 2) m, the points the law controls: the body centre, or the unicycle's offset point."""
-        if self.unicycle:
-            return offset_point(self.q, self.heading, self.scenario.robots.offset)
-        return self.q
-
     def scan(self) -> np.ndarray:
         """float32 laser ranges (N, beams) of the current state, m (lidar sensing)."""
         return self.lidar.scan(self.q, self.headings, self.tick)
@@ -95,31 +89,24 @@ class WorldModel:
                                  detections.inside)
 
     def step(self, command: np.ndarray) -> None:
-        """Move every robot for one tick with its command (N, 2).
-
-        Point robots: the semi-implicit Euler world half, q <- q + p dt, with p
-        clamped to robots.max_speed. Unicycles: (v, omega), clipped to the wheel
-        limits, along the exact arc. Nobody leaves world.bounds. Every clamp is
-        counted (``clamped``).
+        """Move every robot for one tick with its command (N, 2), as its drive
+        moves (swarm/drive.py: point robots q <- q + p dt with p clamped to
+        robots.max_speed; unicycles along the exact arc of their clipped (v,
+        omega)). Nobody leaves world.bounds. Every clamp is counted
+        (``clamped``, ``saturated``).
         """
-        if self.unicycle:
-            robots = self.scenario.robots
-            w, v_hit, omega_hit = saturate(command, robots.v_max, robots.omega_max)
-            self.saturated["v"] += int(v_hit.sum())
-            self.saturated["omega"] += int(omega_hit.sum())
-            q, self.heading = integrate_unicycle(self.q, self.heading, w, self.dt)
-            self.p = w[:, :1] * np.stack([np.cos(self.heading), np.sin(self.heading)], axis=1)
-        else:
-            self.p, fast = clamp_speed(command, self.limits.max_speed)
-            self.clamped["speed"] += int(fast.sum())
-            q = self.q + self.p * self.dt
-        self.q, outside = clip_to_bounds(q, self.limits)
+        motion = self.drive.move(self.q, self.heading, command, self.dt, self.limits.max_speed)
+        self.heading, self.p = motion.headings, motion.velocities
+        self.clamped["speed"] += motion.speed_clamped
+        for limit, hits in motion.saturated.items():
+            self.saturated[limit] += hits
+        self.q, outside = clip_to_bounds(motion.centres, self.limits)
         self.clamped["bounds"] += int(outside.sum())
         self.tick += 1
 
     def summary(self, q_gamma: np.ndarray, p_gamma: np.ndarray) -> dict:
-        """The metrics object of the run so far (plus saturation counts for unicycles)."""
+        """The metrics object of the run so far (plus saturation counts for a drive with limits of its own)."""
         metrics = self.metrics.summary(self.q, self.p, q_gamma, p_gamma)
-        if self.unicycle:
+        if self.drive.saturation:
             metrics["saturation"] = dict(self.saturated)
         return metrics

@@ -37,7 +37,8 @@ def sense_messages(world: WorldModel, detections: Detections, ranges: np.ndarray
             points, scan = detections.points[rows[i]], None
         else:
             points = none
-            scan = Scan(scanner.start, scanner.increment, scanner.range_min, scanner.range_max, ranges[i])
+            scan = Scan(start=scanner.start, increment=scanner.increment, range_min=scanner.range_min,
+                        range_max=scanner.range_max, ranges=ranges[i])
         messages.append(Sense(robot=i, tick=world.tick, time=world.time, dt=world.dt, pose=pose,
                               velocity=world.p[i], points=points, stamp_ns=stamp, scan=scan))
     return messages

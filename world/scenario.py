@@ -18,6 +18,7 @@ from swarm.config import (MAX_COORDINATE, MAX_DT, MAX_LENGTH, MAX_SPEED, ConfigE
                           bounds_from_table, controller_from_table, drive_from_table, escape_from_table,
                           leader_from_table,
                           max_speed_from_table, parse_toml, read_source)
+from swarm.drive import DRIVES
 from swarm.escape import EscapeParams
 from swarm.laws import LAWS
 from swarm.limits import Limits, within
@@ -294,7 +295,7 @@ def scenario_from_data(data: dict, path: str, text: str) -> Scenario:
         raise ConfigError(f"{path}: obstacles must be an array of tables ([[obstacles]])")
     obstacles = tuple(_obstacle(Table(o, f"obstacles[{i}]", str(path))) for i, o in enumerate(raw))
     top.done()
-    if robots.model == "unicycle" and sensing.mode != "lidar":
+    if DRIVES[robots.model].lidar_only and sensing.mode != "lidar":
         raise ConfigError(f"{path}: robots.model: the unicycle model runs with lidar sensing "
                           "(sensing.mode = \"lidar\"), as the paper's Kobuki experiment does")
     if sensing.mode == "lidar" and not LAWS[controller.law].lidar:

@@ -23,7 +23,7 @@ from swarm.config import ConfigError
 from swarm.keys import message_type
 from swarm.messages import MESSAGES, BadMessage, Command, Leader, Sense, WorldState
 from swarm.tools.record.mcap_file import Recording, read_recording
-from swarm.world.dynamics import saturate
+from swarm.drive import Drive
 from swarm.world.engine import hamiltonian_of
 from swarm.world.model import WorldModel
 from swarm.world.scenario import Scenario, scenario_from_text
@@ -86,21 +86,19 @@ def trajectory(recording) -> Trajectory:
                       p_gamma=np.array([leaders[k].p if k in leaders else nan2 for k in ticks]))
 
 
-def saturation(recording, scenario: Scenario, ticks: int) -> dict[str, int]:
-    """Robot-ticks whose unicycle command was clipped at the wheel limits: the first
-    recorded command of each robot for each tick that moved robots (0 … ticks - 1)."""
+def saturation(recording, drive: Drive, ticks: int) -> dict[str, int]:
+    """Robot-ticks whose command the drive's own limits clipped (a unicycle's wheel limits):
+    the first recorded command of each robot for each tick that moved robots (0 … ticks - 1)."""
     first: dict[tuple[int, int], np.ndarray] = {}
     for c in decode_all(recording, "cmd", Command):
         if c.tick < ticks:
             first.setdefault((c.robot, c.tick), c.velocity)
-    w = np.array(list(first.values())).reshape(-1, 2)
-    _, v_hit, omega_hit = saturate(w, scenario.robots.v_max, scenario.robots.omega_max)
-    return {"v": int(v_hit.sum()), "omega": int(omega_hit.sum())}
+    return drive.clipped(np.array(list(first.values())).reshape(-1, 2))
 
 
 def replay_metrics(scenario: Scenario, traj: Trajectory, recording=None) -> tuple[dict, np.ndarray, np.ndarray]:
     """Metrics, the Hamiltonian (T,) and the per-tick minimum distance (T,) of a trajectory
-    (and, for unicycles, the saturation counts of the recording's commands)."""
+    (and, for a drive with limits of its own, the saturation counts of the recording's commands)."""
     world = WorldModel(scenario)
     hamiltonian = np.empty(len(traj.t))
     closest = np.full(len(traj.t), np.nan)
@@ -115,8 +113,8 @@ def replay_metrics(scenario: Scenario, traj: Trajectory, recording=None) -> tupl
     # (a recording cut short may end on a state without one)
     led = np.nonzero(np.isfinite(traj.q_gamma[:, 0]))[0]
     last = led[-1] if len(led) else -1
-    if world.unicycle and recording is not None:
-        world.saturated = saturation(recording, scenario, int(traj.tick[-1]))
+    if world.drive.saturation and recording is not None:
+        world.saturated = saturation(recording, world.drive, int(traj.tick[-1]))
     world.q, world.p = traj.q[last], traj.p[last]
     return world.summary(traj.q_gamma[last], traj.p_gamma[last]), hamiltonian, closest
 

@@ -14,6 +14,7 @@ import numpy as np
 from foxglove import messages as fm
 from scipy.spatial import cKDTree
 
+from swarm.drive import DRIVES
 from swarm.law import LawParams
 from swarm.messages import Scan
 from swarm.world.scenario import Circle, Polygon, Scenario, Wall
@@ -36,11 +37,12 @@ DEFAULT_R = LawParams().r
 @dataclass(frozen=True)
 class Look:
     """What a scenario says about drawing it: body size (m), interaction range r (m),
-    whether robots have headings (unicycles), and the obstacles, built once."""
+    whether robots have headings worth drawing (their drive's, e.g. unicycles), and the
+    obstacles, built once."""
 
     size: float
     r: float
-    unicycle: bool
+    headings: bool
     obstacles: tuple[fm.CylinderPrimitive | fm.LinePrimitive, ...] = ()
 
     @classmethod
@@ -50,7 +52,7 @@ class Look:
         if scenario is None:
             return cls(PARTICLE_SIZE, DEFAULT_R, False)
         return cls(max(2 * scenario.robots.radius, PARTICLE_SIZE), scenario.controller.gains.r,
-                   scenario.robots.model == "unicycle", tuple(obstacle_primitives(scenario)))
+                   DRIVES[scenario.robots.model].heading, tuple(obstacle_primitives(scenario)))
 
 
 def timestamp(ns: int) -> fm.Timestamp:
@@ -122,8 +124,8 @@ def scene_update(look: Look, stamp: fm.Timestamp, q: np.ndarray, alive: np.ndarr
 
     q: (N, 2) body centres (m); alive: (N,) 1 where the robot's process is
     present (others drawn grey; None: all); q_gamma: (2,) the leader, or None
-    (not known, or not finite); headings: (N,) rad, drawn as arrows for
-    unicycles (None: not known); trail: (T, N, 2) past positions, oldest first.
+    (not known, or not finite); headings: (N,) rad, drawn as arrows where
+    the drive has a heading (None: not known); trail: (T, N, 2) past positions, oldest first.
     """
     size = fm.Vector3(x=look.size, y=look.size, z=look.size)
     present = np.ones(len(q), bool) if alive is None else np.asarray(alive, bool)
@@ -141,7 +143,7 @@ def scene_update(look: Look, stamp: fm.Timestamp, q: np.ndarray, alive: np.ndarr
             fm.LinePrimitive(type=fm.LinePrimitiveLineType.LineStrip, pose=_pose(0, 0), thickness=0.01,
                              scale_invariant=False, color=TRAIL, points=_points(trail[:, n]))
             for n in range(trail.shape[1])]))
-    if look.unicycle and headings is not None:
+    if look.headings and headings is not None:
         length = max(look.size, 0.2)
         entities.append(fm.SceneEntity(timestamp=stamp, frame_id="world", id="headings", arrows=[
             fm.ArrowPrimitive(pose=_pose(x, y, 0.05, h), shaft_length=0.7 * length, shaft_diameter=0.02,

@@ -44,7 +44,8 @@ def message_sizes(scenario: str, n: int) -> dict[str, int]:
     senses = sorted(len(m.pack()) for m in sense_messages(world, snapshot.detections, snapshot.ranges))
     alive, zeros = np.ones(n, dtype=bool), np.zeros(n, dtype=np.uint32)
     return {"sense": senses[len(senses) // 2],
-            "cmd": len(Command(0, 0, np.zeros(2), sense_stamp_ns=now_ns(), model=scaled_scenario.robots.model).pack()),
+            "cmd": len(Command(robot=0, tick=0, velocity=np.zeros(2), sense_stamp_ns=now_ns(),
+                               model=scaled_scenario.robots.model).pack()),
             "state": len(state_message(world, alive, late=zeros, losses=zeros).pack())}
 
 
