@@ -56,7 +56,7 @@ class Drive(Protocol):
     saturation: ClassVar[tuple[str, ...]]   # the drive's own limits the world counts hits of
 
     @classmethod
-    def of(cls, offset: float, v_max: float, omega_max: float) -> "Drive":
+    def of(cls, offset: float, v_max: float, omega_max: float) -> Drive:
         """The model with a scenario's robots.offset (m), v_max (m/s), omega_max (rad/s)."""
         ...
 
@@ -96,7 +96,7 @@ class Point(Drive):
     saturation: ClassVar[tuple[str, ...]] = ()
 
     @classmethod
-    def of(cls, offset: float, v_max: float, omega_max: float) -> "Point":
+    def of(cls, offset: float, v_max: float, omega_max: float) -> Point:
         return cls()
 
     def control_points(self, centres: np.ndarray, headings: np.ndarray) -> np.ndarray:
@@ -137,7 +137,7 @@ class Unicycle(Drive):
     saturation: ClassVar[tuple[str, ...]] = ("v", "omega")
 
     @classmethod
-    def of(cls, offset: float, v_max: float, omega_max: float) -> "Unicycle":
+    def of(cls, offset: float, v_max: float, omega_max: float) -> Unicycle:
         return cls(offset, v_max, omega_max)
 
     def control_points(self, centres: np.ndarray, headings: np.ndarray) -> np.ndarray:

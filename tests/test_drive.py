@@ -9,9 +9,9 @@ from hypothesis.extra.numpy import arrays
 from conftest import SCENARIOS
 from swarm.config import ConfigError
 from swarm.drive import DRIVES, MODELS, Point, Unicycle, make_drive
+from swarm.law import LawParams
 from swarm.messages import Command
 from swarm.step import RobotSpec
-from swarm.law import LawParams
 from swarm.world.model import WorldModel
 from swarm.world.scenario import load_scenario, scenario_from_text
 
