@@ -142,6 +142,17 @@ def test_a_message_with_the_new_field_reads_back_and_an_old_receiver_refuses_it(
     assert refused.value.reason == "bad field"
 
 
+@pytest.mark.parametrize("name", GOLDEN)
+def test_a_version_bump_leaves_no_golden_message_readable(name):
+    """What a VERSION bump costs (docs/contract.md): every recording made before it."""
+    for kind, payload in _recorded(name):
+        bumped = dataclasses.make_dataclass(kind, (), bases=(MESSAGES[kind],), namespace={"VERSION": 2},
+                                            frozen=True, kw_only=True)
+        with pytest.raises(BadMessage) as refused:
+            bumped.unpack(payload)
+        assert refused.value.reason == "wrong version"
+
+
 def test_messages_are_keyword_only():
     payload = next(p for kind, p in _recorded("golden_unicycle") if kind == "cmd")
     command = Command.unpack(payload)
