@@ -89,7 +89,8 @@ class Command(Message):
     MAX_BYTES: ClassVar[int] = 512
     robot: int = wire(Int(), "robot id, as in the key")
     tick: int = wire(Int(), "tick of the sense message answered")
-    velocity: np.ndarray = wire(Array("<f8", (2,)), ", or ".join(f"{d.carries} ({d.name})" for d in DRIVES.values()))
+    velocity: np.ndarray = wire(Array("<f8", (2,)),
+                                ", or ".join(f"{d.carries} ({d.name})" for d in DRIVES.values()))
     stamp_ns: int = wire(Int(), "sender's wall clock, ns since the epoch", default_factory=now_ns)
     sense_stamp_ns: int = wire(Int(), "stamp_ns of the sense message answered (0: none)", default=0)
     model: str = wire(Text(MODELS), "what velocity means; absent in recordings older than the unicycle",

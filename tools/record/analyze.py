@@ -20,10 +20,10 @@ from pathlib import Path
 import numpy as np
 
 from swarm.config import ConfigError
+from swarm.drive import Drive
 from swarm.keys import message_type
 from swarm.messages import MESSAGES, BadMessage, Command, Leader, Sense, WorldState
 from swarm.tools.record.mcap_file import Recording, read_recording
-from swarm.drive import Drive
 from swarm.world.engine import hamiltonian_of
 from swarm.world.model import WorldModel
 from swarm.world.scenario import Scenario, scenario_from_text
