@@ -20,6 +20,7 @@ import math
 from dataclasses import dataclass
 from typing import Any, Callable
 
+from swarm.drive import DRIVES
 from swarm.escape import METHODS as ESCAPE_METHODS, EscapeParams
 from swarm.gamma import LeaderParams
 from swarm.law import LawParams, c2_beta_default, c2_gamma_default
@@ -51,9 +52,8 @@ MAX_ESCAPE_GAIN = 100.0   # multiples of c1_gamma
 MAX_COVERAGE = 0.5
 
 SENSING_MODES = ("ideal", "lidar")
-# The drive models a robot can have; swarm/messages.py's MODELS says the same
-# on the wire (tests/test_scenario_keys.py checks that they agree).
-DRIVE_MODELS = ("point", "unicycle")
+# The drive models a robot can have: swarm/drive.py's registry.
+DRIVE_MODELS = tuple(DRIVES)
 OBSTACLE_TYPES = ("circle", "polygon", "wall")
 
 # Who reads a key: the world server and `swarm sim` read every key; a robot
