@@ -11,6 +11,18 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 ROBOT = "{robot}"
+# The fixed rates (messages per second on one key) of the keys that are not
+# once per tick: a process says hello every presence.HELLO_S = 1 s, the world
+# announces the run every 0.5 s (world/server.py ANNOUNCE_S) and spaces a
+# change of phase from the announcement before by at least 1 / RUN_HZ.
+HELLO_HZ = 1.0
+RUN_HZ = 20.0
+# The world's events come in bursts (every robot late in the same tick), put
+# back to back; a router's limit is a minimum interval between two messages, so
+# the events key is limited only to what back-to-back puts never go below: 4
+# times this is 250 000/s, a 4 us interval, under the 5 us one Event's pack and
+# put take on loopback. Its readers (recorder, view) budget what comes through.
+EVENTS_HZ = 62_500.0
 
 
 @dataclass(frozen=True)
@@ -24,6 +36,7 @@ class Channel:
     writer: str           # the role that publishes it
     readers: tuple[str, ...]
     what: str
+    hz: float | None = None   # a fixed rate (messages/s) in both modes; None: one message per tick
 
 
 CHANNELS = (
@@ -34,15 +47,15 @@ CHANNELS = (
     Channel("state", "world/state", "state", "world", ("leader", "observer", "viewer"),
             "tick, time, every robot's pose and velocity, run counters"),
     Channel("events", "world/events", "event", "world", ("observer", "viewer"),
-            "collisions, robots joined / lost / late / stopped, start and finish"),
+            "collisions, robots joined / lost / late / stopped, start and finish", EVENTS_HZ),
     Channel("run", "world/run", "run", "world", ("robot", "leader", "observer", "viewer"),
-            "the run: id, phase, mode, tick, dt, robot-side scenario digest, the world's host"),
+            "the run: id, phase, mode, tick, dt, robot-side scenario digest, the world's host", RUN_HZ),
     Channel("hello", f"robot/{ROBOT}/hello", "hello", "robot", ("world", "observer", "viewer"),
-            "a robot's host, pid, version, scenario digest and the run it follows"),
+            "a robot's host, pid, version, scenario digest and the run it follows", HELLO_HZ),
     Channel("leader_hello", "leader/hello", "hello", "leader", ("observer", "viewer"),
-            "the leader's host, pid, version and the run it follows"),
+            "the leader's host, pid, version and the run it follows", HELLO_HZ),
     Channel("recorder_hello", "recorder/hello", "hello", "recorder", ("observer", "viewer"),
-            "the recorder's host, pid, version"),
+            "the recorder's host, pid, version", HELLO_HZ),
 )
 
 
@@ -142,6 +155,12 @@ class Keys:
             if tail is not None and all(p == t or (p == ROBOT and t.isdigit()) for p, t in zip(pattern, tail)):
                 return channel
         return None
+
+    def concrete(self, channel: Channel, robots: int) -> list[str]:
+        """Every key of a channel in a run of robots 0 … robots-1 (one, if it is not per robot)."""
+        if ROBOT not in channel.key:
+            return [self.of(channel.name)]
+        return [self.of(channel.name, i) for i in range(robots)]
 
     def writes(self, role: str, ident: int | str) -> list[str]:
         """The keys a process of this role publishes (a robot: its own)."""

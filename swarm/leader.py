@@ -17,13 +17,16 @@ import math
 import sys
 import time
 
+import zenoh
+
 from swarm import presence
 from swarm.config import load_leader
 from swarm.gamma import LeaderParams, leader_state
 from swarm.messages import Leader, Run, WorldState
-from swarm.keys import Keys
-from swarm.transport import (Drops, StopFlag, add_zenoh_arguments, decoding_callback, open_session, qos,
-                             setup_logging)
+from swarm.keys import RUN_HZ, Keys
+from swarm.presence import world_present
+from swarm.transport import (RATE_FACTOR, Drops, SlowLane, StopFlag, add_zenoh_arguments, decoding_callback,
+                             open_session, qos, setup_logging)
 
 log = logging.getLogger("swarm")
 
@@ -75,15 +78,28 @@ class WallTicks:
 
 
 class RunEnd:
-    """Whether the world finished a run this leader served (a world-announced `Run`)."""
+    """Whether the world finished a run this leader served: its `Run(phase="finished")`,
+    believed only once no world's liveliness token is present (the world leaves on
+    finishing; a forged 'finished' while it runs cannot take its token away)."""
 
     def __init__(self) -> None:
         self.current: Run | None = None
-        self.finished = False
+        self.claimed = False   # the current run's 'finished' was announced
+        self.world: bool | None = None   # the world's token; None: not watched
 
     def on_run(self, run: Run, _key: str) -> None:
-        self.finished = run.phase == "finished" and self.current is not None and run.run == self.current.run
+        if self.world is False and (self.current is None or run.run != self.current.run):
+            return   # a run announced while no world is there is no run
+        same = self.current is not None and run.run == self.current.run
+        self.claimed = run.phase == "finished" and same or (same and self.claimed)
         self.current = run
+
+    def on_world_token(self, sample: zenoh.Sample) -> None:
+        self.world = sample.kind == zenoh.SampleKind.PUT
+
+    @property
+    def finished(self) -> bool:
+        return self.claimed and not self.world
 
 
 def main(args: argparse.Namespace, params: LeaderParams, dt: float) -> int:
@@ -103,7 +119,10 @@ def main(args: argparse.Namespace, params: LeaderParams, dt: float) -> int:
             if args.clock == "wall" and run.phase == "running" and clock.follow(run.tick, time.monotonic()):
                 log.info("leader: following the world's tick numbering from tick %d", run.tick)
 
-        session.declare_subscriber(keys.run, decoding_callback(Run, drops, on_run))
+        session.liveliness().declare_subscriber(keys.alive("world", "*"), end.on_world_token)
+        present = world_present(session, keys)
+        end.world = present if end.world is None else end.world
+        SlowLane(session, keys.run, Run, drops, on_run, RATE_FACTOR * RUN_HZ)
         greet = presence.Greeter(session.declare_publisher(keys.hello_of("leader")), "leader")
         if args.clock == "world":
             # Answer each world state in its callback: a hand-off to the main

@@ -51,3 +51,14 @@ class Greeter:
         self.publisher.put(Hello(robot=self.robot, run=run.run if run else 0, mode=run.mode if run else "realtime",
                                  digest=self.digest, host=host(), pid=pid(), version=version(),
                                  role=self.role).pack())
+
+
+# How long a process asks the router whether the world's liveliness token is there (s).
+WORLD_QUERY_S = 2.0
+
+
+def world_present(session, keys) -> bool:
+    """Whether a world's liveliness token is present now (a liveliness query: the
+    router answers from the tokens it knows, at once)."""
+    replies = session.liveliness().get(keys.alive("world", "*"), timeout=WORLD_QUERY_S)
+    return any(reply.ok is not None for reply in replies)

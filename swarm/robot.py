@@ -24,6 +24,7 @@ import numpy as np
 import zenoh
 
 from swarm import presence
+from swarm.presence import world_present
 from swarm.config import ConfigError, load_robot_spec, scenario_digest
 from swarm.laws import LAWS, Seen
 from swarm.limits import leader_problem, sense_problem
@@ -31,8 +32,9 @@ from swarm.escape import EscapeState
 from swarm.messages import Command, Leader, Run, Sense
 from swarm.step import RobotSpec, control_points, escaping_step, half_step, seen_in_scans
 from swarm.keys import Keys
-from swarm.transport import (Drops, StopFlag, add_zenoh_arguments, decoder, decoding_callback, open_session, qos,
-                             setup_logging)
+from swarm.keys import RUN_HZ
+from swarm.transport import (RATE_FACTOR, Drops, SlowLane, StopFlag, add_zenoh_arguments, decoder, decoding_callback,
+                             open_session, qos, setup_logging)
 
 log = logging.getLogger("swarm")
 
@@ -157,6 +159,24 @@ class RobotNode:
         self.finished = False         # the world announced the end of that run
         self.leader_ring = None       # realtime: a zenoh ring of leader samples, read at sense time
         self.decode_leader = decoder(Leader, drops, self._file_leader)
+        # Whether the world's liveliness token is present; None: not watched (the node
+        # then takes announcements at their word). A token is the one thing no other
+        # process can fake away: a run is followed only while a world is there, and
+        # its end is believed only once that world is gone (it leaves on finishing).
+        self.world: bool | None = None
+        self.ending: int | None = None   # a run whose 'finished' came while the world was still there
+
+    def on_world_token(self, sample: zenoh.Sample) -> None:
+        with self.lock:
+            self.world = sample.kind == zenoh.SampleKind.PUT
+            if not self.world and self.run is not None and self.ending == self.run.run:
+                self._finish()
+
+    def _finish(self) -> None:
+        """Under the lock: the world ended the run this robot follows."""
+        if not self.finished:
+            self.finished = self.stopped = True   # no zero-velocity warning after the end
+            self.brain.stop()
 
     def on_run(self, run: Run, _key: str) -> None:
         """Follow the world's announcement: its mode, and a new run from a clean start."""
@@ -164,6 +184,9 @@ class RobotNode:
             new = self.run is None or run.run != self.run.run
             if new and run.phase == "finished":
                 return   # the end of a run this robot never took part in
+            if new and self.world is False:
+                self.drops.add("no world", _key, f"run {run.run} announced while no world is present")
+                return
             if new and self.run is not None and self.run.phase == "running" and not (self.finished or self.stopped):
                 # A world that restarts is heard only after its predecessor's sense messages
                 # stopped; another run's announcement while they still come is forged or a
@@ -180,8 +203,10 @@ class RobotNode:
             self.run = run
             self.lockstep = run.mode == "lockstep"
             if run.phase == "finished" and not self.finished:
-                self.finished = self.stopped = True   # no zero-velocity warning after the end
-                self.brain.stop()
+                if self.world:
+                    self.ending = run.run   # believed when the world's token goes
+                else:
+                    self._finish()
 
     def on_sense(self, sense: Sense, key: str) -> None:
         with self.lock:
@@ -279,7 +304,11 @@ def main(args: argparse.Namespace, brain: Brain, digest: str = "") -> int:
     token = None
     try:
         node = RobotNode(brain, None, False, drops, keys.cmd(robot))
-        session.declare_subscriber(keys.run, decoding_callback(Run, drops, node.on_run))
+        session.liveliness().declare_subscriber(keys.alive("world", "*"), node.on_world_token)
+        present = world_present(session, keys)
+        with node.lock:   # a token change heard meanwhile is newer than the query's answer
+            node.world = present if node.world is None else node.world
+        SlowLane(session, keys.run, Run, drops, node.on_run, RATE_FACTOR * RUN_HZ)
         log.info("robot %d: waiting for the world to announce a run on %s", robot, keys.run)
         while node.run is None and not stop.wait(0.05):
             pass

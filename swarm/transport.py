@@ -12,6 +12,7 @@ import logging
 import os
 import signal
 import threading
+import time
 from pathlib import Path
 from collections import Counter
 from typing import Callable
@@ -47,18 +48,30 @@ def link_settings(lease_ms: int = LEASE_MS) -> dict:
             "connect/retry": RETRY}
 
 # A realtime robot sends one command per tick; a router lets through this many
-# times the tick rate on each key the control loop reads, and drops the rest
-# of a flood before it reaches anyone.
+# times a key's own rate (the tick rate, or a slow key's fixed rate) on each
+# key, and drops the rest of a flood before it reaches anyone.
 RATE_FACTOR = 4
+# Lockstep has no tick rate of its own: a tick needs the world's sense, a robot's
+# command and the leader's answer one after another, two router hops each, and
+# no lockstep run on loopback comes near 1000 ticks/s (docs/benchmarks.md); the
+# tick keys are limited to this, a rate only a flood reaches.
+LOCKSTEP_HZ = 5000.0
 
 
-def rate_limits(keys, robots: int, per_second: float) -> list[dict]:
-    """zenoh downsampling rules (for a router's ingress): at most per_second puts on each
-    robot's command and sense key, the leader's and the state's. One rule per key,
-    since zenoh counts a rule's messages together whatever key they come on."""
-    names = [keys.cmd(i) for i in range(robots)] + [keys.sense(i) for i in range(robots)] + [keys.leader, keys.state]
-    return [{"id": "swarm-rates", "flows": ["ingress"], "messages": ["put"],
-             "rules": [{"key_expr": key, "freq": per_second} for key in names]}]
+def rate_limits(keys, robots: int, per_second: float | None) -> list[dict]:
+    """zenoh downsampling rules (for a router's ingress), derived from the key table
+    (swarm/keys.py), so a key added to it is limited too: every key of every channel
+    at RATE_FACTOR times its rate, a tick key's being per_second / RATE_FACTOR ticks
+    per second (realtime) or, with per_second None, at most LOCKSTEP_HZ (lockstep).
+    One rule per key, since zenoh counts a rule's messages together whatever key they
+    come on; each connection is counted apart, so a flood does not starve the world."""
+    from swarm.keys import CHANNELS
+    rules = []
+    for channel in CHANNELS:
+        tick = per_second if per_second else LOCKSTEP_HZ
+        freq = RATE_FACTOR * channel.hz if channel.hz else tick
+        rules += [{"key_expr": key, "freq": freq} for key in keys.concrete(channel, robots)]
+    return [{"id": "swarm-rates", "flows": ["ingress"], "messages": ["put"], "rules": rules}]
 
 
 def add_zenoh_arguments(parser: argparse.ArgumentParser, mode_flag: str = "--mode") -> None:
@@ -200,6 +213,51 @@ def decoder(kind, drops: Drops, deliver: Callable[[object, str], None],
             log.exception("handling a message on %s failed", key)
             drops.add("handler error", key, type(e).__name__)
     return handle
+
+
+# A slow key's messages wait in a zenoh ring this deep (zenoh drops the oldest
+# beyond it, in Rust, without Python); its own thread takes them out.
+SLOW_RING = 16
+# Beyond its budget that thread sleeps this long per message it drops, so a
+# flood costs the process at most 1 / SLOW_PAUSE_S wake-ups per second.
+SLOW_PAUSE_S = 0.01
+
+
+class SlowLane:
+    """A subscriber for slow, non-tick traffic (hellos, run announcements): a zenoh
+    ring drained by its own thread, which decodes at most per_s messages a second
+    and counts the rest it sees as "over budget", so a flood on such a key never
+    runs Python on the thread that delivers sense messages and commands. The thread
+    ends when the session closes."""
+
+    def __init__(self, session: zenoh.Session, key: str, kind, drops: Drops, deliver: Callable[[object, str], None],
+                 per_s: float, check: Callable[[object, str], str | None] | None = None,
+                 admit: Callable[[str], str | None] | None = None) -> None:
+        self.subscriber = session.declare_subscriber(key, zenoh.handlers.RingChannel(SLOW_RING))
+        self.per_s = per_s
+        self.drops = drops
+        self._handle = decoder(kind, drops, deliver, check, admit)
+        self._thread = threading.Thread(target=self._drain, args=(self.subscriber.handler,), daemon=True,
+                                        name=f"slow {key}")
+        self._thread.start()
+
+    def _drain(self, ring) -> None:
+        second, taken = -1, 0
+        while True:
+            try:
+                sample = ring.recv()
+            except zenoh.ZError:   # the session closed
+                return
+            now = int(time.monotonic())
+            if now != second:
+                second, taken = now, 0
+            taken += 1
+            key = str(sample.key_expr)
+            if taken > self.per_s:
+                self.drops.add("over budget", key)
+                time.sleep(SLOW_PAUSE_S)
+                continue
+            self._handle(key, sample.payload)
 
 
 class Latest:

@@ -34,10 +34,10 @@ import zenoh
 from swarm import presence
 from swarm.config import parse_toml, robot_digest
 from swarm.messages import Command, Event, Hello, Leader, Run
-from swarm.keys import Keys
+from swarm.keys import HELLO_HZ, RUN_HZ, Keys
 from swarm.limits import leader_problem
-from swarm.transport import (Drops, StopFlag, add_zenoh_arguments, decoding_callback, open_session, qos,
-                             setup_logging)
+from swarm.transport import (RATE_FACTOR, Drops, SlowLane, StopFlag, add_zenoh_arguments, decoding_callback,
+                             open_session, qos, setup_logging)
 from swarm.world.engine import RunResult
 from swarm.world.model import Snapshot, WorldModel
 from swarm.world.outbound import sense_messages, state_message
@@ -182,8 +182,9 @@ class WorldServer:
         self.hello_second = 0
         # Lockstep must not lose the finish (robots and the leader exit on it).
         self.run_pub = session.declare_publisher(keys.run, **qos(True))
-        self._subscribers.append(session.declare_subscriber(keys.hello("*"), decoding_callback(
-            Hello, self.drops, self._on_hello, self._check_hello, self._admit_hello)))
+        # Hellos are slow traffic: their own ring and thread, never the commands' callback thread.
+        self.hello_lane = SlowLane(session, keys.hello("*"), Hello, self.drops, self._on_hello,
+                                   RATE_FACTOR * HELLO_HZ * max(self.n, 1), self._check_hello, self._admit_hello)
         self.token = session.liveliness().declare_token(keys.alive("world", 0))
 
     # -- callbacks: file the message, signal a complete tick --
@@ -304,6 +305,11 @@ class WorldServer:
         now = time.monotonic()
         if phase is None and now - self.announced_at < every:
             return
+        if phase is not None and now - self.announced_at < 1.0 / RUN_HZ:
+            # a router lets through a few announcements per 1 / RUN_HZ (swarm/keys.py):
+            # a change of phase right after the last must not be the one it drops
+            time.sleep(1.0 / RUN_HZ - (now - self.announced_at))
+            now = time.monotonic()
         self.phase = phase or self.phase
         self.announced_at = now
         self.run_pub.put(Run(run=self.run_id, phase=self.phase, mode=self.mode, tick=self.model.tick,

@@ -14,15 +14,16 @@ import logging
 import sys
 import threading
 import time
+from collections import Counter
 
 import zenoh
 
 from swarm import presence
 from swarm.config import read_source
-from swarm.messages import BadMessage, Event
-from swarm.keys import Keys
-from swarm.transport import StopFlag, add_zenoh_arguments, open_session, setup_logging
-from swarm.keys import message_type
+from swarm.messages import MESSAGES, BadMessage, Event
+from swarm.wire import Message
+from swarm.keys import HELLO_HZ, Keys
+from swarm.transport import LOCKSTEP_HZ, RATE_FACTOR, StopFlag, add_zenoh_arguments, open_session, setup_logging
 from swarm.tools.record.mcap_file import RecordingWriter, metadata_for, stamp_of
 
 log = logging.getLogger("swarm")
@@ -42,6 +43,49 @@ def run(args: argparse.Namespace) -> int:
     return main(args, text)
 
 
+# Distinct keys a recording holds at most (one MCAP channel each): far more than
+# the key table gives for the largest run one router carries (swarm/keys.py).
+MAX_KEYS = 20_000
+
+
+class Budget:
+    """What the recorder lets into the file, per key: a message no larger than its
+    type's MAX_BYTES (swarm/messages.py; an unknown key: the wire's default) and at
+    most RATE_FACTOR times the key's rate a second (swarm/keys.py; a tick key: at
+    most LOCKSTEP_HZ, a rate no run reaches), so a peer with a writer's rights cannot
+    fill the disk. What it refuses is counted by reason, for the file's metadata."""
+
+    def __init__(self, keys: Keys) -> None:
+        self.keys = keys
+        self.seen: dict[str, list[int]] = {}   # key -> [this second, messages in it]
+        self.drops: Counter[str] = Counter()
+
+    def admit(self, key: str, size: int, now_s: int) -> bool:
+        channel = self.keys.channel_of(key) if key.startswith(self.keys.prefix + "/") else None
+        limit = MESSAGES[channel.message].MAX_BYTES if channel else Message.MAX_BYTES
+        per_s = RATE_FACTOR * (channel.hz if channel and channel.hz else HELLO_HZ if channel is None else LOCKSTEP_HZ)
+        reason = "too large" if size > limit else None
+        window = self.seen.get(key)
+        if reason is None and window is None and len(self.seen) >= MAX_KEYS:
+            reason = "too many keys"
+        if reason is None:
+            if window is None:
+                window = self.seen[key] = [now_s, 0]
+            if window[0] != now_s:
+                window[0], window[1] = now_s, 0
+            window[1] += 1
+            reason = "over budget" if window[1] > per_s else None
+        if reason:
+            self.drops[reason] += 1
+            if self.drops[reason] == 1:
+                log.warning("recorder: dropped a message on %s: %s (further drops of this kind are only counted)",
+                            key, reason)
+        return reason is None
+
+    def metadata(self) -> dict[str, str]:
+        return {reason: str(count) for reason, count in sorted(self.drops.items())}
+
+
 def main(args: argparse.Namespace, scenario_text: str) -> int:
     keys = Keys(args.prefix)
     stop = StopFlag()
@@ -49,6 +93,7 @@ def main(args: argparse.Namespace, scenario_text: str) -> int:
     lock = threading.Lock()
     finished = threading.Event()
     failed = threading.Event()
+    budget = Budget(keys)
 
     own_hello = keys.hello_of("recorder")
 
@@ -56,16 +101,16 @@ def main(args: argparse.Namespace, scenario_text: str) -> int:
         key = str(sample.key_expr)
         if key == own_hello:   # its own hello is for status, not part of the run it records
             return
-        payload = sample.payload.to_bytes()
         with lock:
-            if writer.error is not None:
+            if writer.error is not None or not budget.admit(key, len(sample.payload), int(time.monotonic())):
                 return
+            payload = sample.payload.to_bytes()
             try:
                 writer.add(key, payload, time.time_ns(), stamp_of(payload))
             except OSError:
                 failed.set()
                 return
-        if message_type(key) == "event":
+        if key == keys.events:   # exactly the world's events key, no key that merely ends like it
             try:
                 if Event.unpack(payload).kind == "finished":
                     finished.set()
@@ -87,6 +132,8 @@ def main(args: argparse.Namespace, scenario_text: str) -> int:
         session.close()
         with lock:
             try:
+                if not writer.closed:   # what the budget refused, in the recording itself
+                    writer.writer.add_metadata("drops", budget.metadata())
                 writer.close()
             except OSError:
                 pass
@@ -95,5 +142,6 @@ def main(args: argparse.Namespace, scenario_text: str) -> int:
               f"{writer.count} messages written before it (readable up to its last complete chunk)",
               file=sys.stderr, flush=True)
         return 1
-    log.info("wrote %d messages on %d channels", writer.count, len(writer.channels))
+    log.info("wrote %d messages on %d channels; dropped %s", writer.count, len(writer.channels),
+             dict(budget.drops) or "none")
     return 0

@@ -110,8 +110,10 @@ def run(args: argparse.Namespace) -> int:
             return ["--connect", endpoint]
         router_argv = ["router", "--listen", endpoint]
         observer = None
-    if args.mode == "realtime":  # the router drops a flood before it reaches anyone
-        router_argv += ["--rate-limit", str(RATE_FACTOR / scenario.world.dt), "--robots", str(scenario.robots.count)]
+    # the router drops a flood before it reaches anyone: every key limited, tick keys at the tick rate in realtime
+    router_argv += ["--robots", str(scenario.robots.count)]
+    if args.mode == "realtime":
+        router_argv += ["--rate-limit", str(RATE_FACTOR / scenario.world.dt)]
     metrics_path = Path(args.metrics) if args.metrics else log_dir / "metrics.json"
     spec = RunSpec(scenario_file, scenario.robots.count, metrics_path, args.mode, args.timeout, args.record, args.out,
                    args.view)
