@@ -72,10 +72,10 @@ class Role:
 
 ROLES = {r.name: r for r in (
     Role("world", token=True, watches=True),
-    Role("leader", token=True),
+    Role("leader", token=True, watches=True),   # believes a run's end only once the world's token is gone
     Role("recorder", token=True, reads_all=True),
     Role("observer", token=False, watches=True),
-    Role("robot", token=True),
+    Role("robot", token=True, watches=True),    # the same, and follows a run only while a world is there
     Role("viewer", token=False, watches=True),  # a live view: subscribes only, holds no token
 )}
 

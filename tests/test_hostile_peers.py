@@ -1,4 +1,4 @@
-"""Hostile peers on the slow keys and the run's end (issue 25, findings 1-3): real
+"""Hostile peers on the slow keys and the run's end: real
 routers, worlds, robots and recorders on loopback, attacked with a peer's own session."""
 
 from __future__ import annotations

@@ -56,8 +56,10 @@ BUDGET_PER_TICK = 32
 # The run is announced at every change of phase and this often (s) in between,
 # so a robot or leader started at any time learns the mode within this long.
 ANNOUNCE_S = 0.5
-# A robot's hellos beyond this many per second are dropped undecoded.
-HELLOS_PER_S = 8
+# A robot's hellos beyond this many per second are dropped undecoded and counted:
+# it says hello once a second (swarm/keys.py HELLO_HZ), twice when it restarts; a
+# router lets through RATE_FACTOR times that, so what a flood gets past it is counted here.
+HELLOS_PER_S = 2 * HELLO_HZ
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:

@@ -52,6 +52,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--minutes", type=float, default=60.0, help="soak: how long to run (default 60)")
     parser.add_argument("--interval", type=float, default=60.0, help="soak: seconds between RSS samples")
     parser.add_argument("--json", action="store_true")
+    parser.add_argument("--secure", action="store_true",
+                        help="flood: robot 2's own certificate floods its hello key under `swarm up --secure`")
 
 
 def _rate(fn, min_seconds: float) -> float:
@@ -422,6 +424,10 @@ def run(args: argparse.Namespace) -> int:
                        lambda r: (r["robots"], r["mode"], r["link"], r["ticks_per_s"],
                                   f"{100 * r['late_fraction']:.2f}%", f"{r['p50_ms']} ms", f"{r['p99_ms']} ms",
                                   r["runs"]))
+    if args.name == "flood" and args.secure:
+        from swarm.tools.studies import flood
+        rows = flood.bench_hello_flood(args.scenario, (args.robots or [20])[0], args.duration, args.repeats)
+        return _report(args, rows, flood.HEAD, "lrlrrrrl", flood.cells)
     if args.name == "flood":
         return _report(args, bench_flood(args), ("robots", "flood on robot 2's key", "messages/s", "ticks",
                                                  "world CPU ms/tick", "others' late commands"), "rlrrrr",
