@@ -11,7 +11,8 @@ import time
 import pytest
 import zenoh
 
-from processes import Started, alive, free_port, observer, swarm_up
+from processes import Started, alive, free_port, observer, session_as, swarm_up
+from swarm.connection import ConnectionFailed
 from swarm.keys import CHANNELS, ROLES, Keys
 from swarm.messages import Event, Hello, Run, WorldState
 from swarm.tools.record.mcap_file import read_recording
@@ -203,3 +204,32 @@ def test_the_recorder_bounds_sizes_and_rates_and_ends_only_on_the_worlds_events_
     assert 0 < small < 0.05 * sent, (small, sent)
     drops = {reason: int(n) for reason, n in recording.metadata["drops"].items()}
     assert drops["too large"] == 20 and drops["over budget"] >= 1, drops
+
+
+@pytest.mark.integration
+def test_with_per_run_credentials_a_local_process_not_of_the_run_cannot_end_it(tmp_path):
+    """`swarm up --credentials`: a local session without the run's passwords is refused
+    by the router; robot 2's own password may not announce the run's end; the run
+    finishes whole, exit 0."""
+    metrics = tmp_path / "metrics.json"
+    with swarm_up(tmp_path, "faults", "--robots", "3", "--mode", "realtime", "--duration", "5", "--credentials",
+                  "--metrics", str(metrics)) as up:
+        pids = up.pids()
+        with pytest.raises(ConnectionFailed):
+            open_session(client_args(up.endpoint)).close()
+        hosts = up.logs / "keys" / "hosts"
+        with session_as(hosts / "observer" / "zenoh.json5") as watcher, \
+                session_as(hosts / "robot-2" / "zenoh.json5") as robot_2:
+            runs = _announcements(watcher)
+            _wait(lambda: any(r.phase == "running" for r in runs), 60, "the run never started")
+            running = next(r for r in runs if r.phase == "running")
+            for _ in range(5):
+                robot_2.put(KEYS.run, Run(run=running.run, phase="finished", mode=running.mode, tick=0,
+                                          dt=running.dt, timeout=running.timeout, robots=running.robots,
+                                          digest=running.digest, host="h", pid=1, version="v").pack())
+                time.sleep(0.1)
+            time.sleep(0.5)
+            assert all(alive(pid) for pid in pids.values()), "a process left on a forged finish"
+        code, _, stderr = up.wait(timeout=120)
+    assert code == 0, stderr
+    assert json.loads(metrics.read_text())["runtime"]["expected_commands"] == 3 * 50

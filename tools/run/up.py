@@ -37,6 +37,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--secure", action="store_true",
                         help="mutual TLS with a certificate per process and per-process access control "
                              "(`swarm deploy keys`, written into the log directory's keys/)")
+    parser.add_argument("--credentials", action="store_true",
+                        help="plain TCP, but a password per process generated for this run and the same access "
+                             "control as --secure, so a local process that is not part of the run cannot join it "
+                             "(docs/reliability.md, \"Hostile peers\")")
     parser.add_argument("--timeout", type=float, default=2.0, metavar="S",
                         help="lockstep: how long the world waits for a tick's commands")
     parser.add_argument("--port", type=int, default=0, help="router port on 127.0.0.1 (default: a free one)")
@@ -97,9 +101,9 @@ def run(args: argparse.Namespace) -> int:
     stop, log_dir, scenario_file = prepare(scenario, args.logs, "swarm-up-")
     port = args.port or free_port()
     endpoint = f"{'tls' if args.secure else 'tcp'}/127.0.0.1:{port}"
-    if args.secure:
+    if args.secure or args.credentials:   # --credentials: a password per process, made for this run
         from swarm.tools.deploy.keys import write_keys
-        configs = write_keys(scenario.robots.count, endpoint, log_dir / "keys")
+        configs = write_keys(scenario.robots.count, endpoint, log_dir / "keys", plaintext=not args.secure)
 
         def client(stem: str) -> list[str]:
             return ["--zenoh-config", str(configs[stem])]
