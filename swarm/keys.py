@@ -17,12 +17,15 @@ ROBOT = "{robot}"
 # change of phase from the announcement before by at least 1 / RUN_HZ.
 HELLO_HZ = 1.0
 RUN_HZ = 20.0
-# The world's events come in bursts (every robot late in the same tick), put
-# back to back; a router's limit is a minimum interval between two messages, so
-# the events key is limited only to what back-to-back puts never go below: 4
-# times this is 250 000/s, a 4 us interval, under the 5 us one Event's pack and
-# put take on loopback. Its readers (recorder, view) budget what comes through.
-EVENTS_HZ = 62_500.0
+# How often a key carries messages, declared with every channel (no default, so a
+# key added to the table says it): once per tick, a fixed rate in Hz, or in
+# bursts. A router's limit is a minimum interval between two messages on a key,
+# and messages put back to back reach it in one batch, so a burst key (the
+# world's events: every robot late in the same tick) cannot be limited there
+# without losing part of each burst; only the world may write it (the ACL), and
+# its readers (recorder, view) budget what they take.
+TICK = "tick"
+BURST = "burst"
 
 
 @dataclass(frozen=True)
@@ -36,18 +39,23 @@ class Channel:
     writer: str           # the role that publishes it
     readers: tuple[str, ...]
     what: str
-    hz: float | None = None   # a fixed rate (messages/s) in both modes; None: one message per tick
+    pace: str | float     # TICK, BURST or a fixed rate in Hz (both modes)
+
+    @property
+    def hz(self) -> float | None:
+        """The fixed rate, or None for a tick or burst key."""
+        return self.pace if isinstance(self.pace, float) else None
 
 
 CHANNELS = (
     Channel("sense", f"robot/{ROBOT}/sense", "sense", "world", ("robot", "viewer"),
-            "tick, time, own odometry pose and velocity, laser scan or ideal closest points"),
-    Channel("cmd", f"robot/{ROBOT}/cmd", "cmd", "robot", ("world",), "tick echoed, velocity command"),
-    Channel("leader", "leader", "leader", "leader", ("robot", "world", "viewer"), "time, q_gamma, p_gamma"),
+            "tick, time, own odometry pose and velocity, laser scan or ideal closest points", TICK),
+    Channel("cmd", f"robot/{ROBOT}/cmd", "cmd", "robot", ("world",), "tick echoed, velocity command", TICK),
+    Channel("leader", "leader", "leader", "leader", ("robot", "world", "viewer"), "time, q_gamma, p_gamma", TICK),
     Channel("state", "world/state", "state", "world", ("leader", "observer", "viewer"),
-            "tick, time, every robot's pose and velocity, run counters"),
+            "tick, time, every robot's pose and velocity, run counters", TICK),
     Channel("events", "world/events", "event", "world", ("observer", "viewer"),
-            "collisions, robots joined / lost / late / stopped, start and finish", EVENTS_HZ),
+            "collisions, robots joined / lost / late / stopped, start and finish", BURST),
     Channel("run", "world/run", "run", "world", ("robot", "leader", "observer", "viewer"),
             "the run: id, phase, mode, tick, dt, robot-side scenario digest, the world's host", RUN_HZ),
     Channel("hello", f"robot/{ROBOT}/hello", "hello", "robot", ("world", "observer", "viewer"),

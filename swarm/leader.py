@@ -115,6 +115,8 @@ def main(args: argparse.Namespace, params: LeaderParams, dt: float) -> int:
         clock = WallTicks(dt, time.monotonic())
 
         def on_run(run: Run, key: str) -> None:
+            if end.world is False and world_present(session, keys):   # heard before the world's token
+                end.world = True
             end.on_run(run, key)
             if args.clock == "wall" and run.phase == "running" and clock.follow(run.tick, time.monotonic()):
                 log.info("leader: following the world's tick numbering from tick %d", run.tick)

@@ -308,7 +308,15 @@ def main(args: argparse.Namespace, brain: Brain, digest: str = "") -> int:
         present = world_present(session, keys)
         with node.lock:   # a token change heard meanwhile is newer than the query's answer
             node.world = present if node.world is None else node.world
-        SlowLane(session, keys.run, Run, drops, node.on_run, RATE_FACTOR * RUN_HZ)
+
+        def on_run(run: Run, key: str) -> None:
+            # an announcement heard before the token: ask the router, which knows every token, first
+            if node.world is False and world_present(session, keys):
+                with node.lock:
+                    node.world = True
+            node.on_run(run, key)
+
+        SlowLane(session, keys.run, Run, drops, on_run, RATE_FACTOR * RUN_HZ)
         log.info("robot %d: waiting for the world to announce a run on %s", robot, keys.run)
         while node.run is None and not stop.wait(0.05):
             pass

@@ -51,26 +51,25 @@ def link_settings(lease_ms: int = LEASE_MS) -> dict:
 # times a key's own rate (the tick rate, or a slow key's fixed rate) on each
 # key, and drops the rest of a flood before it reaches anyone.
 RATE_FACTOR = 4
-# Lockstep has no tick rate of its own: a tick needs the world's sense, a robot's
-# command and the leader's answer one after another, two router hops each, and
-# no lockstep run on loopback comes near 1000 ticks/s (docs/benchmarks.md); the
-# tick keys are limited to this, a rate only a flood reaches.
-LOCKSTEP_HZ = 5000.0
 
 
 def rate_limits(keys, robots: int, per_second: float | None) -> list[dict]:
     """zenoh downsampling rules (for a router's ingress), derived from the key table
-    (swarm/keys.py), so a key added to it is limited too: every key of every channel
-    at RATE_FACTOR times its rate, a tick key's being per_second / RATE_FACTOR ticks
-    per second (realtime) or, with per_second None, at most LOCKSTEP_HZ (lockstep).
-    One rule per key, since zenoh counts a rule's messages together whatever key they
-    come on; each connection is counted apart, so a flood does not starve the world."""
-    from swarm.keys import CHANNELS
+    (swarm/keys.py, each channel's pace), so a key added to it is limited too: a key
+    of fixed rate at RATE_FACTOR times it, in both modes; a tick key at per_second
+    (realtime: RATE_FACTOR times the tick rate). Lockstep (per_second None) has no
+    tick rate: a tick lasts as long as its slowest robot, and garbage put back to
+    back on a tick key reaches a router in one batch, which any rate would cut; there
+    the world's budget of 32 decoded messages per robot per tick bounds a flood. Burst
+    keys are not limited here (swarm/keys.py BURST). One rule per key, since zenoh
+    counts a rule's messages together whatever key they come on; each connection is
+    counted apart, so a flood does not starve the world's own messages."""
+    from swarm.keys import CHANNELS, TICK
     rules = []
     for channel in CHANNELS:
-        tick = per_second if per_second else LOCKSTEP_HZ
-        freq = RATE_FACTOR * channel.hz if channel.hz else tick
-        rules += [{"key_expr": key, "freq": freq} for key in keys.concrete(channel, robots)]
+        freq = RATE_FACTOR * channel.hz if channel.hz else per_second if channel.pace == TICK else None
+        if freq:
+            rules += [{"key_expr": key, "freq": freq} for key in keys.concrete(channel, robots)]
     return [{"id": "swarm-rates", "flows": ["ingress"], "messages": ["put"], "rules": rules}]
 
 

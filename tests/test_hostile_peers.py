@@ -13,7 +13,7 @@ import zenoh
 
 from processes import Started, alive, free_port, observer, session_as, swarm_up
 from swarm.connection import ConnectionFailed
-from swarm.keys import CHANNELS, ROLES, Keys
+from swarm.keys import BURST, CHANNELS, ROLES, TICK, Keys
 from swarm.messages import Event, Hello, Run, WorldState
 from swarm.tools.record.mcap_file import read_recording
 from swarm.tools.run.children import wait_for_port
@@ -39,17 +39,21 @@ def _limited(rules: list[dict]) -> dict[str, float]:
 @pytest.mark.parametrize("per_second", [40.0, None], ids=["realtime", "lockstep"])
 def test_every_key_any_role_may_write_has_a_router_limit(per_second):
     """Walks the key table: every key each role's processes publish, in a run of 3
-    robots, has a positive, finite limit; so does every key of every channel."""
+    robots, has a positive, finite router limit, but a tick key in lockstep (no tick
+    rate; the world's per-tick budget) and a burst key, which only the world writes."""
     limits = _limited(rate_limits(KEYS, 3, per_second))
+    for channel in CHANNELS:
+        assert channel.pace in (TICK, BURST) or (isinstance(channel.pace, float) and channel.pace > 0), channel
+        assert channel.pace != BURST or channel.writer == "world", "only the world may write a burst key"
     for role in ROLES:
         for ident in ([0, 1, 2] if role == "robot" else [0]):
             for written in KEYS.writes(role, ident):   # the world writes every robot's sense: "*"
                 for key in [written.replace("*", str(i)) for i in range(3)] if "*" in written else [written]:
+                    channel = KEYS.channel_of(key)
+                    if channel.pace == BURST or (channel.pace == TICK and per_second is None):
+                        continue
                     assert key in limits and 0 < limits[key] < math.inf, (role, key)
-    for channel in CHANNELS:
-        for key in KEYS.concrete(channel, 3):
-            assert key in limits, key
-    assert limits[KEYS.hello(2)] < limits[KEYS.cmd(2)], "a hello's limit is its own slow rate, not the tick's"
+    assert limits[KEYS.hello(2)] < limits.get(KEYS.cmd(2), math.inf), "a hello's limit is its own slow rate"
 
 
 def _flood(session, key: str, payload: bytes, seconds: float) -> int:

@@ -23,7 +23,7 @@ from swarm.config import read_source
 from swarm.messages import MESSAGES, BadMessage, Event
 from swarm.wire import Message
 from swarm.keys import HELLO_HZ, Keys
-from swarm.transport import LOCKSTEP_HZ, RATE_FACTOR, StopFlag, add_zenoh_arguments, open_session, setup_logging
+from swarm.transport import RATE_FACTOR, StopFlag, add_zenoh_arguments, open_session, setup_logging
 from swarm.tools.record.mcap_file import RecordingWriter, metadata_for, stamp_of
 
 log = logging.getLogger("swarm")
@@ -43,6 +43,10 @@ def run(args: argparse.Namespace) -> int:
     return main(args, text)
 
 
+# A tick or burst key's messages a second the recorder writes at most (times
+# RATE_FACTOR): lockstep runs on loopback reach a few hundred ticks a second
+# (docs/benchmarks.md) and a tick's events are a few per robot.
+PER_TICK_KEY_HZ = 2500.0
 # Distinct keys a recording holds at most (one MCAP channel each): far more than
 # the key table gives for the largest run one router carries (swarm/keys.py).
 MAX_KEYS = 20_000
@@ -51,9 +55,11 @@ MAX_KEYS = 20_000
 class Budget:
     """What the recorder lets into the file, per key: a message no larger than its
     type's MAX_BYTES (swarm/messages.py; an unknown key: the wire's default) and at
-    most RATE_FACTOR times the key's rate a second (swarm/keys.py; a tick key: at
-    most LOCKSTEP_HZ, a rate no run reaches), so a peer with a writer's rights cannot
-    fill the disk. What it refuses is counted by reason, for the file's metadata."""
+    most RATE_FACTOR times the key's rate a second (swarm/keys.py; a key of a tick
+    or of bursts: PER_TICK_KEY_HZ, which no run reaches), so a peer with a writer's
+    rights cannot fill the disk. What it refuses is counted by reason, for the file's metadata."""
+
+    per_s = PER_TICK_KEY_HZ
 
     def __init__(self, keys: Keys) -> None:
         self.keys = keys
@@ -63,7 +69,7 @@ class Budget:
     def admit(self, key: str, size: int, now_s: int) -> bool:
         channel = self.keys.channel_of(key) if key.startswith(self.keys.prefix + "/") else None
         limit = MESSAGES[channel.message].MAX_BYTES if channel else Message.MAX_BYTES
-        per_s = RATE_FACTOR * (channel.hz if channel and channel.hz else HELLO_HZ if channel is None else LOCKSTEP_HZ)
+        per_s = RATE_FACTOR * (channel.hz if channel and channel.hz else HELLO_HZ if channel is None else self.per_s)
         reason = "too large" if size > limit else None
         window = self.seen.get(key)
         if reason is None and window is None and len(self.seen) >= MAX_KEYS:

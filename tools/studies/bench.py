@@ -427,7 +427,7 @@ def run(args: argparse.Namespace) -> int:
     if args.name == "flood" and args.secure:
         from swarm.tools.studies import flood
         rows = flood.bench_hello_flood(args.scenario, (args.robots or [20])[0], args.duration, args.repeats)
-        return _report(args, rows, flood.HEAD, "lrlrrrrl", flood.cells)
+        return _report(args, rows, flood.HEAD, "lrlrrrrlrr", flood.cells)
     if args.name == "flood":
         return _report(args, bench_flood(args), ("robots", "flood on robot 2's key", "messages/s", "ticks",
                                                  "world CPU ms/tick", "others' late commands"), "rlrrrr",

@@ -20,6 +20,7 @@ import zenoh
 from swarm.keys import Keys
 from swarm.messages import Hello, WorldState
 from swarm.tools.run.children import free_port
+from swarm.tools.studies.procstat import cpu_s
 from swarm.transport import Drops, Latest, decoding_callback, open_session
 
 # The flood starts once the run is this many ticks in (every robot has joined).
@@ -69,7 +70,9 @@ def hello_flood_run(scenario: str, robots: int, mode: str, flood: bool, seconds:
                                                        congestion_control=zenoh.CongestionControl.BLOCK)
                 payload = Hello(robot=2, run=0, mode=mode, digest="", host="flood", pid=1, version="x",
                                 role="robot").pack()
+                pids = json.loads((logs / "pids.json").read_text())
                 first, start, sent = latest.get(), time.monotonic(), 0
+                mine0, router0 = time.process_time(), cpu_s(pids["router"])
                 while time.monotonic() - start < seconds:
                     if flood:
                         publisher.put(payload)
@@ -77,6 +80,7 @@ def hello_flood_run(scenario: str, robots: int, mode: str, flood: bool, seconds:
                     else:
                         time.sleep(0.01)
                 last, elapsed = latest.get(), time.monotonic() - start
+                mine, router = time.process_time() - mine0, cpu_s(pids["router"]) - router0
             proc.send_signal(signal.SIGTERM)
             _, err = proc.communicate(timeout=FINISH_S)
             runtime = json.loads((logs / "m.json").read_text())["runtime"] if (logs / "m.json").exists() else {}
@@ -90,6 +94,7 @@ def hello_flood_run(scenario: str, robots: int, mode: str, flood: bool, seconds:
     return {"mode": mode, "flood": flood, "robots": robots, "seconds": round(elapsed, 1),
             "sent_per_s": round(sent / elapsed), "ticks_per_s": round(ticks / elapsed, 1),
             "others_late_fraction": late / max(1, ticks * int(others.sum())), "exit": proc.returncode,
+            "attacker_cpu": round(mine / elapsed, 2), "router_cpu": round(router / elapsed, 2),
             "world_drops": runtime.get("drops", {}), "error": "" if proc.returncode == 0 else err.strip()[-300:]}
 
 
@@ -104,9 +109,10 @@ def bench_hello_flood(scenario: str, robots: int, seconds: float, repeats: int) 
 
 
 HEAD = ("mode", "robots", "flood on robot 2's hello", "messages/s", "ticks/s", "others' late commands",
-        "swarm up exit", "world drops")
+        "swarm up exit", "world drops", "attacker CPU", "router CPU")
 
 
 def cells(r: dict) -> tuple:
     return (r["mode"], r["robots"], "yes" if r["flood"] else "no", r["sent_per_s"], r["ticks_per_s"],
-            f"{100 * r['others_late_fraction']:.2f}%", r["exit"], json.dumps(r["world_drops"]))
+            f"{100 * r['others_late_fraction']:.2f}%", r["exit"], json.dumps(r["world_drops"]),
+            f"{100 * r['attacker_cpu']:.0f}%", f"{100 * r['router_cpu']:.0f}%")
