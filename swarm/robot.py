@@ -187,6 +187,9 @@ class RobotNode:
             if new and self.world is False:
                 self.drops.add("no world", _key, f"run {run.run} announced while no world is present")
                 return
+            if run.phase == "finished" and self.world:
+                self.ending = run.run   # believed when the world's token goes; until then nothing changes
+                return
             if new and self.run is not None and self.run.phase == "running" and not (self.finished or self.stopped):
                 # A world that restarts is heard only after its predecessor's sense messages
                 # stopped; another run's announcement while they still come is forged or a
@@ -202,11 +205,8 @@ class RobotNode:
                 self.heard = time.monotonic()
             self.run = run
             self.lockstep = run.mode == "lockstep"
-            if run.phase == "finished" and not self.finished:
-                if self.world:
-                    self.ending = run.run   # believed when the world's token goes
-                else:
-                    self._finish()
+            if run.phase == "finished":
+                self._finish()
 
     def on_sense(self, sense: Sense, key: str) -> None:
         with self.lock:
