@@ -59,8 +59,6 @@ class Budget:
     or of bursts: PER_TICK_KEY_HZ, which no run reaches), so a peer with a writer's
     rights cannot fill the disk. What it refuses is counted by reason, for the file's metadata."""
 
-    per_s = PER_TICK_KEY_HZ
-
     def __init__(self, keys: Keys) -> None:
         self.keys = keys
         self.seen: dict[str, list[int]] = {}   # key -> [this second, messages in it]
@@ -69,7 +67,7 @@ class Budget:
     def admit(self, key: str, size: int, now_s: int) -> bool:
         channel = self.keys.channel_of(key) if key.startswith(self.keys.prefix + "/") else None
         limit = MESSAGES[channel.message].MAX_BYTES if channel else Message.MAX_BYTES
-        per_s = RATE_FACTOR * (channel.hz if channel and channel.hz else HELLO_HZ if channel is None else self.per_s)
+        per_s = RATE_FACTOR * (channel.hz if channel and channel.hz else HELLO_HZ if channel is None else PER_TICK_KEY_HZ)
         reason = "too large" if size > limit else None
         window = self.seen.get(key)
         if reason is None and window is None and len(self.seen) >= MAX_KEYS:
