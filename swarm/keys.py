@@ -11,6 +11,21 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 ROBOT = "{robot}"
+# The fixed rates (messages per second on one key) of the keys that are not
+# once per tick: a process says hello every presence.HELLO_S = 1 s, the world
+# announces the run every 0.5 s (world/server.py ANNOUNCE_S) and spaces a
+# change of phase from the announcement before by at least 1 / RUN_HZ.
+HELLO_HZ = 1.0
+RUN_HZ = 20.0
+# How often a key carries messages, declared with every channel (no default, so a
+# key added to the table says it): once per tick, a fixed rate in Hz, or in
+# bursts. A router's limit is a minimum interval between two messages on a key,
+# and messages put back to back reach it in one batch, so a burst key (the
+# world's events: every robot late in the same tick) cannot be limited there
+# without losing part of each burst; only the world may write it (the ACL), and
+# its readers (recorder, view) budget what they take.
+TICK = "tick"
+BURST = "burst"
 
 
 @dataclass(frozen=True)
@@ -24,25 +39,31 @@ class Channel:
     writer: str           # the role that publishes it
     readers: tuple[str, ...]
     what: str
+    pace: str | float     # TICK, BURST or a fixed rate in Hz (both modes)
+
+    @property
+    def hz(self) -> float | None:
+        """The fixed rate, or None for a tick or burst key."""
+        return self.pace if isinstance(self.pace, float) else None
 
 
 CHANNELS = (
     Channel("sense", f"robot/{ROBOT}/sense", "sense", "world", ("robot", "viewer"),
-            "tick, time, own odometry pose and velocity, laser scan or ideal closest points"),
-    Channel("cmd", f"robot/{ROBOT}/cmd", "cmd", "robot", ("world",), "tick echoed, velocity command"),
-    Channel("leader", "leader", "leader", "leader", ("robot", "world", "viewer"), "time, q_gamma, p_gamma"),
+            "tick, time, own odometry pose and velocity, laser scan or ideal closest points", TICK),
+    Channel("cmd", f"robot/{ROBOT}/cmd", "cmd", "robot", ("world",), "tick echoed, velocity command", TICK),
+    Channel("leader", "leader", "leader", "leader", ("robot", "world", "viewer"), "time, q_gamma, p_gamma", TICK),
     Channel("state", "world/state", "state", "world", ("leader", "observer", "viewer"),
-            "tick, time, every robot's pose and velocity, run counters"),
+            "tick, time, every robot's pose and velocity, run counters", TICK),
     Channel("events", "world/events", "event", "world", ("observer", "viewer"),
-            "collisions, robots joined / lost / late / stopped, start and finish"),
+            "collisions, robots joined / lost / late / stopped, start and finish", BURST),
     Channel("run", "world/run", "run", "world", ("robot", "leader", "observer", "viewer"),
-            "the run: id, phase, mode, tick, dt, robot-side scenario digest, the world's host"),
+            "the run: id, phase, mode, tick, dt, robot-side scenario digest, the world's host", RUN_HZ),
     Channel("hello", f"robot/{ROBOT}/hello", "hello", "robot", ("world", "observer", "viewer"),
-            "a robot's host, pid, version, scenario digest and the run it follows"),
+            "a robot's host, pid, version, scenario digest and the run it follows", HELLO_HZ),
     Channel("leader_hello", "leader/hello", "hello", "leader", ("observer", "viewer"),
-            "the leader's host, pid, version and the run it follows"),
+            "the leader's host, pid, version and the run it follows", HELLO_HZ),
     Channel("recorder_hello", "recorder/hello", "hello", "recorder", ("observer", "viewer"),
-            "the recorder's host, pid, version"),
+            "the recorder's host, pid, version", HELLO_HZ),
 )
 
 
@@ -59,10 +80,10 @@ class Role:
 
 ROLES = {r.name: r for r in (
     Role("world", token=True, watches=True),
-    Role("leader", token=True),
+    Role("leader", token=True, watches=True),   # believes a run's end only once the world's token is gone
     Role("recorder", token=True, reads_all=True),
     Role("observer", token=False, watches=True),
-    Role("robot", token=True),
+    Role("robot", token=True, watches=True),    # the same, and follows a run only while a world is there
     Role("viewer", token=False, watches=True),  # a live view: subscribes only, holds no token
 )}
 
@@ -142,6 +163,12 @@ class Keys:
             if tail is not None and all(p == t or (p == ROBOT and t.isdigit()) for p, t in zip(pattern, tail)):
                 return channel
         return None
+
+    def concrete(self, channel: Channel, robots: int) -> list[str]:
+        """Every key of a channel in a run of robots 0 … robots-1 (one, if it is not per robot)."""
+        if ROBOT not in channel.key:
+            return [self.of(channel.name)]
+        return [self.of(channel.name, i) for i in range(robots)]
 
     def writes(self, role: str, ident: int | str) -> list[str]:
         """The keys a process of this role publishes (a robot: its own)."""

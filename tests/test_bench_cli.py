@@ -14,7 +14,7 @@ FLAGS = {
     "runtime": {"--robots", "--duration", "--lockstep-duration", "--raw", "--repeats", "--scenario"},
     "recorder": {"--repeats"},
     "raycast": {"--robots", "--repeats", "--irsim-python"},
-    "flood": {"--robots", "--duration", "--repeats", "--scenario"},
+    "flood": {"--robots", "--duration", "--repeats", "--scenario", "--secure"},
     "spawn": {"--robots", "--scenario"},
     "tls": {"--robots", "--duration", "--repeats", "--scenario"},
     "view": {"--robots", "--duration", "--repeats", "--scenario"},

@@ -151,11 +151,14 @@ def read_pids(log_dir: Path, proc: subprocess.Popen | None = None, timeout: floa
 def router_argv(*, listen: str | None = None, zenoh_config: Path | None = None, realtime: bool = False,
                 dt: float = 0.1, robots: int = 0) -> list[str]:
     """`swarm router`'s argv: listening on an endpoint, or by a config file (--secure);
-    in realtime, with the rate limits that drop a flood before it reaches anyone."""
+    every key of the key table limited to its pace (`--robots`), and in realtime the
+    tick keys to the tick rate, so a flood is dropped before it reaches anyone."""
     argv = ["router", "--zenoh-config", str(zenoh_config)] if zenoh_config is not None else \
         ["router", "--listen", str(listen)]
+    if robots:
+        argv += ["--robots", str(robots)]
     if realtime:
-        argv += ["--rate-limit", str(RATE_FACTOR / dt), "--robots", str(robots)]
+        argv += ["--rate-limit", str(RATE_FACTOR / dt)]
     return argv
 
 

@@ -482,8 +482,18 @@ def _run_args(p: argparse.ArgumentParser) -> None:
     _scenario(p)
 
 
+def _flood_args(p: argparse.ArgumentParser) -> None:
+    _run_args(p)
+    p.add_argument("--secure", action="store_true",
+                   help="robot 2's own certificate floods its hello key under `swarm up --secure`")
+
+
 def run_flood(args: argparse.Namespace) -> int:
     """World CPU per tick and the others' late commands without and with a flood on robot 2's key."""
+    if args.secure:
+        from swarm.tools.studies import flood
+        rows = flood.bench_hello_flood(args.scenario, args.robots, args.duration, args.repeats)
+        return _report(args, rows, flood.HEAD, "lrlrrrrlrr", flood.cells)
     return _report(args, bench_flood(args), ("robots", "flood on robot 2's key", "messages/s", "ticks",
                                              "world CPU ms/tick", "others' late commands"), "rlrrrr",
                    lambda r: (r["robots"], "yes" if r["flood"] else "no", r["sent_per_s"], r["ticks"],
@@ -565,7 +575,7 @@ BENCHES: dict[str, tuple[Callable[[argparse.ArgumentParser], None], Callable[[ar
     "runtime": (_runtime_args, run_runtime),
     "recorder": (_repeats, run_recorder),
     "raycast": (_raycast_args, run_raycast),
-    "flood": (_run_args, run_flood),
+    "flood": (_flood_args, run_flood),
     "spawn": (_spawn_args, run_spawn),
     "tls": (_tls_args, run_tls),
     "view": (_run_args, run_view),
