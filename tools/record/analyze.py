@@ -21,8 +21,8 @@ import numpy as np
 
 from swarm.config import ConfigError
 from swarm.keys import message_type
-from swarm.messages import MESSAGES, BadMessage, Command, Leader, Sense, WorldState
-from swarm.tools.record.mcap_file import Recording, read_recording
+from swarm.messages import MESSAGES, BadMessage, Command, Sense, WorldState
+from swarm.tools.record.mcap_file import RecordedMessage, Recording, read_header, stream_messages
 from swarm.world.dynamics import saturate
 from swarm.world.engine import hamiltonian_of
 from swarm.world.model import WorldModel
@@ -49,56 +49,153 @@ class Trajectory:
     p_gamma: np.ndarray
 
 
-def decode_all(recording, kind, cls) -> list:
-    out = []
-    for m in recording.messages:
-        if message_type(m.topic) == kind:
-            try:
-                out.append(cls.unpack(m.data))
-            except BadMessage:
-                pass  # recorded as it came; not part of the truth
-    return out
+# Bounds on what one analysis keeps (a file from outside may hold any number of
+# messages): at most MAX_ROBOT_TICKS robot-ticks of states (64 MB of q and p,
+# 200 robots for 10 000 ticks), and the first MAX_LATENCIES latency samples.
+MAX_ROBOT_TICKS = 1 << 21
+MAX_LATENCIES = 1 << 20
 
 
-def undecodable(recording) -> dict[str, dict[str, int]]:
-    """Recorded messages that a receiver would drop, by type and reason (the
-    recorder keeps what was on the wire, garbage included)."""
-    bad: dict[str, Counter] = defaultdict(Counter)
-    for m in recording.messages:
+class Collected:
+    """What one streaming pass over a recording keeps, bounded whatever the file
+    holds: per-tick rows of the states and leaders (indexed by tick, up to
+    MAX_ROBOT_TICKS / N ticks), which robot-ticks a sense and a command were seen
+    for, per-channel counts and gaps, and what was undecodable or out of bounds."""
+
+    def __init__(self, robots: int, path: str | Path, unicycle: Scenario | None = None) -> None:
+        self.path, self.robots, self.unicycle = path, robots, unicycle
+        self.span = max(1, MAX_ROBOT_TICKS // max(robots, 1))
+        # np.zeros maps pages lazily: only the ticks a file holds cost memory
+        self.q = np.zeros((self.span, robots, 2))
+        self.p = np.zeros((self.span, robots, 2))
+        self.time = np.zeros(self.span)
+        self.have = np.zeros(self.span, dtype=bool)
+        self.stamp = np.zeros(self.span, dtype=np.int64)   # log time of each tick's first state
+        self.alive = np.ones((self.span, robots), dtype=np.uint8)
+        self.q_gamma = np.full((self.span, 2), np.nan)
+        self.p_gamma = np.full((self.span, 2), np.nan)
+        self.seen = {"sense": np.zeros((robots, self.span), dtype=bool), "cmd": np.zeros((robots, self.span), dtype=bool)}
+        self.v_hit = np.zeros(self.span, dtype=np.int64)
+        self.omega_hit = np.zeros(self.span, dtype=np.int64)
+        self.state_robots: tuple[int, int] | None = None   # (robots, tick) of the first state
+        self.extra_robots = 0
+        self.channels: Counter = Counter()
+        self.last_log: dict[str, int] = {}
+        self.max_gap: dict[str, int] = {}
+        self.latency: list[float] = []
+        self.bad: dict[str, Counter] = defaultdict(Counter)
+        self.beyond: Counter = Counter()
+
+    def add(self, m: RecordedMessage) -> None:
+        self.channels[m.topic] += 1
+        last = self.last_log.get(m.topic)
+        if last is not None:
+            self.max_gap[m.topic] = max(self.max_gap.get(m.topic, 0), abs(m.log_time - last))
+        self.last_log[m.topic] = m.log_time
         kind = message_type(m.topic)
         if kind is None:
-            continue
+            return
         try:
-            MESSAGES[kind].unpack(m.data)
+            message = MESSAGES[kind].unpack(m.data)
         except BadMessage as e:
-            bad[kind][e.reason] += 1
-    return {kind: dict(reasons) for kind, reasons in sorted(bad.items())}
+            self.bad[kind][e.reason] += 1
+            return
+        if kind == "state":
+            self._state(message, m.log_time)
+        elif kind == "leader":
+            if 0 <= message.tick < self.span:
+                self.q_gamma[message.tick], self.p_gamma[message.tick] = message.q, message.p
+        elif kind in self.seen:
+            self._robot_tick(kind, message)
+
+    def _state(self, state: WorldState, log_time: int) -> None:
+        n = len(state.q)
+        if self.state_robots is None:
+            self.state_robots = (n, state.tick)
+            if n == 0:
+                raise ConfigError(f"{self.path}: the recorded world state of tick {state.tick} has no robots")
+            if n < self.robots:
+                raise ConfigError(f"{self.path}: the recorded states have {n} robots, fewer than the "
+                                  f"scenario's {self.robots}")
+            self.extra_robots = n - self.robots
+        elif n != self.state_robots[0]:
+            raise ConfigError(f"{self.path}: the robot count changes between ticks ({self.state_robots[0]} at "
+                              f"tick {self.state_robots[1]}, {n} at tick {state.tick})")
+        if not 0 <= state.tick < self.span:
+            self.beyond["state"] += 1
+            return
+        k, n = state.tick, self.robots
+        self.q[k], self.p[k], self.time[k] = state.q[:n], state.p[:n], state.time
+        self.alive[k] = state.alive[:n]
+        if not self.have[k]:
+            self.stamp[k] = log_time
+        self.have[k] = True
+
+    def _robot_tick(self, kind: str, message: Sense | Command) -> None:
+        if not (0 <= message.robot < self.robots and 0 <= message.tick < self.span):
+            self.beyond[kind] += 1
+            return
+        first = not self.seen[kind][message.robot, message.tick]
+        self.seen[kind][message.robot, message.tick] = True
+        if kind != "cmd":
+            return
+        if first and self.unicycle is not None:
+            robots = self.unicycle.robots
+            _, v_hit, omega_hit = saturate(message.velocity.reshape(1, 2), robots.v_max, robots.omega_max)
+            self.v_hit[message.tick] += int(v_hit.sum())
+            self.omega_hit[message.tick] += int(omega_hit.sum())
+        if message.sense_stamp_ns and len(self.latency) < MAX_LATENCIES:
+            self.latency.append((message.stamp_ns - message.sense_stamp_ns) / 1e6)
+
+    def trajectory(self) -> Trajectory:
+        ticks = np.nonzero(self.have)[0]
+        return Trajectory(tick=ticks.astype(np.int64), t=self.time[ticks], q=self.q[ticks], p=self.p[ticks],
+                          q_gamma=self.q_gamma[ticks], p_gamma=self.p_gamma[ticks])
+
+    def saturation(self, ticks: int) -> dict[str, int]:
+        """Robot-ticks whose unicycle command was clipped at the wheel limits: the first
+        recorded command of each robot for each tick that moved robots (0 … ticks - 1)."""
+        return {"v": int(self.v_hit[:ticks].sum()), "omega": int(self.omega_hit[:ticks].sum())}
+
+    def undecodable(self) -> dict[str, dict[str, int]]:
+        """Recorded messages that a receiver would drop, by type and reason (the
+        recorder keeps what was on the wire, garbage included)."""
+        return {kind: dict(reasons) for kind, reasons in sorted(self.bad.items())}
+
+    def message_stats(self, ticks: int) -> dict:
+        # Every state gets a sense message; the commands that move robots are
+        # those of ticks 0 … T-1 (an answer to the last sense is never applied).
+        expected = {"sense": ticks + 1, "cmd": ticks}
+        missing = {}
+        for kind, seen in self.seen.items():
+            lacking = expected[kind] - seen[:, :expected[kind]].sum(axis=1)
+            missing[kind] = {str(r): int(lacking[r]) for r in range(self.robots) if lacking[r]}
+        lat = np.array(self.latency)
+        return {"channels": dict(sorted(self.channels.items())), "missing_ticks": missing,
+                "max_gap_ms": {k: self.max_gap.get(k, 0) / 1e6 for k in sorted(self.channels)},
+                "sense_to_command_ms": ({"p50": float(np.percentile(lat, 50)), "p99": float(np.percentile(lat, 99)),
+                                         "count": len(lat)} if len(lat) else {})}
 
 
-def trajectory(recording) -> Trajectory:
-    states = {s.tick: s for s in decode_all(recording, "state", WorldState)}
-    leaders = {m.tick: m for m in decode_all(recording, "leader", Leader)}
-    ticks = sorted(states)
-    nan2 = np.full(2, np.nan)
-    return Trajectory(tick=np.array(ticks, dtype=np.int64), t=np.array([states[k].time for k in ticks]),
-                      q=np.array([states[k].q for k in ticks]), p=np.array([states[k].p for k in ticks]),
-                      q_gamma=np.array([leaders[k].q if k in leaders else nan2 for k in ticks]),
-                      p_gamma=np.array([leaders[k].p if k in leaders else nan2 for k in ticks]))
+def collect(path: str | Path) -> tuple[Recording, Scenario, Collected]:
+    """Two streaming passes: the file's header (metadata: the scenario), then its messages."""
+    header = read_header(path)
+    scenario = recorded_scenario(header, path)
+    collected = Collected(scenario.robots.count, path, scenario if scenario.robots.model == "unicycle" else None)
+    recording = Recording()
+    for m in stream_messages(path, recording):
+        collected.add(m)
+    recording.metadata = header.metadata
+    return recording, scenario, collected
 
 
-def saturation(recording, scenario: Scenario, ticks: int) -> dict[str, int]:
-    """Robot-ticks whose unicycle command was clipped at the wheel limits: the first
-    recorded command of each robot for each tick that moved robots (0 … ticks - 1)."""
-    first: dict[tuple[int, int], np.ndarray] = {}
-    for c in decode_all(recording, "cmd", Command):
-        if c.tick < ticks:
-            first.setdefault((c.robot, c.tick), c.velocity)
-    w = np.array(list(first.values())).reshape(-1, 2)
-    _, v_hit, omega_hit = saturate(w, scenario.robots.v_max, scenario.robots.omega_max)
-    return {"v": int(v_hit.sum()), "omega": int(omega_hit.sum())}
+def trajectory(path: str | Path) -> Trajectory:
+    """The recorded truth of a file (streamed, bounded: see Collected)."""
+    return collect(path)[2].trajectory()
 
 
-def replay_metrics(scenario: Scenario, traj: Trajectory, recording=None) -> tuple[dict, np.ndarray, np.ndarray]:
+def replay_metrics(scenario: Scenario, traj: Trajectory,
+                   collected: Collected | None = None) -> tuple[dict, np.ndarray, np.ndarray]:
     """Metrics, the Hamiltonian (T,) and the per-tick minimum distance (T,) of a trajectory
     (and, for unicycles, the saturation counts of the recording's commands)."""
     world = WorldModel(scenario)
@@ -115,41 +212,13 @@ def replay_metrics(scenario: Scenario, traj: Trajectory, recording=None) -> tupl
     # (a recording cut short may end on a state without one)
     led = np.nonzero(np.isfinite(traj.q_gamma[:, 0]))[0]
     last = led[-1] if len(led) else -1
-    if world.unicycle and recording is not None:
-        world.saturated = saturation(recording, scenario, int(traj.tick[-1]))
+    if world.unicycle and collected is not None:
+        world.saturated = collected.saturation(int(traj.tick[-1]))
     world.q, world.p = traj.q[last], traj.p[last]
-    return world.summary(traj.q_gamma[last], traj.p_gamma[last]), hamiltonian, closest
-
-
-def message_stats(recording, ticks: int, robots: int) -> dict:
-    channels = Counter(m.topic for m in recording.messages)
-    seen: dict[str, dict[int, set]] = {"sense": defaultdict(set), "cmd": defaultdict(set)}
-    log_times: dict[str, list[int]] = defaultdict(list)
-    latency = []
-    for m in recording.messages:
-        log_times[m.topic].append(m.log_time)
-        kind = message_type(m.topic)
-        if kind not in seen:
-            continue
-        try:
-            message = (Sense if kind == "sense" else Command).unpack(m.data)
-        except BadMessage:
-            continue
-        seen[kind][message.robot].add(message.tick)
-        if kind == "cmd" and message.sense_stamp_ns:
-            latency.append((message.stamp_ns - message.sense_stamp_ns) / 1e6)
-    # Every state gets a sense message; the commands that move robots are
-    # those of ticks 0 … T-1 (an answer to the last sense is never applied).
-    expected = {"sense": set(range(ticks + 1)), "cmd": set(range(ticks))}
-    missing = {kind: {str(r): len(expected[kind] - seen[kind][r]) for r in range(robots)
-                      if expected[kind] - seen[kind][r]} for kind in seen}
-    gaps = {topic: (max(np.diff(sorted(times))) / 1e6 if len(times) > 1 else 0.0)
-            for topic, times in log_times.items()}
-    lat = np.array(latency)
-    return {"channels": dict(sorted(channels.items())), "missing_ticks": missing,
-            "max_gap_ms": {k: float(v) for k, v in sorted(gaps.items())},
-            "sense_to_command_ms": ({"p50": float(np.percentile(lat, 50)), "p99": float(np.percentile(lat, 99)),
-                                     "count": len(lat)} if len(lat) else {})}
+    metrics = world.summary(traj.q_gamma[last], traj.p_gamma[last])
+    # the run's length is its last tick, not how many states were recorded (a gap is not a shorter run)
+    metrics["ticks"] = int(traj.tick[-1])
+    return metrics, hamiltonian, closest
 
 
 def recorded_scenario(recording: Recording, path: str | Path) -> Scenario:
@@ -162,16 +231,21 @@ def recorded_scenario(recording: Recording, path: str | Path) -> Scenario:
 
 
 def analyze(path: str | Path, plots: Path | None = None) -> dict:
-    recording = read_recording(path)
-    report: dict = {"file": str(path), "complete": recording.complete, "messages": len(recording.messages)}
+    recording, scenario, collected = collect(path)
+    report: dict = {"file": str(path), "complete": recording.complete, "messages": recording.count}
     if not recording.complete:
-        report["recovered"] = {"messages": len(recording.messages), "stopped_by": recording.error or "end of file"}
-    scenario = recorded_scenario(recording, path)
-    traj = trajectory(recording)
+        report["recovered"] = {"messages": recording.count, "stopped_by": recording.error or "end of file"}
+    if recording.skipped:
+        report["skipped"] = dict(recording.skipped)
+    if collected.extra_robots:
+        report["extra_robots"] = collected.extra_robots
+    if collected.beyond:
+        report["beyond_bounds"] = dict(collected.beyond)
+    traj = collected.trajectory()
     if len(traj.t) == 0:
         report["error"] = "no world state was recorded"
         return report
-    metrics, hamiltonian, closest = replay_metrics(scenario, traj, recording)
+    metrics, hamiltonian, closest = replay_metrics(scenario, traj, collected)
     report["metrics"] = metrics
     known = hamiltonian[np.isfinite(hamiltonian)]  # H needs gamma: ticks without a leader have none
     rises = np.diff(hamiltonian)
@@ -180,8 +254,9 @@ def analyze(path: str | Path, plots: Path | None = None) -> dict:
                              "last": float(known[-1]) if len(known) else None,
                              "max_rise": float(rises.max()) if len(rises) else 0.0,
                              "rising_ticks": int(np.sum(rises > 0))}
-    report.update(message_stats(recording, len(traj.t) - 1, traj.q.shape[1]))
-    report["undecodable"] = undecodable(recording)
+    report["states_missing"] = int(traj.tick[-1]) + 1 - len(traj.t)
+    report.update(collected.message_stats(int(traj.tick[-1])))
+    report["undecodable"] = collected.undecodable()
     if plots is not None:
         from swarm.tools.figures import recording_figures
         report["figures"] = [str(p) for p in recording_figures(scenario, traj, closest, hamiltonian, plots)]
@@ -194,6 +269,9 @@ def run(args: argparse.Namespace) -> int:
         print(f"swarm analyze: {args.recording} has no footer (cut short?): recovered "
               f"{report['recovered']['messages']} messages; reading stopped at: {report['recovered']['stopped_by']}",
               file=sys.stderr)
+    if "extra_robots" in report:
+        print(f"swarm analyze: warning: the recorded states have {report['extra_robots']} more robots than the "
+              "scenario; the extra ones are left out", file=sys.stderr)
     if "error" in report:
         print(f"swarm analyze: error: {report['error']}", file=sys.stderr)
         return 1

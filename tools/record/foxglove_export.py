@@ -18,16 +18,18 @@ from __future__ import annotations
 
 import argparse
 import sys
+from pathlib import Path
 
 import foxglove
 import numpy as np
 from foxglove.channels import FrameTransformsChannel, LaserScanChannel, SceneUpdateChannel
 
+from swarm.config import ConfigError
 from swarm.keys import message_type
-from swarm.messages import BadMessage, Sense, WorldState
-from swarm.tools.record.analyze import recorded_scenario, trajectory
+from swarm.messages import BadMessage, Sense
+from swarm.tools.record.analyze import collect
 from swarm.tools.record.foxglove_scene import Look, Trails, frame_transforms, laser_scan, scene_update, timestamp
-from swarm.tools.record.mcap_file import read_recording
+from swarm.tools.record.mcap_file import Recording, stream_messages
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -37,48 +39,58 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def export(source: str, target: str) -> int:
-    recording = read_recording(source)
-    scenario = recorded_scenario(recording, source)
-    traj = trajectory(recording)
-    stamps: dict[int, int] = {}   # tick -> when its state was recorded
-    alive: dict[int, np.ndarray] = {}
-    senses: dict[tuple[int, int], Sense] = {}
-    for m in recording.messages:
-        kind = message_type(m.topic)
-        try:
-            if kind == "state":
-                state = WorldState.unpack(m.data)
-                stamps.setdefault(state.tick, m.log_time)
-                alive.setdefault(state.tick, state.alive)
-            elif kind == "sense":
-                sense = Sense.unpack(m.data)
-                senses[sense.robot, sense.tick] = sense
-        except BadMessage:
-            continue  # recorded as it came; not part of the truth
+    """Write target from source, streaming: a pass for the states (tools/record/analyze.py's
+    bounded Collected), then one for the senses, whose scans are written as they come and
+    whose headings are kept per robot-tick; then the scenes. Memory stays bounded whatever
+    source holds."""
+    if _same_file(source, target):
+        raise ConfigError(f"{target}: is the recording being read ({source}); write the export elsewhere")
+    recording, scenario, collected = collect(source)
+    traj = collected.trajectory()
+    if len(traj.t) == 0:
+        raise ConfigError(f"{source}: no world state was recorded")
+    row = np.full(collected.span, -1, dtype=np.int64)   # tick -> index into traj
+    row[traj.tick] = np.arange(len(traj.tick))
+    heading = np.zeros((len(traj.tick), collected.robots))
     look = Look.of(scenario)
     trails = Trails()
     context = foxglove.Context()
     with foxglove.open_mcap(target, allow_overwrite=True, context=context):
         scene = SceneUpdateChannel("/swarm/scene", context=context)
         tf = FrameTransformsChannel("/tf", context=context)
-        scans = {}
-        for k, tick in enumerate(traj.tick.tolist()):
-            log_time = stamps[tick]
-            stamp = timestamp(log_time)
-            q = traj.q[k]
-            heading = np.array([float(senses[n, tick].pose[2]) if (n, tick) in senses else 0.0
-                                for n in range(len(q))])
-            scene.log(scene_update(look, stamp, q, alive.get(tick), traj.q_gamma[k], heading, trails.add(q),
-                                   obstacles=k == 0), log_time=log_time)
-            tf.log(frame_transforms(stamp, q, heading), log_time=log_time)
-            for n in range(len(q)):
-                sense = senses.get((n, tick))
-                if sense is None or sense.scan is None:
-                    continue
+        scans: dict[int, LaserScanChannel] = {}
+        for m in stream_messages(source, Recording()):
+            if message_type(m.topic) != "sense":
+                continue
+            try:
+                sense = Sense.unpack(m.data)
+            except BadMessage:
+                continue  # recorded as it came; not part of the truth
+            if not (0 <= sense.robot < collected.robots and 0 <= sense.tick < collected.span) or row[sense.tick] < 0:
+                continue
+            k, n = int(row[sense.tick]), sense.robot
+            heading[k, n] = float(sense.pose[2])
+            if sense.scan is not None:
                 if n not in scans:
                     scans[n] = LaserScanChannel(f"/robot_{n}/scan", context=context)
-                scans[n].log(laser_scan(stamp, n, sense.scan), log_time=log_time)
+                log_time = int(collected.stamp[sense.tick])
+                scans[n].log(laser_scan(timestamp(log_time), n, sense.scan), log_time=log_time)
+        for k, tick in enumerate(traj.tick.tolist()):
+            log_time = int(collected.stamp[tick])
+            stamp = timestamp(log_time)
+            q = traj.q[k]
+            scene.log(scene_update(look, stamp, q, collected.alive[tick], traj.q_gamma[k], heading[k], trails.add(q),
+                                   obstacles=k == 0), log_time=log_time)
+            tf.log(frame_transforms(stamp, q, heading[k]), log_time=log_time)
     return len(traj.t)
+
+
+def _same_file(source: str, target: str) -> bool:
+    """Whether target names source's file (by another path, a link, or itself)."""
+    try:
+        return Path(source).samefile(target)
+    except OSError:   # target does not exist yet (or source cannot be read: export says so itself)
+        return False
 
 
 def run(args: argparse.Namespace) -> int:

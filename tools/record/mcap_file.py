@@ -12,12 +12,19 @@ from __future__ import annotations
 
 import json
 import sys
+from collections import Counter
+from collections.abc import Iterator
 from dataclasses import dataclass, field
+from io import BytesIO
 from pathlib import Path
 
+import lz4.frame
 import msgpack
+import zstandard
+from mcap.data_stream import ReadDataStream
 from mcap.exceptions import McapError
-from mcap.records import Channel, Footer, Message, Metadata, Schema
+from mcap.opcode import Opcode
+from mcap.records import Channel, Chunk, Footer, Message, Metadata, Schema
 from mcap.stream_reader import StreamReader
 from mcap.writer import CompressionType, Writer
 
@@ -29,6 +36,15 @@ CHUNK_SIZE = 64 * 1024
 MCAP_MAGIC = b"\x89MCAP0\r\n"
 PROFILE = "swarm"
 VERSION = "0.1.0"
+
+# Reading a file from outside: a chunk may claim (or decompress to) any size, so a
+# few kilobytes of zstd could ask for gigabytes. Ours are CHUNK_SIZE plus at most
+# one message, and no message of ours exceeds the largest type's MAX_BYTES (a
+# WorldState of 100 000 robots), so anything beyond these is not a recording of ours.
+MAX_MESSAGE_BYTES = max(cls.MAX_BYTES for cls in MESSAGES.values())
+MAX_CHUNK_BYTES = 2 * MAX_MESSAGE_BYTES
+# A record outside a chunk (a compressed chunk, metadata, an attachment) is read whole.
+MAX_RECORD_BYTES = MAX_CHUNK_BYTES + 4096
 
 # One schema per message type, derived from its declaration (swarm/messages.py).
 SCHEMAS = {kind: cls.json_schema() for kind, cls in MESSAGES.items()}
@@ -114,7 +130,8 @@ class RecordedMessage:
 
 @dataclass
 class Recording:
-    """Everything read from a file, in file order."""
+    """What reading a file found besides its messages (and, from read_recording,
+    the messages too, in file order)."""
 
     messages: list[RecordedMessage] = field(default_factory=list)
     metadata: dict[str, dict[str, str]] = field(default_factory=dict)
@@ -122,32 +139,98 @@ class Recording:
     channels: dict[int, Channel] = field(default_factory=dict)
     complete: bool = False          # the footer was reached
     error: str = ""                 # why reading stopped early, if it did
+    count: int = 0                  # messages read (kept or streamed)
+    skipped: Counter = field(default_factory=Counter)   # messages left out, by reason
 
 
-def read_recording(path: str | Path) -> Recording:
-    """Read a file sequentially (no seeking), so a file cut short by a crash
-    still yields every message up to its last complete chunk. A file that does
-    not start as MCAP does is a ConfigError."""
-    rec = Recording()
+def _decompressed(chunk: Chunk) -> bytes:
+    """A chunk's records, never more than MAX_CHUNK_BYTES whatever the chunk or its
+    compressed frame claims (mcap's own reader trusts both)."""
+    if chunk.uncompressed_size > MAX_CHUNK_BYTES:
+        raise McapError(f"a chunk declares {chunk.uncompressed_size} bytes uncompressed, "
+                        f"more than the {MAX_CHUNK_BYTES} a recording's chunk may hold")
+    if chunk.compression == "zstd":
+        reader = zstandard.ZstdDecompressor().stream_reader(chunk.data, read_across_frames=True)
+        data = reader.read(MAX_CHUNK_BYTES + 1)
+    elif chunk.compression == "lz4":
+        data = lz4.frame.LZ4FrameDecompressor().decompress(chunk.data, max_length=MAX_CHUNK_BYTES + 1)
+    elif chunk.compression == "":
+        data = chunk.data
+    else:
+        raise McapError(f"unknown chunk compression {chunk.compression[:40]!r}")
+    if len(data) != chunk.uncompressed_size:
+        raise McapError(f"a chunk decompresses to {'more than ' if len(data) > MAX_CHUNK_BYTES else ''}"
+                        f"{len(data)} bytes, not the {chunk.uncompressed_size} it declares")
+    return data
+
+
+def _chunk_records(chunk: Chunk) -> Iterator[Schema | Channel | Message]:
+    """The records of one chunk, one at a time (mcap's breakup_chunk lists them all)."""
+    data = _decompressed(chunk)
+    stream = ReadDataStream(BytesIO(data))
+    while stream.count < len(data):
+        opcode, length = stream.read1(), stream.read8()
+        if length > len(data) - stream.count:
+            raise McapError(f"a record in a chunk claims {length} bytes, more than the chunk holds")
+        if opcode == Opcode.CHANNEL:
+            yield Channel.read(stream)
+        elif opcode == Opcode.MESSAGE:
+            yield Message.read(stream, length)
+        elif opcode == Opcode.SCHEMA:
+            yield Schema.read(stream)
+        else:
+            stream.read(length)
+
+
+def stream_messages(path: str | Path, rec: Recording) -> Iterator[RecordedMessage]:
+    """The messages of a file in file order, one at a time, filling rec with the
+    rest as it goes. Sequential (no seeking), so a file cut short by a crash still
+    yields every message up to its last complete chunk; memory stays within about
+    one chunk whatever the file holds. A message over MAX_MESSAGE_BYTES or on an
+    undeclared channel is skipped and counted. A file that does not start as MCAP
+    does is a ConfigError."""
     with open(path, "rb") as f:
         if f.read(len(MCAP_MAGIC)) != MCAP_MAGIC:
             raise ConfigError(f"{path}: not an MCAP file")
         f.seek(0)
         try:
-            for record in StreamReader(f, record_size_limit=1 << 30).records:
-                if isinstance(record, Schema):
-                    rec.schemas[record.id] = record
-                elif isinstance(record, Channel):
-                    rec.channels[record.id] = record
-                elif isinstance(record, Message):
-                    rec.messages.append(RecordedMessage(rec.channels[record.channel_id].topic, record.log_time,
-                                                        record.publish_time, record.sequence, record.data))
-                elif isinstance(record, Metadata):
-                    rec.metadata[record.name] = dict(record.metadata)
-                elif isinstance(record, Footer):
-                    rec.complete = True
-        except (McapError, EOFError, ValueError, KeyError, OSError) as e:
+            for top in StreamReader(f, emit_chunks=True, record_size_limit=MAX_RECORD_BYTES).records:
+                for record in _chunk_records(top) if isinstance(top, Chunk) else (top,):
+                    if isinstance(record, Schema):
+                        rec.schemas[record.id] = record
+                    elif isinstance(record, Channel):
+                        rec.channels[record.id] = record
+                    elif isinstance(record, Message):
+                        channel = rec.channels.get(record.channel_id)
+                        if channel is None:
+                            rec.skipped["unknown channel"] += 1
+                        elif len(record.data) > MAX_MESSAGE_BYTES:
+                            rec.skipped["too large"] += 1
+                        else:
+                            rec.count += 1
+                            yield RecordedMessage(channel.topic, record.log_time, record.publish_time,
+                                                  record.sequence, record.data)
+                    elif isinstance(record, Metadata):
+                        rec.metadata[record.name] = dict(record.metadata)
+                    elif isinstance(record, Footer):
+                        rec.complete = True
+        except (McapError, EOFError, ValueError, KeyError, OSError, MemoryError) as e:
             rec.error = f"{type(e).__name__}: {e}" if str(e) else type(e).__name__
-        except Exception as e:  # a cut inside a compressed chunk surfaces as zstd's own error
+        except Exception as e:  # a cut inside a compressed chunk surfaces as zstd's or lz4's own error
             rec.error = f"{type(e).__name__}: {e}"
+
+
+def read_header(path: str | Path) -> Recording:
+    """Everything but the messages (a streaming pass that keeps none of them)."""
+    rec = Recording()
+    for _ in stream_messages(path, rec):
+        pass
+    return rec
+
+
+def read_recording(path: str | Path) -> Recording:
+    """Every message of a file in memory, in file order (for small files and tests:
+    the tools stream them with stream_messages)."""
+    rec = Recording()
+    rec.messages = list(stream_messages(path, rec))
     return rec
