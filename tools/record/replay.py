@@ -11,16 +11,16 @@ from __future__ import annotations
 
 import argparse
 import logging
-import sys
-import time
-
+import math
 import threading
+import time
 
 import zenoh
 
+from swarm.config import ConfigError
 from swarm.keys import message_type
 from swarm.transport import StopFlag, add_zenoh_arguments, open_session, setup_logging
-from swarm.tools.record.mcap_file import read_recording
+from swarm.tools.record.mcap_file import Recording, stream_messages
 
 log = logging.getLogger("swarm")
 
@@ -39,40 +39,83 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     add_zenoh_arguments(parser)
 
 
+# --speed bounds: slower than this, one recorded second would outlast any run
+# (and a wait of 1e300 s overflows); faster, spacing is below the clock's resolution.
+MIN_SPEED, MAX_SPEED = 1e-6, 1e9
+# Publishers kept declared at once (one per key, declared when its first message
+# goes out): beyond this, a key's messages go out with session.put.
+MAX_PUBLISHERS = 1024
+
+
+def _key_filter(topics: list[str] | None) -> list[zenoh.KeyExpr]:
+    filters = []
+    for t in topics or []:
+        try:
+            filters.append(zenoh.KeyExpr(t))
+        except zenoh.ZError as e:
+            raise ConfigError(f"--topics: {t!r} is not a zenoh key expression ({str(e).split(' at /')[0]})") from None
+    return filters
+
+
+def _replayable(topic: str, filters: list[zenoh.KeyExpr]) -> bool:
+    """Whether a recorded topic is a zenoh key (a Foxglove export's "/tf" is not) that the filters let through."""
+    try:
+        key = zenoh.KeyExpr(topic)
+    except zenoh.ZError:
+        return False
+    return not filters or any(key.intersects(f) for f in filters)
+
+
 def run(args: argparse.Namespace) -> int:
     setup_logging("replay")
-    if args.speed < 0:
-        print("swarm replay: error: --speed must be >= 0", file=sys.stderr)
-        return 2
-    recording = read_recording(args.recording)
-    if not recording.complete:
-        log.warning("%s has no footer: replaying the %d messages recovered", args.recording, len(recording.messages))
-    filters = [zenoh.KeyExpr(t) for t in args.topics or []]
-    messages = [m for m in recording.messages
-                if not filters or any(zenoh.KeyExpr(m.topic).intersects(f) for f in filters)]
+    if not (args.speed == 0 or MIN_SPEED <= args.speed <= MAX_SPEED):
+        raise ConfigError(f"--speed must be 0 (as fast as possible) or between {MIN_SPEED:g} and {MAX_SPEED:g}")
+    if not (math.isfinite(args.wait_for_subscribers) and 0 <= args.wait_for_subscribers <= 3600):
+        raise ConfigError("--wait-for-subscribers must be between 0 and 3600 s")
+    filters = _key_filter(args.topics)
     stop = StopFlag()
-    view = _View(args, recording, stop) if args.view is not None else None
+    header = Recording()
+    for _ in stream_messages(args.recording, header):   # the channels and the scenario, before anything is sent
+        if stop:
+            return 0
+    wanted = {c.topic: _replayable(c.topic, filters) for c in header.channels.values()}
+    if not any(wanted.values()):
+        raise ConfigError(f"{args.recording}: none of its {len(wanted)} channels is a zenoh key"
+                          f"{' matching --topics' if filters else ''} (a Foxglove export is not a swarm recording)")
+    if not header.complete:
+        log.warning("%s has no footer: replaying the %d messages recovered", args.recording, header.count)
+    view = _View(args, header, stop) if args.view is not None else None
     session = open_session(args)
+    publishers: dict[str, zenoh.Publisher] = {}
+    sent = 0
     try:
-        publishers = {topic: session.declare_publisher(topic, congestion_control=zenoh.CongestionControl.BLOCK)
-                      for topic in dict.fromkeys(m.topic for m in messages)}
-        deadline = time.monotonic() + args.wait_for_subscribers
-        while args.wait_for_subscribers and time.monotonic() < deadline and not any(
-                p.matching_status.matching for p in publishers.values()):
-            stop.wait(0.05)
-        start_wall, start_log = time.monotonic(), messages[0].log_time if messages else 0
-        for m in messages:
+        if args.wait_for_subscribers:
+            _wait_for_subscribers(session, publishers, wanted, args.wait_for_subscribers, stop)
+        start_wall, start_log = time.monotonic(), None
+        for m in stream_messages(args.recording, Recording()):
             if stop:
                 break
+            if not wanted.get(m.topic, False):
+                continue
+            if start_log is None:
+                start_log = m.log_time
             if args.speed > 0:
                 wait = start_wall + (m.log_time - start_log) / 1e9 / args.speed - time.monotonic()
-                if wait > 0:
-                    stop.wait(wait)
-            publishers[m.topic].put(m.data)
+                if wait > 0 and stop.wait(min(wait, 3600.0)):
+                    break
+            publisher = publishers.get(m.topic)
+            if publisher is None and len(publishers) < MAX_PUBLISHERS:
+                publisher = publishers[m.topic] = session.declare_publisher(
+                    m.topic, congestion_control=zenoh.CongestionControl.BLOCK)
+            if publisher is not None:
+                publisher.put(m.data)
+            else:
+                session.put(m.topic, m.data, congestion_control=zenoh.CongestionControl.BLOCK)
+            sent += 1
             if view is not None:
                 view.feed(m.topic, m.data)
-        log.info("replayed %d messages", len(messages))
-        if view is not None:
+        log.info("replayed %d messages", sent)
+        if view is not None and not stop:
             log.info("the view stays up until Ctrl-C / SIGTERM")
             while not stop.wait(1.0):
                 pass
@@ -81,6 +124,19 @@ def run(args: argparse.Namespace) -> int:
         if view is not None:
             view.close()
     return 0
+
+
+def _wait_for_subscribers(session: zenoh.Session, publishers: dict[str, zenoh.Publisher], wanted: dict[str, bool],
+                          timeout: float, stop: StopFlag) -> None:
+    """Up to timeout s for a subscriber to any of the first keys to be replayed."""
+    for topic in [t for t, ok in wanted.items() if ok][:64]:
+        if stop:
+            return
+        publishers[topic] = session.declare_publisher(topic, congestion_control=zenoh.CongestionControl.BLOCK)
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline and not stop and not any(p.matching_status.matching
+                                                                for p in publishers.values()):
+        stop.wait(0.05)
 
 
 class _View:
