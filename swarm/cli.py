@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import os
 import sys
 
 from swarm.config import ConfigError
@@ -37,8 +38,26 @@ VERBS = {
 }
 
 
+# An error line quotes what it was given: a 5000-digit argument is not worth printing whole.
+MAX_ERROR_CHARS = 400
+
+
+class OneLineParser(argparse.ArgumentParser):
+    """argparse, except that a bad command line is one line on stderr (and exit 2),
+    not the usage block: `swarm VERB --help` shows the usage."""
+
+    def error(self, message: str) -> None:  # type: ignore[override]
+        sys.stderr.write(f"{self.prog}: error: {_clip(message)} (see {self.prog} --help)\n")
+        sys.exit(2)
+
+
+def _clip(text: str) -> str:
+    text = " ".join(str(text).split())
+    return text if len(text) <= MAX_ERROR_CHARS else text[:MAX_ERROR_CHARS] + "…"
+
+
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(prog="swarm", description=__doc__.splitlines()[0])
+    parser = OneLineParser(prog="swarm", description=__doc__.splitlines()[0])
     verbs = parser.add_subparsers(dest="verb", required=True, metavar="VERB")
     modules = {}
     for verb, (module_name, help_text) in VERBS.items():
@@ -54,17 +73,34 @@ def main(argv: list[str] | None = None) -> int:
             modules[verb] = module
     args = parser.parse_args(argv)
     try:
-        return int(modules[args.verb].run(args) or 0)
+        code = int(modules[args.verb].run(args) or 0)
+        sys.stdout.flush()   # inside the try: a reader that left shows up here, not at exit
+        return code
     except Stopped:
         return 0
     except (ConfigError, ConnectionFailed) as e:
-        print(f"swarm {args.verb}: error: {e}", file=sys.stderr)
+        print(f"swarm {args.verb}: error: {_clip(e)}", file=sys.stderr)
         return 2
+    except BrokenPipeError:  # `swarm status | head`: the reader left; nothing is wrong with us
+        _quiet_stdout()
+        return 0
     except OSError as e:  # a file that is not there, not readable, not writable
-        print(f"swarm {args.verb}: error: {e.filename or ''}: {e.strerror or e}", file=sys.stderr)
+        where = f"{e.filename}: " if e.filename else ""
+        print(f"swarm {args.verb}: error: {_clip(where + (e.strerror or str(e)))}", file=sys.stderr)
+        return 2
+    except (RecursionError, OverflowError) as e:  # an input nested or sized past what Python computes with
+        print(f"swarm {args.verb}: error: input too deep or too large: {_clip(e)}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
         return 130
+
+
+def _quiet_stdout() -> None:
+    """Point stdout at /dev/null so the interpreter's final flush into the closed pipe is silent."""
+    try:
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+    except (OSError, ValueError):
+        pass
 
 
 def _wanted(verb: str, argv: list[str] | None) -> bool:

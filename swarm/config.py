@@ -132,6 +132,10 @@ def parse_toml(text: str, name: str) -> dict:
         return tomllib.loads(text)
     except tomllib.TOMLDecodeError as e:
         raise ConfigError(f"{name}: not valid TOML: {e}") from None
+    except RecursionError:  # tomllib recurses once per nested array or inline table
+        raise ConfigError(f"{name}: not valid TOML: nested too deep") from None
+    except ValueError as e:  # an integer of more digits than Python converts (sys.int_info)
+        raise ConfigError(f"{name}: not valid TOML: {str(e)[:120]}") from None
 
 
 # Where the built-in scenario files and fault plans ship (scenarios/ in the repository).

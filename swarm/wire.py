@@ -32,6 +32,9 @@ MAX_ELEMENTS = 1 << 20
 # size are far beyond any field's (a map of drop reasons, a metrics map).
 MAX_TEXT = 4096
 MAX_ITEMS = 1024
+# Nesting of a free-form map (an event's detail): anything deeper is refused, so no
+# consumer that walks it (json.dumps, a log line) can run out of stack.
+MAX_DEPTH = 8
 DTYPES = {"<f8": np.float64, "<f4": np.float32, "|u1": np.uint8, "<i8": np.int64, "<u4": np.uint32}
 SCHEMA_DIALECT = "https://json-schema.org/draft/2020-12/schema"
 _NUMPY_DTYPES = {name: np.dtype(t) for name, t in DTYPES.items()}
@@ -173,6 +176,20 @@ class Counts(Kind):
         return "map of string to integer ≥ 0"
 
 
+def _depth(value: Any) -> int:
+    """How deep maps and lists nest in value (1 for a flat map), without recursion,
+    stopping as soon as it passes MAX_DEPTH."""
+    deepest, todo = 0, [(value, 1)]
+    while todo:
+        item, depth = todo.pop()
+        deepest = max(deepest, depth)
+        if deepest > MAX_DEPTH:
+            break
+        children = item.values() if isinstance(item, dict) else item
+        todo.extend((c, depth + 1) for c in children if isinstance(c, (dict, list, tuple)))
+    return deepest
+
+
 @dataclasses.dataclass(frozen=True)
 class Map(Kind):
     """A free-form map (msgpack-able values)."""
@@ -180,6 +197,8 @@ class Map(Kind):
     def decode(self, value, name, dims):
         if not isinstance(value, dict):
             raise BadMessage("bad field", f"{name} has type {type(value).__name__}")
+        if _depth(value) > MAX_DEPTH:
+            raise BadMessage("too deep", f"{name} nests deeper than {MAX_DEPTH}")
         return value
 
     def schema(self) -> dict:

@@ -47,7 +47,11 @@ from swarm.config import PLANS, ConfigError, Table, read_source
 KINDS = ("partition", "degrade", "kill", "pause")
 LINK_KINDS = ("partition", "degrade")
 PROCESSES = ("leader", "world", "router", "recorder")
-_ROBOT = re.compile(r"robot-(\d+)$")
+# A link delay longer than this (ms) is no longer a degraded link but a partition,
+# which has its own fault kind; 1e300 overflowed the proxy's timers.
+MAX_DELAY_MS = 60_000.0
+# ASCII digits: \d also matches "٣", which int() reads but no robot id is spelt with.
+_ROBOT = re.compile(r"robot-([0-9]{1,6})$")
 
 
 @dataclass(frozen=True)
@@ -142,8 +146,8 @@ def _fault(t: Table) -> Fault:
         loss = t.get("loss", float, 0.0, minimum=0.0)
         if loss > 1.0:
             raise t.error("loss", f"must be at most 1, got {loss!r}")
-        delay = t.get("delay_ms", float, 0.0, minimum=0.0) / 1e3
-        jitter = t.get("jitter_ms", float, 0.0, minimum=0.0) / 1e3
+        delay = t.get("delay_ms", float, 0.0, minimum=0.0, maximum=MAX_DELAY_MS) / 1e3
+        jitter = t.get("jitter_ms", float, 0.0, minimum=0.0, maximum=MAX_DELAY_MS) / 1e3
         if jitter > delay:
             raise t.error("jitter_ms", "must not exceed delay_ms")
     t.done()

@@ -35,6 +35,42 @@ MIN_PERIOD_S = 0.02
 # How long the drawing thread sleeps without news (s): scans that come just after their state wait this long.
 IDLE_S = 0.05
 DEFAULT_PORT = 8765
+# foxglove-sdk logs one line per bad client request (e.g. a subscription to an
+# unknown channel): a client may send 50 000 a second. At most SDK_LOG_BURST of its
+# lines per SDK_LOG_WINDOW_S are written; the rest are counted in the next one.
+SDK_LOG_BURST = 20
+SDK_LOG_WINDOW_S = 10.0
+SDK_LOGGERS = ("foxglove", "foxglove.websocket", "foxglove.websocket.server",
+               "foxglove.websocket.connected_client", "foxglove.websocket.connected_client.poller")
+
+
+class RateLimit(logging.Filter):
+    """Passes at most burst records per window_s seconds; the first record of the next
+    window says how many were suppressed. Attached to each SDK logger by name, since
+    a logger's filters see only records created at that logger."""
+
+    def __init__(self, burst: int = SDK_LOG_BURST, window_s: float = SDK_LOG_WINDOW_S) -> None:
+        super().__init__()
+        self.burst, self.window_s = burst, window_s
+        self.start, self.passed, self.suppressed = time.monotonic(), 0, 0
+        self.total_suppressed = 0
+
+    def filter(self, record: logging.LogRecord) -> bool:
+        now = time.monotonic()
+        if now - self.start >= self.window_s:
+            if self.suppressed:
+                record.msg = f"{record.getMessage()} ({self.suppressed} more SDK log lines suppressed)"
+                record.args = None
+            self.start, self.passed, self.suppressed = now, 0, 0
+        if self.passed >= self.burst:
+            self.suppressed += 1
+            self.total_suppressed += 1
+            return False
+        self.passed += 1
+        return True
+
+
+SDK_LOG_LIMIT = RateLimit()
 
 
 def add_view_arguments(parser: argparse.ArgumentParser) -> None:
@@ -53,7 +89,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def start_server(host: str, port: int, context: foxglove.Context) -> foxglove.WebSocketServer:
-    """foxglove-sdk's WebSocket server on host:port; ConfigError with one line if it cannot listen."""
+    """foxglove-sdk's WebSocket server on host:port, its logging rate-limited; ConfigError
+    with one line if it cannot listen."""
+    for name in SDK_LOGGERS:
+        sdk_log = logging.getLogger(name)
+        if SDK_LOG_LIMIT not in sdk_log.filters:
+            sdk_log.addFilter(SDK_LOG_LIMIT)
     try:
         server = foxglove.start_server(name="swarm", host=host, port=port, context=context)
     except Exception as e:  # the SDK raises its own error type for a port in use or a bad address
@@ -72,7 +113,10 @@ def serve(view: LiveView, stop: StopFlag) -> None:
         if gap > 0 and stop.wait(gap):
             break
         last = time.monotonic()
-        view.publish()
+        try:
+            view.publish()
+        except Exception as e:  # a state that cannot be drawn is dropped; the view goes on
+            view.drops.add("unpublishable", view.keys.state, type(e).__name__)
 
 
 def run(args: argparse.Namespace) -> int:

@@ -44,6 +44,8 @@ MAX_VIEW_ROBOTS = 5000
 MAX_PENDING_EVENTS = 256
 # Leader messages kept to pair a state with the leader of its own tick.
 LEADER_TICKS = 8
+# An event's detail as shown in the log panel: a line, not a page.
+MAX_DETAIL_CHARS = 2000
 WARNING_EVENTS = {"lost", "late", "stopped", "collision"}
 
 METRICS_SCHEMA = {
@@ -136,10 +138,19 @@ class LiveView:
     def decoders(self) -> dict[str, tuple[str, Callable[[str, bytes], None]]]:
         """(key expression, handle(key, payload)) per message type the view reads (swarm/keys.py)."""
         keys = self.keys
-        return {"state": (keys.state, decoder(WorldState, self.drops, self.put_state, self._check_state)),
-                "leader": (keys.leader, decoder(Leader, self.drops, self.put_leader)),
-                "sense": (keys.sense("*"), decoder(Sense, self.drops, self.put_sense, self._check_sense)),
-                "event": (keys.events, decoder(Event, self.drops, self.put_event))}
+        return {"state": (keys.state, self._safe(decoder(WorldState, self.drops, self.put_state, self._check_state))),
+                "leader": (keys.leader, self._safe(decoder(Leader, self.drops, self.put_leader))),
+                "sense": (keys.sense("*"), self._safe(decoder(Sense, self.drops, self.put_sense, self._check_sense))),
+                "event": (keys.events, self._safe(decoder(Event, self.drops, self.put_event)))}
+
+    def _safe(self, handle: Callable[[str, bytes], None]) -> Callable[[str, bytes], None]:
+        """handle, except that whatever it raises is a counted drop: one bad message never ends the view."""
+        def safe(key: str, payload: bytes) -> None:
+            try:
+                handle(key, payload)
+            except Exception as e:
+                self.drops.add("handler error", key, type(e).__name__)
+        return safe
 
     # ---- publishing: the view's own thread ----
 
@@ -165,13 +176,19 @@ class LiveView:
                     self.scans[robot].log(laser_scan(stamp, robot, sense.scan), log_time=now)
                     self.published["scans"] += 1
         for event in events if self.log.has_sinks() else ():
-            detail = json.dumps(event.detail, default=str) if event.detail else ""
-            who = f" robot {event.robot}" if event.robot >= 0 else ""
-            level = fm.LogLevel.Warning if event.kind in WARNING_EVENTS else fm.LogLevel.Info
-            self.log.log(fm.Log(timestamp=stamp, name="world", level=level,
-                                message=f"tick {event.tick}: {event.kind}{who} {detail}".rstrip()), log_time=now)
-            self.published["events"] += 1
+            try:
+                self._publish_event(event, stamp, now)
+            except Exception as e:  # checked on the wire (swarm/wire.py bounds its detail), but never fatal here
+                self.drops.add("unpublishable", self.keys.events, type(e).__name__)
         return fresh
+
+    def _publish_event(self, event: Event, stamp: fm.Timestamp, now: int) -> None:
+        detail = json.dumps(event.detail, default=str)[:MAX_DETAIL_CHARS] if event.detail else ""
+        who = f" robot {event.robot}" if event.robot >= 0 else ""
+        level = fm.LogLevel.Warning if event.kind in WARNING_EVENTS else fm.LogLevel.Info
+        self.log.log(fm.Log(timestamp=stamp, name="world", level=level,
+                            message=f"tick {event.tick}: {event.kind}{who} {detail}".rstrip()), log_time=now)
+        self.published["events"] += 1
 
     def _leader_for(self, tick: int) -> Leader | None:
         leaders = list(self._leaders)

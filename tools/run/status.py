@@ -24,6 +24,8 @@ from swarm.transport import Drops, StopFlag, add_zenoh_arguments, decoding_callb
 LISTEN_S = 1.5
 # A run announcement older than this (s) is from a world that is gone.
 RUN_STALE_S = 3.0
+# Tokens one status keeps: a peer may declare any number; far beyond any swarm we run.
+MAX_TOKENS = 100_000
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -64,7 +66,10 @@ class Census:
         if len(parts) != 3 or parts[0] != "alive":
             return
         with self.lock:
-            (self.tokens.add if sample.kind == zenoh.SampleKind.PUT else self.tokens.discard)((parts[1], parts[2]))
+            if sample.kind != zenoh.SampleKind.PUT:
+                self.tokens.discard((parts[1], parts[2]))
+            elif len(self.tokens) < MAX_TOKENS:
+                self.tokens.add((parts[1], parts[2]))
 
     def _on_run(self, run: Run, _key: str) -> None:
         with self.lock:
@@ -92,7 +97,8 @@ class Census:
             tokens, run, state = set(self.tokens), self.run, self.state
             hellos, fresh = dict(self.hellos), time.monotonic() - self.run_heard < RUN_STALE_S
             others = dict(self.others)
-        robots = sorted(int(i) for role, i in tokens if role == "robot" and i.isdigit())
+        # ASCII digits only: "²" and "٣" are str.isdigit() yet not something int() reads as an id
+        robots = sorted(int(i) for role, i in tokens if role == "robot" and i.isascii() and i.isdigit())
         world = ("world", "0") in tokens
         details: dict[str, dict] = {}
         summary: dict = {}

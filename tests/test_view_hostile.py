@@ -1,0 +1,109 @@
+"""`swarm view` (here through `swarm replay --view`, which serves a file as `swarm view`
+serves a run) against hostile input: an event nested 1000 deep, and a WebSocket client
+that floods the SDK with subscriptions to channels that do not exist (real processes,
+a real file, a real WebSocket client on loopback)."""
+
+import asyncio
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import msgpack
+import pytest
+
+from processes import free_port
+from swarm.keys import Keys
+from swarm.messages import BadMessage, Event
+from swarm.tools.record.mcap_file import RecordingWriter, read_recording
+from swarm.tools.record.view import SDK_LOG_BURST
+from swarm.tools.studies.foxglove_client import SUBPROTOCOL, watch
+
+pytestmark = pytest.mark.integration
+KEYS = Keys()
+DATA = Path(__file__).resolve().parent / "data"
+
+
+def _deep_event(depth: int) -> bytes:
+    """An Event whose detail nests depth maps (msgpack's own packer refuses past 511)."""
+    head = msgpack.packb({"v": Event.VERSION, "type": Event.TYPE, "kind": "lost", "tick": 3, "robot": 1})
+    inner = b"\x81\xa1a" * (depth - 1) + b"\x80"
+    return bytes([head[0] + 1]) + head[1:] + msgpack.packb("detail") + inner
+
+
+def test_the_wire_refuses_a_map_nested_deeper_than_its_cap():
+    with pytest.raises(BadMessage) as e:
+        Event.unpack(_deep_event(1000))
+    assert e.value.reason == "too deep"
+    assert Event.unpack(_deep_event(3)).detail == {"a": {"a": {}}}
+
+
+def _replay_view(tmp_path: Path, extra: list[tuple[str, bytes]], port: int) -> subprocess.Popen:
+    """replay --view of golden.mcap with extra messages amid it, at half speed."""
+    source = read_recording(DATA / "golden.mcap")
+    path = tmp_path / "hostile.mcap"
+    writer = RecordingWriter(path, source.metadata["swarm"])
+    middle = len(source.messages) // 2
+    for k, m in enumerate(source.messages):
+        writer.add(m.topic, m.data, m.log_time, m.publish_time)
+        if k == middle:
+            for key, payload in extra:
+                writer.add(key, payload, m.log_time, m.publish_time)
+    writer.close()
+    return subprocess.Popen([sys.executable, "-m", "swarm.cli", "replay", str(path), "--speed", "0.3",
+                             "--view", str(port),
+                             "--listen", f"tcp/127.0.0.1:{free_port()}"],
+                            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True, start_new_session=True)
+
+
+def _end(replay: subprocess.Popen) -> str:
+    try:
+        replay.send_signal(signal.SIGTERM)
+        _, stderr = replay.communicate(timeout=60)
+        assert replay.returncode == 0, stderr
+        return stderr
+    finally:
+        if replay.poll() is None:
+            os.killpg(replay.pid, signal.SIGKILL)
+            replay.wait()
+
+
+def test_an_event_nested_1000_deep_does_not_end_the_view(tmp_path):
+    port = free_port()
+    replay = _replay_view(tmp_path, [(KEYS.events, _deep_event(1000))] * 3, port)
+    seen = watch(f"ws://127.0.0.1:{port}", seconds=12.0)    # subscribed to /swarm/events throughout
+    late = watch(f"ws://127.0.0.1:{port}", seconds=1.0, connect_timeout=10.0)
+    stderr = _end(replay)
+    assert "Traceback" not in stderr, stderr
+    assert seen.counts.get("/swarm/scene", 0) > 0
+    assert late.subprotocol == SUBPROTOCOL                     # still serving after the event
+
+
+async def _flood(url: str, subscriptions: int) -> None:
+    from websockets.asyncio.client import connect
+    deadline = time.monotonic() + 60
+    while True:
+        try:
+            ws = await connect(url, subprotocols=[SUBPROTOCOL], open_timeout=5)
+            break
+        except OSError:
+            if time.monotonic() > deadline:
+                raise
+            await asyncio.sleep(0.2)
+    async with ws:
+        for i in range(subscriptions):
+            await ws.send(json.dumps({"op": "subscribe", "subscriptions": [{"id": i, "channelId": 10**6 + i}]}))
+        await asyncio.sleep(1.0)
+
+
+def test_a_client_subscribing_to_unknown_channels_cannot_flood_the_log(tmp_path):
+    port = free_port()
+    replay = _replay_view(tmp_path, [], port)
+    asyncio.run(_flood(f"ws://127.0.0.1:{port}", 5000))
+    stderr = _end(replay)
+    unknown = [line for line in stderr.splitlines() if "unknown channel" in line]
+    assert 0 < len(unknown) <= SDK_LOG_BURST, len(unknown)
+    assert "Traceback" not in stderr
