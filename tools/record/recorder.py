@@ -91,9 +91,11 @@ def main(args: argparse.Namespace, scenario_text: str) -> int:
             except OSError:
                 pass
     if writer.error is not None:
-        print(f"swarm record: error: {args.out}: {writer.error.strerror or writer.error}; the file keeps the "
-              f"{writer.count} messages written before it (readable up to its last complete chunk)",
-              file=sys.stderr, flush=True)
+        # what reached the disk is the chunks completed before the error: the messages
+        # of the chunk being filled (mcap_file.CHUNK_SIZE) are lost
+        print(f"swarm record: error: {args.out}: {writer.error.strerror or writer.error}; of the {writer.count} "
+              f"messages accepted before it, the file keeps those of its complete chunks, not the last chunk's "
+              f"(swarm analyze says how many)", file=sys.stderr, flush=True)
         return 1
     log.info("wrote %d messages on %d channels", writer.count, len(writer.channels))
     return 0
