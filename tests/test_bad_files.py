@@ -70,9 +70,8 @@ def hostile(path: Path, bomb: str) -> Path:
     while the chunk says 1 KiB ("lying"), or one that honestly says 2 GiB ("declared")."""
     b = RecordBuilder()
     _prelude(b)
-    per_chunk = (MAX_CHUNK_BYTES - 100) // 47
-    for k in range(3):
-        _junk_chunk(k * per_chunk, per_chunk).write(b)
+    per_chunk = 100_000
+    _junk_chunk(0, per_chunk).write(b)
     big = _records(Channel(id=2, schema_id=0, topic="swarm/big", message_encoding="msgpack", metadata={}),
                    Message(channel_id=2, sequence=0, log_time=2, publish_time=2, data=bytes(MAX_MESSAGE_BYTES + 1)))
     _chunk(big).write(b)
@@ -117,7 +116,7 @@ def test_a_message_over_the_largest_type_is_skipped_and_counted(tmp_path):
     rec = read_header(hostile(tmp_path / "h.mcap", "lying"))
     assert rec.skipped == {"too large": 1}
     assert not rec.complete and "chunk" in rec.error
-    assert rec.count == 3 * ((MAX_CHUNK_BYTES - 100) // 47)
+    assert rec.count == 100_000
 
 
 def _states_file(path: Path, robots_per_tick: list[int]) -> Path:

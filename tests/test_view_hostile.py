@@ -29,7 +29,8 @@ DATA = Path(__file__).resolve().parent / "data"
 
 def _deep_event(depth: int) -> bytes:
     """An Event whose detail nests depth maps (msgpack's own packer refuses past 511)."""
-    head = msgpack.packb({"v": Event.VERSION, "type": Event.TYPE, "kind": "lost", "tick": 3, "robot": 1})
+    head = msgpack.packb({"v": Event.VERSION, "type": Event.TYPE, "kind": "lost", "tick": 3, "robot": 1,
+                          "stamp_ns": 1})
     inner = b"\x81\xa1a" * (depth - 1) + b"\x80"
     return bytes([head[0] + 1]) + head[1:] + msgpack.packb("detail") + inner
 
