@@ -1,4 +1,4 @@
-"""Hostile recordings (issue 25, "Bad files"): real MCAP files built byte by byte,
+"""Hostile recordings (docs/reliability.md, "Bad files"): real MCAP files built byte by byte,
 run through the real `swarm analyze`, `swarm replay` and `swarm export` processes,
 whose peak RSS is measured from a parent process of their own."""
 
@@ -25,7 +25,7 @@ from swarm.tools.record.mcap_file import MAX_CHUNK_BYTES, MAX_MESSAGE_BYTES, MCA
 
 DATA = Path(__file__).parent / "data"
 SCENARIO = (DATA / "golden.toml").read_text()
-# What the three tools may use on any file, hostile or not (issue 25).
+# What the three tools may use on any file, hostile or not (docs/reliability.md, "Bad files").
 RSS_LIMIT_MB = 300
 ZENOH = ["--listen", "tcp/127.0.0.1:0"]
 

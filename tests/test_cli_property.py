@@ -1,5 +1,5 @@
 """Every verb of `swarm` with arbitrary arguments (hypothesis): exit 0, 1 or 2, at most
-one line on stderr, never a traceback (issue 25). In-process through swarm.cli.main,
+one line on stderr, never a traceback (docs/reliability.md, "Bad files"). In-process through swarm.cli.main,
 with stdout and stderr captured. Verbs that would start a long-running process or
 bind a socket get arguments that always carry an option no verb has, so they fail
 validation before anything starts; so does deploy, which writes files."""

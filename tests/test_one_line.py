@@ -1,4 +1,4 @@
-"""Inputs that used to end in a traceback (issue 25, findings 9-11): each now gets one
+"""Inputs that used to end in a traceback (docs/reliability.md, "Bad files"): each now gets one
 line and exit 2, from the real `swarm` process, before anything is started."""
 
 from __future__ import annotations
