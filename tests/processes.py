@@ -12,11 +12,16 @@ import os
 import signal
 import subprocess
 import sys
+import threading
 import time
 from contextlib import contextmanager
 from pathlib import Path
 
-from swarm.transport import client_args, open_session
+import numpy as np
+
+from swarm.keys import Keys
+from swarm.messages import Command, Event, WorldState
+from swarm.transport import Drops, client_args, decoding_callback, open_session
 from swarm.tools.run.children import free_port  # noqa: F401  (tests import it from here)
 
 
@@ -152,3 +157,79 @@ class Started:
                 except ProcessLookupError:
                     pass
             proc.wait()
+
+
+KEYS = Keys()
+
+
+# ---- shared by the tests that watch a run, start plain commands or stand in for a publisher ----
+
+def compare_to_sim(npz_path: Path, result) -> None:
+    """A run's saved history (`--out`) equals an in-process `simulate` result on every tick."""
+    data = np.load(npz_path)
+    for key in ("t", "q", "p", "q_gamma", "p_gamma"):
+        np.testing.assert_allclose(data[key], getattr(result, key), rtol=0, atol=1e-12, err_msg=key)
+
+
+class Watch:
+    """Everything a run publishes on its state and event keys, as it arrives: each world
+    state's arrival time, tick, fastest robot (m/s) and late counts; each event; and the
+    commands of the robots asked for, with their arrival times."""
+
+    def __init__(self, session, commands_of: tuple[int, ...] = ()) -> None:
+        self.rows: list[tuple[float, int, float]] = []
+        self.late: list[np.ndarray] = []
+        self.events: list[Event] = []
+        self.commands: dict[int, list[tuple[float, int]]] = {robot: [] for robot in commands_of}
+        self.lock = threading.Lock()
+        drops = Drops("watch")
+        session.declare_subscriber(KEYS.state, decoding_callback(WorldState, drops, self._state))
+        session.declare_subscriber(KEYS.events, decoding_callback(Event, drops, self._event))
+        for robot in commands_of:
+            session.declare_subscriber(KEYS.cmd(robot), decoding_callback(Command, drops, self._command))
+
+    def _state(self, state: WorldState, _key: str) -> None:
+        with self.lock:
+            self.rows.append((time.monotonic(), state.tick, float(np.hypot(*state.p.T).max())))
+            self.late.append(state.late.copy())
+
+    def _event(self, event: Event, _key: str) -> None:
+        with self.lock:
+            self.events.append(event)
+
+    def _command(self, command: Command, _key: str) -> None:
+        with self.lock:
+            self.commands[command.robot].append((time.monotonic(), command.tick))
+
+    @property
+    def tick(self) -> int:
+        with self.lock:
+            return max((tick for _, tick, _ in self.rows), default=-1)
+
+    def until_tick(self, tick: int, timeout: float = 120.0) -> None:
+        deadline = time.monotonic() + timeout
+        while self.tick < tick:
+            assert time.monotonic() < deadline, f"world stuck at tick {self.tick}"
+            time.sleep(0.02)
+
+    def kinds(self, kind: str) -> list[Event]:
+        with self.lock:
+            return [e for e in self.events if e.kind == kind]
+
+    def seconds_per_tick(self, start: float = 0.0, end: float = float("inf")) -> float:
+        """The run's own measured tick period (s) between two arrival times, for tests whose
+        timing margins must follow how fast this machine runs it today."""
+        with self.lock:
+            window = [(t, tick) for t, tick, _ in self.rows if start <= t <= end]
+        assert len(window) >= 2 and window[-1][1] > window[0][1], "too few states to measure the tick rate"
+        return (window[-1][0] - window[0][0]) / (window[-1][1] - window[0][1])
+
+
+class Outbox:
+    """Stands in for a node's zenoh command publisher only: keeps the commands it would send."""
+
+    def __init__(self) -> None:
+        self.sent: list[Command] = []
+
+    def put(self, payload: bytes) -> None:
+        self.sent.append(Command.unpack(payload))

@@ -66,8 +66,8 @@ def test_a_plan_is_checked_against_the_run(tmp_path):
 def test_a_bad_plan_fails_the_command_in_one_line(tmp_path):
     path = tmp_path / "plan.toml"
     path.write_text(PARTITION.replace("robot-3", "robot-30"))
-    done = subprocess.run([sys.executable, "-m", "swarm.cli", "faults", "scenarios/faults.toml", "--plan",
-                           str(path)], capture_output=True, text=True, cwd=ROOT, timeout=60)
+    done = subprocess.run([sys.executable, "-m", "swarm.cli", "faults", str(ROOT / "scenarios" / "faults.toml"),
+                           "--plan", str(path)], capture_output=True, text=True, timeout=60)
     assert done.returncode == 2
     assert done.stderr.strip().splitlines() == [
         f"swarm faults: error: {path}: fault[0].target: 'robot-30', but the scenario has 8 robots"]
@@ -169,11 +169,12 @@ def _frame(i: int, size: int = 20) -> bytes:
     return len(body).to_bytes(2, "little") + body
 
 
-def _read_frames(sock, count, timeout):
+def _read_frames(sock, count, timeout, done=None):
+    """Frames as they come back, until `count` of them (or `done(frames)`), or no byte for `timeout` s."""
     sock.settimeout(timeout)
     out, buf = [], b""
     try:
-        while len(out) < count:
+        while len(out) < count and not (done and done(out)):
             chunk = sock.recv(65536)
             if not chunk:
                 break
@@ -195,7 +196,7 @@ def test_proxy_forwards_frames_intact_and_in_order():
         data = b"".join(_frame(i, size=4 + i % 300) for i in range(500))
         for start in range(0, len(data), 777):
             sock.sendall(data[start:start + 777])
-        got = _read_frames(sock, 500, 5.0)
+        got = _read_frames(sock, 500, 60.0)
     assert [i for _, i in got] == list(range(500))
 
 
@@ -209,7 +210,7 @@ def test_proxy_delays_with_jitter_and_keeps_order():
             sent[i] = time.monotonic()
             sock.sendall(_frame(i))
             time.sleep(0.01)
-        got = _read_frames(sock, 20, 5.0)
+        got = _read_frames(sock, 20, 60.0)
     assert [i for _, i in got] == list(range(20))
     # both directions are delayed: 2 x (100 ms - 20 ms) at the least
     assert min(t - sent[i] for t, i in got) >= 0.16
@@ -222,7 +223,9 @@ def test_proxy_loses_the_given_fraction_but_never_the_handshake():
         proxy.set_faults(LinkFaults(loss=0.2))
         for i in range(1000):
             sock.sendall(_frame(i))
-        got = [i for _, i in _read_frames(sock, 1000, 2.0)]
+        # every frame is lost once (there or back) or comes back: read until all 1000 are accounted
+        # for, not until a quiet spell, which a busy machine can make mid-stream
+        got = [i for _, i in _read_frames(sock, 1000, 60.0, done=lambda out: len(out) + proxy.stats["dropped"] >= 1000)]
         stats = dict(proxy.stats)
     assert got[:HANDSHAKE_FRAMES] == list(range(HANDSHAKE_FRAMES))
     assert got == sorted(got)
@@ -236,13 +239,13 @@ def test_a_cut_holds_traffic_and_releases_it_in_order():
     with FaultProxy(("127.0.0.1", echo.port)) as proxy, \
             socket.create_connection(("127.0.0.1", proxy.port)) as sock:
         sock.sendall(_frame(0))
-        assert [i for _, i in _read_frames(sock, 1, 2.0)] == [0]
+        assert [i for _, i in _read_frames(sock, 1, 60.0)] == [0]
         proxy.set_faults(LinkFaults(cut=True))
         for i in range(1, 6):
             sock.sendall(_frame(i))
         assert _read_frames(sock, 5, 0.5) == []       # nothing crosses a cut
         proxy.set_faults(LinkFaults())
-        assert [i for _, i in _read_frames(sock, 5, 2.0)] == [1, 2, 3, 4, 5]
+        assert [i for _, i in _read_frames(sock, 5, 60.0)] == [1, 2, 3, 4, 5]
 
 
 # ---- namespace hosts ----

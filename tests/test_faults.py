@@ -6,16 +6,17 @@ import json
 
 import pytest
 
+from conftest import SCENARIOS
 from processes import swarm_verb
 from swarm.tools.faults import hosts
 
 pytestmark = pytest.mark.integration
-SCENARIO = "scenarios/faults.toml"
+SCENARIO = str(SCENARIOS / "faults.toml")
 NO_HOSTS = hosts.unavailable()
 
 
 def run_plan(tmp_path, plan, *extra, duration=35):
-    with swarm_verb(tmp_path, "faults", SCENARIO, "--plan", f"scenarios/plans/{plan}.toml", "--json",
+    with swarm_verb(tmp_path, "faults", SCENARIO, "--plan", str(SCENARIOS / "plans" / f"{plan}.toml"), "--json",
                     "--duration", str(duration), *extra) as (proc, logs):
         out, err = proc.communicate(timeout=300)
     assert proc.returncode == 0, err

@@ -1,4 +1,5 @@
-"""Fuzzing every decoder a subscriber uses: bad input is refused, never crashes."""
+"""Fuzzing every decoder a subscriber uses: bad input is refused with a named reason, never
+crashes, and whatever is accepted is a message that packs back to itself."""
 
 import msgpack
 import numpy as np
@@ -14,26 +15,47 @@ values = st.recursive(scalars, lambda inner: st.one_of(st.lists(inner, max_size=
                       max_leaves=20)
 
 
-def _refused_or_valid(kind, payload):
+# every drop counter a decoder may name (swarm/wire.py)
+REASONS = {"bad field", "missing field", "not a map", "not finite", "not msgpack", "too large", "wrong type",
+           "wrong version"}
+
+
+def _refused(kind, payload) -> str:
+    """The reason `kind` refuses the payload with; fails if it was accepted."""
     try:
-        kind.unpack(payload)
-    except BadMessage:
-        pass
+        message = kind.unpack(payload)
+    except BadMessage as e:
+        assert e.reason in REASONS, e.reason
+        return e.reason
+    raise AssertionError(f"{kind.__name__} accepted {payload[:80]!r}: {message}")
+
+
+def _refused_or_valid(kind, payload) -> None:
+    """Either refused with a named reason, or a valid `kind` that packs and unpacks back to
+    the same bytes (nothing accepted is half-decoded)."""
+    try:
+        message = kind.unpack(payload)
+    except BadMessage as e:
+        assert e.reason in REASONS, e.reason
+        return
+    assert type(message) is kind
+    again = kind.unpack(message.pack())
+    assert again.pack() == message.pack()
 
 
 @settings(max_examples=300, deadline=None)
 @given(st.binary(max_size=512))
 def test_random_bytes(payload):
     for kind in KINDS:
-        _refused_or_valid(kind, payload)
+        _refused(kind, payload)
 
 
 @settings(max_examples=300, deadline=None)
 @given(values)
 def test_random_msgpack_values(value):
     payload = msgpack.packb(value, use_bin_type=True)
-    for kind in KINDS:
-        _refused_or_valid(kind, payload)
+    for kind in KINDS:     # no envelope ("v", "type") can come out of these values
+        _refused(kind, payload)
 
 
 def _valid():
@@ -58,7 +80,7 @@ def test_valid_messages_with_one_field_replaced(which, data):
 @given(st.integers(0, 4), st.integers(0, 400))
 def test_truncated_messages(which, cut):
     payload = _valid()[which].pack()
-    _refused_or_valid(type(_valid()[which]), payload[:min(cut, len(payload) - 1)])
+    assert _refused(type(_valid()[which]), payload[:min(cut, len(payload) - 1)]) == "not msgpack"
 
 
 def test_huge_arrays_are_refused_before_allocation():

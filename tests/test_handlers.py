@@ -6,6 +6,7 @@ import zenoh
 from hypothesis import given, settings, strategies as st
 from hypothesis.extra.numpy import arrays
 
+from processes import Outbox
 from swarm.keys import Keys
 from swarm.law import LawParams
 from swarm.limits import Limits
@@ -44,19 +45,11 @@ def _decoded(message):
         return None
 
 
-class _Outbox:
-    def __init__(self):
-        self.sent = []
-
-    def put(self, payload):
-        self.sent.append(Command.unpack(payload))
-
-
 @settings(max_examples=150, deadline=None)
 @given(st.lists(st.one_of(senses(), leaders), min_size=1, max_size=12), st.sampled_from(["point", "unicycle"]))
 def test_the_robot_survives_anything_that_decodes(messages, model):
     spec = RobotSpec("sakai", LawParams(), model=model, limits=Limits(max_speed=1.0))
-    out = _Outbox()
+    out = Outbox()
     node = RobotNode(Brain(0, spec), out, False, Drops("test"), "k")
     for message in messages:
         message = _decoded(message)

@@ -3,12 +3,13 @@
 import json
 import os
 import signal
+import subprocess
+import sys
 import time
 
 import pytest
 
-from processes import observer, swarm_up
-from test_runtime import Watch
+from processes import Watch, observer, swarm_up
 
 pytestmark = pytest.mark.integration
 
@@ -29,8 +30,6 @@ def test_an_open_ended_run_finishes_on_sigterm_with_its_metrics(tmp_path):
 
 
 def test_an_open_ended_run_cannot_keep_a_history(tmp_path):
-    import subprocess
-    import sys
     done = subprocess.run([sys.executable, "-m", "swarm.cli", "sim", "faults", "--duration", "inf"],
                           capture_output=True, text=True, timeout=60)
     assert done.returncode == 2 and "open-ended" in done.stderr and len(done.stderr.strip().splitlines()) == 1
@@ -46,15 +45,10 @@ def test_a_stalled_realtime_world_skips_the_ticks_it_missed(tmp_path):
     with swarm_up(tmp_path, "faults", "--mode", "realtime", "--duration", "12", "--metrics", str(metrics)) as up:
         pids = up.pids()
         with observer(up) as session:
-            arrivals = []
-            from swarm.messages import WorldState
-            from swarm.transport import Drops, decoding_callback
-            from test_runtime import KEYS
-            session.declare_subscriber(KEYS.state, decoding_callback(
-                WorldState, Drops("test"), lambda s, _k: arrivals.append(time.monotonic())))
             watch = Watch(session)
             watch.until_tick(30)
             os.kill(pids["world"], signal.SIGSTOP)
+            stopped = time.monotonic()
             time.sleep(2.0)
             resumed = time.monotonic()
             os.kill(pids["world"], signal.SIGCONT)
@@ -63,5 +57,8 @@ def test_a_stalled_realtime_world_skips_the_ticks_it_missed(tmp_path):
     assert code == 0, stderr
     runtime = json.loads(metrics.read_text())["runtime"]
     assert runtime["skipped_ticks"] >= 15, runtime
-    burst = [t for t in arrivals if resumed <= t <= resumed + 0.5]
-    assert len(burst) <= 8, f"{len(burst)} states in the first 0.5 s after the stall"
+    # had it run the 20 missed ticks back to back, about 20 states more than its own pace gives would
+    # arrive in the first second after the stall; the pace is this run's, measured before the stall
+    period = watch.seconds_per_tick(end=stopped)
+    burst = [t for t, _, _ in watch.rows if resumed <= t <= resumed + 1.0]
+    assert len(burst) <= 1.0 / period + 10, f"{len(burst)} states in the first 1 s after the stall ({period:.3f} s a tick)"

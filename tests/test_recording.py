@@ -12,9 +12,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from processes import free_port, observer, swarm_up
+from processes import Watch, free_port, observer, swarm_up
 from contract_check import check_against_recorded_schemas
-from test_runtime import Watch
 from swarm.tools.record.analyze import analyze
 from swarm.tools.record.mcap_file import read_recording
 from swarm.messages import Command, Sense
@@ -24,13 +23,13 @@ DATA = Path(__file__).parent / "data"
 
 
 def _sim_record(path, *extra):
-    subprocess.run([sys.executable, "-m", "swarm.cli", "sim", "scenarios/diamond.toml", "--record", str(path),
+    subprocess.run([sys.executable, "-m", "swarm.cli", "sim", "diamond", "--record", str(path),
                     *extra], check=True, capture_output=True, timeout=300)
 
 
 def test_recorded_lockstep_run_has_every_message_and_analyses_like_up_and_sim(tmp_path):
     mcap = tmp_path / "up.mcap"
-    with swarm_up(tmp_path, "scenarios/diamond.toml", "--duration", "20", "--timeout", "10", "--json",
+    with swarm_up(tmp_path, "diamond", "--duration", "20", "--timeout", "10", "--json",
                   "--record", str(mcap)) as up:
         code, stdout, stderr = up.wait(timeout=300)
         assert code == 0, stderr
@@ -67,7 +66,7 @@ def test_recorded_lockstep_run_has_every_message_and_analyses_like_up_and_sim(tm
 
 def test_a_recorder_killed_mid_run_leaves_a_readable_file(tmp_path):
     mcap = tmp_path / "cut.mcap"
-    with swarm_up(tmp_path, "scenarios/diamond.toml", "--duration", "60", "--record", str(mcap)) as up:
+    with swarm_up(tmp_path, "diamond", "--duration", "60", "--record", str(mcap)) as up:
         pids = up.pids()
         with observer(up) as session:
             Watch(session).until_tick(150)
@@ -173,7 +172,7 @@ def test_sigterm_finishes_the_file(tmp_path):
 
 def test_foxglove_export_of_a_laser_run_has_a_laser_scan_per_robot(tmp_path):
     mcap, out = tmp_path / "kobuki.mcap", tmp_path / "fox.mcap"
-    subprocess.run([sys.executable, "-m", "swarm.cli", "sim", "scenarios/kobuki.toml", "--duration", "2",
+    subprocess.run([sys.executable, "-m", "swarm.cli", "sim", "kobuki", "--duration", "2",
                     "--record", str(mcap)], check=True, capture_output=True, timeout=300)
     subprocess.run([sys.executable, "-m", "swarm.cli", "export", "foxglove", str(mcap), str(out)],
                    check=True, capture_output=True, timeout=120)

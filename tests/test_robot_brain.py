@@ -3,6 +3,7 @@
 import numpy as np
 import pytest
 
+from processes import Outbox
 from swarm.config import ConfigError
 from swarm.step import RobotSpec
 from swarm.law import LawParams, sakai
@@ -40,20 +41,10 @@ def test_a_robot_refuses_the_law_that_needs_neighbours_velocities():
         Brain(0, RobotSpec("olfati-saber", LawParams()))
 
 
-class _Outbox:
-    """Stands in for the zenoh publisher only: keeps what the node would send."""
-
-    def __init__(self):
-        self.sent = []
-
-    def put(self, payload):
-        self.sent.append(Command.unpack(payload))
-
-
 def test_a_robot_stops_without_sense_and_follows_a_restarted_world():
     from swarm.robot import RobotNode
     from swarm.transport import Drops
-    out = _Outbox()
+    out = Outbox()
     node = RobotNode(Brain(0, RobotSpec("sakai", LawParams())), out, False, Drops("test"), "k")
     leader = Leader(tick=50, time=5.0, q=np.array([5.0, 0.0]), p=np.array([0.1, 0.0]))
     node.on_leader(leader, "k")
@@ -80,7 +71,7 @@ def _run(run_id, phase="running", mode="realtime"):
 def test_a_robot_follows_the_announced_run_and_no_other_while_it_runs():
     from swarm.robot import RobotNode
     from swarm.transport import Drops
-    out, drops = _Outbox(), Drops("test")
+    out, drops = Outbox(), Drops("test")
     node = RobotNode(Brain(0, RobotSpec("sakai", LawParams())), out, False, drops, "k")
     node.on_run(_run(7, mode="lockstep"), "k")
     assert node.lockstep
@@ -111,7 +102,7 @@ def test_realtime_reads_the_newest_good_leader_from_a_zenoh_ring():
     config = zenoh.Config()
     config.insert_json5("scouting/multicast/enabled", "false")
     config.insert_json5("listen/endpoints", json.dumps([]))
-    out, drops = _Outbox(), Drops("test")
+    out, drops = Outbox(), Drops("test")
     node = RobotNode(Brain(0, RobotSpec("sakai", LawParams())), out, False, drops, "k")
     with zenoh.open(config) as session:
         node.leader_ring = session.declare_subscriber("test/leader", zenoh.handlers.RingChannel(LEADER_RING))

@@ -14,11 +14,10 @@ import numpy as np
 import pytest
 import zenoh
 
-from processes import free_port, session_as, swarm_up
+from processes import Watch, compare_to_sim, free_port, session_as, swarm_up
 from swarm.tools.run.children import wait_for_port
 from swarm.messages import Command
 from swarm.transport import client_args, open_session
-from test_runtime import Watch, _compare
 from relay import Relay
 from swarm.tools.deploy.certs import utcnow
 from swarm.tools.deploy.keys import revoke, rotate, write_keys
@@ -30,7 +29,7 @@ pytestmark = pytest.mark.integration
 def test_robot_2_cannot_command_or_spy_on_robot_1(tmp_path, diamond):
     out = tmp_path / "up.npz"
     metrics_file = tmp_path / "metrics.json"
-    with swarm_up(tmp_path, "scenarios/diamond.toml", "--secure", "--duration", "20", "--timeout", "10",
+    with swarm_up(tmp_path, "diamond", "--secure", "--duration", "20", "--timeout", "10",
                   "--out", str(out), "--metrics", str(metrics_file)) as up:
         up.pids()
         keys = up.logs / "keys"
@@ -51,7 +50,7 @@ def test_robot_2_cannot_command_or_spy_on_robot_1(tmp_path, diamond):
     runtime = json.loads(metrics_file.read_text())["runtime"]
     assert runtime["drops"] == {} and runtime["stale_commands"] == 0 and runtime["late_commands"] == 0
     assert spied == []
-    _compare(out, simulate(diamond.with_duration(20.0)))   # robot 1 was never moved by robot 2
+    compare_to_sim(out, simulate(diamond.with_duration(20.0)))   # robot 1 was never moved by robot 2
 
 
 @contextmanager

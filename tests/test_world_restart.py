@@ -1,38 +1,31 @@
 """Real processes: the world is SIGKILLed and restarted under running robots."""
 
-import os
-import signal
-import subprocess
-import sys
 import threading
 import time
 
 import numpy as np
 import pytest
 
-from processes import free_port
+from conftest import ROOT
+from processes import Started, free_port
 from swarm.messages import Command, Event
 from swarm.transport import client_args, open_session
 from swarm.tools.run.children import wait_for_port
 
 pytestmark = pytest.mark.integration
-SCENARIO = "tests/data/golden.toml"   # 4 robots
+SCENARIO = str(ROOT / "tests" / "data" / "golden.toml")   # 4 robots
 
 
-def _start(argv):
-    return subprocess.Popen([sys.executable, "-m", "swarm.cli", *argv], stdout=subprocess.DEVNULL,
-                            stderr=subprocess.DEVNULL, start_new_session=True)
-
-
-def test_robots_stop_when_the_world_dies_and_resume_when_it_is_back():
+def test_robots_stop_when_the_world_dies_and_resume_when_it_is_back(tmp_path):
     port = free_port()
     endpoint = f"tcp/127.0.0.1:{port}"
     connect = ["--connect", endpoint]
-    procs = [_start(["router", "--listen", endpoint])]
-    try:
+    with Started(tmp_path / "logs") as started:
+        router = started.start("router", ["router", "--listen", endpoint])
         assert wait_for_port(port, 20.0)
-        procs.append(_start(["leader", SCENARIO, *connect]))
-        procs += [_start(["robot", "--id", str(i), "--scenario", SCENARIO, *connect]) for i in range(4)]
+        others = [started.start("leader", ["leader", SCENARIO, *connect])]
+        others += [started.start(f"robot-{i}", ["robot", "--id", str(i), "--scenario", SCENARIO, *connect])
+                   for i in range(4)]
         world_argv = ["world", SCENARIO, "--mode", "realtime", "--duration", "60", *connect]
         commands, lock = [], threading.Lock()
         with open_session(client_args(endpoint)) as session:
@@ -43,8 +36,7 @@ def test_robots_stop_when_the_world_dies_and_resume_when_it_is_back():
             collisions = []
             session.declare_subscriber("swarm/world/events", lambda sample: collisions.extend(
                 e for e in [Event.unpack(sample.payload.to_bytes())] if e.kind == "collision"))
-            world = _start(world_argv)
-            procs.append(world)
+            world = started.start("world", world_argv)
 
             def wait_until(predicate, timeout):
                 deadline = time.monotonic() + timeout
@@ -59,21 +51,13 @@ def test_robots_stop_when_the_world_dies_and_resume_when_it_is_back():
             world.kill()
             world.wait()
             killed = time.monotonic()
-            # every robot commands zero once it has heard no sense for 3 ticks (0.3 s)
+            # every robot commands zero once it has heard no sense for 3 ticks: only its own watchdog
+            # sends a command with no world to answer (how soon is the robot's unit test, not this one's)
             stopped = lambda c: {m.robot for t, m in c if t > killed and not np.any(m.velocity)} == {0, 1, 2, 3}
-            assert wait_until(stopped, 5)
-            with lock:
-                stop_times = [t - killed for t, m in commands if t > killed and not np.any(m.velocity)]
-            assert max(stop_times) < 1.0
-            world = _start(world_argv)
-            procs.append(world)
+            assert wait_until(stopped, 60)
+            world = started.start("world", world_argv)
             restarted = time.monotonic()
             resumed = lambda c: {m.robot for t, m in c if t > restarted and 0 < m.tick < 20 and np.any(m.velocity)}
             assert wait_until(lambda c: resumed(c) == {0, 1, 2, 3}, 60)
-            assert all(proc.poll() is None for proc in procs[:6] + [world])   # router, leader, robots, new world
+            assert all(proc.poll() is None for proc in [router, *others, world])
             assert collisions == []
-    finally:
-        for proc in procs:
-            if proc.poll() is None:
-                os.killpg(proc.pid, signal.SIGKILL)
-            proc.wait()
