@@ -1,9 +1,15 @@
 import dataclasses
 import gc
+import json
+from collections import Counter
 from pathlib import Path
 
+import jsonschema
+import msgpack
 import pytest
 
+from swarm.tools.record.mcap_file import read_recording
+from swarm.wire import json_view
 from swarm.world.scenario import load_scenario
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -32,3 +38,21 @@ def _collect_native_objects_here(request):
     yield
     if request.node.get_closest_marker("integration") or request.node.module.__name__ == "test_view_feed":
         gc.collect()
+
+
+def check_against_recorded_schemas(path: Path) -> Counter:
+    """Every message of a recording validates against its channel's own recorded
+    schema, and its fields are exactly the schema's properties. Returns the
+    number of messages checked per schema (shared by the contract and recording tests)."""
+    recording = read_recording(path)
+    validators = {sid: jsonschema.Draft202012Validator(json.loads(s.data)) for sid, s in recording.schemas.items()}
+    schema_of = {c.topic: c.schema_id for c in recording.channels.values()}
+    checked: Counter = Counter()
+    for m in recording.messages:
+        validator = validators[schema_of[m.topic]]
+        message = json_view(msgpack.unpackb(m.data, raw=False))
+        errors = sorted(validator.iter_errors(message), key=str)
+        assert not errors, f"{m.topic}: {errors[0].message} at {list(errors[0].absolute_path)}"
+        assert set(message) == set(validator.schema["properties"]), m.topic
+        checked[validator.schema["title"]] += 1
+    return checked

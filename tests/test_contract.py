@@ -10,8 +10,7 @@ import jsonschema
 import numpy as np
 import pytest
 
-from conftest import ROOT
-from contract_check import check_against_recorded_schemas
+from conftest import ROOT, check_against_recorded_schemas
 from swarm.keys import Keys, message_type
 from swarm.messages import MESSAGES, Command, Event, Leader, Scan, Sense, WorldState
 from swarm.tools.contract import keys_table, laws_table, messages_section, verbs_table

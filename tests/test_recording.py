@@ -12,8 +12,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from conftest import check_against_recorded_schemas
 from processes import Watch, free_port, observer, swarm_up
-from contract_check import check_against_recorded_schemas
 from swarm.tools.record.analyze import analyze
 from swarm.tools.record.mcap_file import read_recording
 from swarm.messages import Command, Sense

@@ -72,9 +72,12 @@ def _received(session: zenoh.Session, key: str) -> list[tuple[str, bytes]]:
     return got
 
 
-def _until(condition, timeout: float = 10.0) -> bool:
+def _put_until(condition, put_round, timeout: float = 60.0) -> bool:
+    """Put a round of messages every 20 ms until the condition holds: however long this machine
+    takes to propagate a new subscription, the first rounds may be lost, never all of them."""
     deadline = time.monotonic() + timeout
     while not condition() and time.monotonic() < deadline:
+        put_round()
         time.sleep(0.02)
     return condition()
 
@@ -91,12 +94,10 @@ def test_a_relay_on_robot_2s_link_reads_no_payload_over_tls(tmp_path, scheme):
             session_as(configs["leader"]) as leader, session_as(configs["world"]) as world, \
             session_as(configs["robot-2"], f"{scheme}/127.0.0.1:{relay.port}") as robot:
         at_robot, at_world = _received(robot, "swarm/leader"), _received(world, "swarm/robot/*/cmd")
-        time.sleep(0.5)
-        for _ in range(20):
+        def put_round():
             leader.put("swarm/leader", down)
             robot.put("swarm/robot/2/cmd", up)
-            time.sleep(0.02)
-        assert _until(lambda: len(at_robot) >= 20 and len(at_world) >= 20), (len(at_robot), len(at_world))
+        assert _put_until(lambda: len(at_robot) >= 20 and len(at_world) >= 20, put_round), (len(at_robot), len(at_world))
         captured = bytes(relay.captured)
     assert relay.connections == 1 and len(captured) > 20 * len(down)
     assert (down in captured, up in captured) == ((False, False) if scheme == "tls" else (True, True))
@@ -178,14 +179,12 @@ def test_certificates_grant_exactly_a_role_and_refuse_strangers_expired_and_revo
         with session_as(configs["world"]) as world, session_as(configs["robot-2"]) as robot:
             commands, scans = _received(world, "swarm/robot/*/cmd"), _received(robot, "swarm/robot/2/sense")
             spied = _received(robot, "swarm/robot/1/sense")
-            time.sleep(0.5)
-            for _ in range(10):
+            def put_round():
                 robot.put("swarm/robot/1/cmd", b"as robot 1")
                 robot.put("swarm/robot/2/cmd", b"its own")
                 world.put("swarm/robot/1/sense", b"robot 1's scan")
                 world.put("swarm/robot/2/sense", b"robot 2's scan")
-                time.sleep(0.02)
-            assert _until(lambda: len(commands) >= 10 and len(scans) >= 10)
+            assert _put_until(lambda: len(commands) >= 10 and len(scans) >= 10, put_round)
             time.sleep(0.3)
             assert {k for k, _ in commands} == {"swarm/robot/2/cmd"}
             assert {k for k, _ in scans} == {"swarm/robot/2/sense"} and spied == []
