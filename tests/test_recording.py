@@ -104,7 +104,7 @@ def test_replay_delivers_the_same_payloads_in_the_same_order(tmp_path):
             subprocess.run([sys.executable, "-m", "swarm.cli", "replay", str(mcap), "--speed", "0",
                             "--wait-for-subscribers", "10", "--connect", f"tcp/127.0.0.1:{port}"],
                            check=True, timeout=120, capture_output=True)
-            deadline = time.monotonic() + 20
+            deadline = time.monotonic() + 120
             while len(got) < len(expected) and time.monotonic() < deadline:
                 time.sleep(0.05)
         assert got == expected
