@@ -18,10 +18,12 @@ from contextlib import contextmanager
 from pathlib import Path
 
 import numpy as np
+import zenoh
 
 from swarm.keys import Keys
 from swarm.messages import Command, Event, WorldState
 from swarm.transport import Drops, client_args, decoding_callback, open_session
+from swarm.world.engine import RunResult
 from swarm.tools.run.children import free_port  # noqa: F401  (tests import it from here)
 
 
@@ -164,7 +166,7 @@ KEYS = Keys()
 
 # ---- shared by the tests that watch a run, start plain commands or stand in for a publisher ----
 
-def compare_to_sim(npz_path: Path, result) -> None:
+def compare_to_sim(npz_path: Path, result: RunResult) -> None:
     """A run's saved history (`--out`) equals an in-process `simulate` result on every tick."""
     data = np.load(npz_path)
     for key in ("t", "q", "p", "q_gamma", "p_gamma"):
@@ -176,7 +178,7 @@ class Watch:
     state's arrival time, tick, fastest robot (m/s) and late counts; each event; and the
     commands of the robots asked for, with their arrival times."""
 
-    def __init__(self, session, commands_of: tuple[int, ...] = ()) -> None:
+    def __init__(self, session: zenoh.Session, commands_of: tuple[int, ...] = ()) -> None:
         self.rows: list[tuple[float, int, float]] = []
         self.late: list[np.ndarray] = []
         self.events: list[Event] = []

@@ -6,6 +6,7 @@ import numpy as np
 from hypothesis import given, settings, strategies as st
 
 from swarm.messages import BadMessage, Command, Event, Leader, Sense, WorldState
+from swarm.wire import Message
 
 KINDS = (Sense, Command, Leader, WorldState, Event)
 scalars = st.one_of(st.none(), st.booleans(), st.integers(-2**63, 2**64 - 1), st.floats(allow_nan=True),
@@ -20,7 +21,7 @@ REASONS = {"bad field", "missing field", "not a map", "not finite", "not msgpack
            "wrong version"}
 
 
-def _refused(kind, payload) -> str:
+def _refused(kind: type[Message], payload: bytes) -> str:
     """The reason `kind` refuses the payload with; fails if it was accepted."""
     try:
         message = kind.unpack(payload)
@@ -30,7 +31,7 @@ def _refused(kind, payload) -> str:
     raise AssertionError(f"{kind.__name__} accepted {payload[:80]!r}: {message}")
 
 
-def _refused_or_valid(kind, payload) -> None:
+def _refused_or_valid(kind: type[Message], payload: bytes) -> None:
     """Either refused with a named reason, or a valid `kind` that packs and unpacks back to
     the same bytes (nothing accepted is half-decoded)."""
     try:

@@ -4,6 +4,7 @@ import copy
 import dataclasses
 import json
 import math
+from typing import Any, Callable
 
 import numpy as np
 from hypothesis import HealthCheck, event, given, settings, strategies as st
@@ -17,7 +18,7 @@ BAD = [0, 1, -1, 0.5, -0.5, 1e-300, -1e300, 1e300, 1e12, 1e7, float("nan"), floa
 BASES = {name: read_source(name).data for name in ("diamond", "diamond_lidar", "kobuki", "free", "pocket")}
 
 
-def _mutate(data: dict, draw) -> dict:
+def _mutate(data: dict, draw: Callable[[st.SearchStrategy], Any]) -> dict:
     """1 to 3 mutations of a scenario's tables, each choice drawn by hypothesis (so a failing
     mutant shrinks to the fewest, simplest changes): drop a key, add an unknown one, or give a
     key one of the BAD values."""
@@ -43,7 +44,7 @@ def _mutate(data: dict, draw) -> dict:
 @settings(max_examples=500, derandomize=True, database=None, deadline=None,
           suppress_health_check=[HealthCheck.too_slow])
 @given(st.sampled_from(sorted(BASES)), st.data())
-def test_a_mutated_scenario_runs_or_fails_in_one_line(name, draws):
+def test_a_mutated_scenario_runs_or_fails_in_one_line(name: str, draws: st.DataObject) -> None:
     mutant = _mutate(BASES[name], draws.draw)
     try:
         scenario = scenario_from_data(mutant, "mutant.toml", "")
