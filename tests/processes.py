@@ -208,7 +208,8 @@ class Watch:
         with self.lock:
             return max((tick for _, tick, _ in self.rows), default=-1)
 
-    def until_tick(self, tick: int, timeout: float = 120.0) -> None:
+    def until_tick(self, tick: int, timeout: float = 600.0) -> None:
+        # the bound only ends a hang: 20 robot processes starting beside four busy loops took over 120 s
         deadline = time.monotonic() + timeout
         while self.tick < tick:
             assert time.monotonic() < deadline, f"world stuck at tick {self.tick}"
