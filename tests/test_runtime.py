@@ -221,7 +221,7 @@ def test_when_the_leader_dies_the_robots_come_to_rest(tmp_path):
 
 def test_a_hung_robot_is_reported_lost_and_no_other(tmp_path):
     """SIGSTOP robot 5: its liveliness lease runs out and the world reports it lost. How soon
-    (about the 1 s lease) is a latency: `swarm bench faults` measures detection, not this test."""
+    (about the 1 s lease) is a latency: the "lost after" column of `swarm faults` measures it."""
     with swarm_up(tmp_path, "diamond", "--mode", "realtime", "--duration", "40") as up:
         pids = up.pids()
         with observer(up) as session:
