@@ -14,11 +14,10 @@ import numpy as np
 import pytest
 import zenoh
 
-from processes import free_port, session_as, swarm_up
+from processes import Watch, compare_to_sim, free_port, session_as, swarm_up
 from swarm.tools.run.children import wait_for_port
 from swarm.messages import Command
 from swarm.transport import client_args, open_session
-from test_runtime import Watch, _compare
 from relay import Relay
 from swarm.tools.deploy.certs import utcnow
 from swarm.tools.deploy.bundles import revoke, rotate, write_keys
@@ -30,7 +29,7 @@ pytestmark = pytest.mark.integration
 def test_robot_2_cannot_command_or_spy_on_robot_1(tmp_path, diamond):
     out = tmp_path / "up.npz"
     metrics_file = tmp_path / "metrics.json"
-    with swarm_up(tmp_path, "scenarios/diamond.toml", "--secure", "--duration", "20", "--timeout", "10",
+    with swarm_up(tmp_path, "diamond", "--secure", "--duration", "20", "--timeout", "10",
                   "--out", str(out), "--metrics", str(metrics_file)) as up:
         up.pids()
         keys = up.logs / "keys"
@@ -51,7 +50,7 @@ def test_robot_2_cannot_command_or_spy_on_robot_1(tmp_path, diamond):
     runtime = json.loads(metrics_file.read_text())["runtime"]
     assert runtime["drops"] == {} and runtime["stale_commands"] == 0 and runtime["late_commands"] == 0
     assert spied == []
-    _compare(out, simulate(diamond.with_duration(20.0)))   # robot 1 was never moved by robot 2
+    compare_to_sim(out, simulate(diamond.with_duration(20.0)))   # robot 1 was never moved by robot 2
 
 
 @contextmanager
@@ -73,9 +72,12 @@ def _received(session: zenoh.Session, key: str) -> list[tuple[str, bytes]]:
     return got
 
 
-def _until(condition, timeout: float = 10.0) -> bool:
+def _put_until(condition, put_round, timeout: float = 60.0) -> bool:
+    """Put a round of messages every 20 ms until the condition holds: however long this machine
+    takes to propagate a new subscription, the first rounds may be lost, never all of them."""
     deadline = time.monotonic() + timeout
     while not condition() and time.monotonic() < deadline:
+        put_round()
         time.sleep(0.02)
     return condition()
 
@@ -92,12 +94,10 @@ def test_a_relay_on_robot_2s_link_reads_no_payload_over_tls(tmp_path, scheme):
             session_as(configs["leader"]) as leader, session_as(configs["world"]) as world, \
             session_as(configs["robot-2"], f"{scheme}/127.0.0.1:{relay.port}") as robot:
         at_robot, at_world = _received(robot, "swarm/leader"), _received(world, "swarm/robot/*/cmd")
-        time.sleep(0.5)
-        for _ in range(20):
+        def put_round():
             leader.put("swarm/leader", down)
             robot.put("swarm/robot/2/cmd", up)
-            time.sleep(0.02)
-        assert _until(lambda: len(at_robot) >= 20 and len(at_world) >= 20), (len(at_robot), len(at_world))
+        assert _put_until(lambda: len(at_robot) >= 20 and len(at_world) >= 20, put_round), (len(at_robot), len(at_world))
         captured = bytes(relay.captured)
     assert relay.connections == 1 and len(captured) > 20 * len(down)
     assert (down in captured, up in captured) == ((False, False) if scheme == "tls" else (True, True))
@@ -179,14 +179,12 @@ def test_certificates_grant_exactly_a_role_and_refuse_strangers_expired_and_revo
         with session_as(configs["world"]) as world, session_as(configs["robot-2"]) as robot:
             commands, scans = _received(world, "swarm/robot/*/cmd"), _received(robot, "swarm/robot/2/sense")
             spied = _received(robot, "swarm/robot/1/sense")
-            time.sleep(0.5)
-            for _ in range(10):
+            def put_round():
                 robot.put("swarm/robot/1/cmd", b"as robot 1")
                 robot.put("swarm/robot/2/cmd", b"its own")
                 world.put("swarm/robot/1/sense", b"robot 1's scan")
                 world.put("swarm/robot/2/sense", b"robot 2's scan")
-                time.sleep(0.02)
-            assert _until(lambda: len(commands) >= 10 and len(scans) >= 10)
+            assert _put_until(lambda: len(commands) >= 10 and len(scans) >= 10, put_round)
             time.sleep(0.3)
             assert {k for k, _ in commands} == {"swarm/robot/2/cmd"}
             assert {k for k, _ in scans} == {"swarm/robot/2/sense"} and spied == []
