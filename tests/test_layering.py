@@ -16,7 +16,8 @@ ALLOWED = {"numpy", "math", "dataclasses", "typing", "__future__"}
 
 
 def _file(module: str) -> Path:
-    return Path(importlib.util.find_spec(module).origin)
+    # resolve(): through the swarm/world and swarm/tools symlinks to the folder itself.
+    return Path(importlib.util.find_spec(module).origin).resolve()
 
 
 def _imports(path: Path):
