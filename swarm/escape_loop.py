@@ -7,12 +7,13 @@ list of (x, y), its memory a dict. Tests hold the batched layer to it.
 from __future__ import annotations
 
 import math
+from typing import Any
 
 from swarm.escape import AHEAD, BESIDE, SQUARE_ON, EscapeParams
 from swarm.law import LawParams
 
 
-def initial_memory(params: EscapeParams) -> dict:
+def initial_memory(params: EscapeParams) -> dict[str, Any]:
     window = max(1, int(round(params.window / params.dt)))
     return {"ring": [(0.0, 0.0)] * window, "steps": 0, "active": False, "circling": False, "turn": 1.0,
             "entry": 0.0, "elapsed": 0}
@@ -27,9 +28,9 @@ def _unit(x: float, y: float) -> tuple[float, float]:
     return (x / size, y / size) if size > 0.0 else (0.0, 0.0)
 
 
-def escape_one(params: EscapeParams, gains: LawParams, memory: dict, q: tuple[float, float],
+def escape_one(params: EscapeParams, gains: LawParams, memory: dict[str, Any], q: tuple[float, float],
                q_gamma: tuple[float, float], p_gamma: tuple[float, float],
-               points: list[tuple[float, float]]) -> tuple[tuple[float, float], dict]:
+               points: list[tuple[float, float]]) -> tuple[tuple[float, float], dict[str, Any]]:
     """One robot's escape input (m/s²) and its next memory."""
     gx, gy = q_gamma[0] - q[0], q_gamma[1] - q[1]
     distance = math.hypot(gx, gy)

@@ -50,15 +50,18 @@ class Law:
     summary: str
 
 
-def _sakai(q, p, q_gamma, p_gamma, seen: Seen, gains: LawParams) -> np.ndarray:
+def _sakai(q: np.ndarray, p: np.ndarray, q_gamma: np.ndarray, p_gamma: np.ndarray, seen: Seen,
+           gains: LawParams) -> np.ndarray:
     return sakai(q, p, q_gamma, p_gamma, seen.owner, seen.points, gains)
 
 
-def _sakai_projection(q, p, q_gamma, p_gamma, seen: Seen, gains: LawParams) -> np.ndarray:
+def _sakai_projection(q: np.ndarray, p: np.ndarray, q_gamma: np.ndarray, p_gamma: np.ndarray, seen: Seen,
+                      gains: LawParams) -> np.ndarray:
     return sakai(q, p, q_gamma, p_gamma, seen.owner, seen.points, gains, projection=True)
 
 
-def _olfati_saber(q, p, q_gamma, p_gamma, seen: Seen, gains: LawParams) -> np.ndarray:
+def _olfati_saber(q: np.ndarray, p: np.ndarray, q_gamma: np.ndarray, p_gamma: np.ndarray, seen: Seen,
+                  gains: LawParams) -> np.ndarray:
     if seen.robot is None:
         raise ValueError("olfati-saber needs to know which detected points are robots")
     robot = seen.robot >= 0

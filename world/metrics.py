@@ -40,7 +40,7 @@ class MetricsTracker:
         self._contacts = contacts
 
     def summary(self, q: np.ndarray, p: np.ndarray, q_gamma: np.ndarray,
-                p_gamma: np.ndarray) -> dict:
+                p_gamma: np.ndarray) -> dict[str, int | float | None]:
         """The metrics object, given the final state."""
         return {
             "robots": self.robots,

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
@@ -27,9 +28,10 @@ class ObstacleArrays:
         return len(self.order)
 
     @classmethod
-    def from_scenario(cls, obstacles) -> "ObstacleArrays":
+    def from_scenario(cls, obstacles: tuple[Any, ...]) -> "ObstacleArrays":
         """From world.scenario's Circle (center, radius), Wall (start, end) and
-        Polygon (vertices) records, told apart by their fields."""
+        Polygon (vertices) records, told apart by their fields (Any: a pure
+        module cannot import world.scenario to name them)."""
         circles = [o for o in obstacles if hasattr(o, "radius")]
         walls = [o for o in obstacles if hasattr(o, "start")]
         polygons = [o for o in obstacles if hasattr(o, "vertices")]
@@ -79,7 +81,7 @@ class ObstacleArrays:
         return points[:, back], inside[:, back]
 
 
-def _bounding_circle(obstacle) -> tuple[np.ndarray, float]:
+def _bounding_circle(obstacle: Any) -> tuple[np.ndarray, float]:
     """A circle that contains the obstacle: centre (2,) and radius (m)."""
     if hasattr(obstacle, "radius"):
         return np.array(obstacle.center, dtype=float), float(obstacle.radius)

@@ -65,7 +65,7 @@ def _beam_candidates(pair_angle: np.ndarray, half_width: np.ndarray, heading: np
     half = np.ceil(half_width / scanner.increment).astype(np.int64) + 1
     if scanner.full_circle:  # more than half the beams on each side would only repeat beams
         half = np.minimum(half, scanner.beams // 2 + 1)
-        turns = (0.0,)
+        turns: tuple[float, ...] = (0.0,)
     else:  # a window near the back may reach the field of view from either side
         turns = (-2.0 * np.pi, 0.0, 2.0 * np.pi)
     pairs, beams = [], []

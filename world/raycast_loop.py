@@ -25,7 +25,7 @@ def ray_disk(ox: float, oy: float, dx: float, dy: float, cx: float, cy: float, r
     return math.inf
 
 
-def ray_segment(ox: float, oy: float, dx: float, dy: float, a: tuple, b: tuple) -> float:
+def ray_segment(ox: float, oy: float, dx: float, dy: float, a: tuple[float, float], b: tuple[float, float]) -> float:
     ax, ay = a[0] - ox, a[1] - oy
     ex, ey = b[0] - a[0], b[1] - a[1]
     denom = dx * ey - dy * ex
