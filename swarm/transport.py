@@ -14,14 +14,18 @@ import signal
 import threading
 from pathlib import Path
 from collections import Counter
-from typing import Callable
+from typing import Any, Callable, Generic, TypeVar
 
 import zenoh
 
 from swarm.connection import ConnectionFailed, open_with_retry
+from swarm.keys import Keys
 from swarm.messages import BadMessage
+from swarm.wire import Message
 
 log = logging.getLogger("swarm")
+M = TypeVar("M", bound=Message)
+T = TypeVar("T")
 
 
 # ---- options and session ----
@@ -41,7 +45,7 @@ RETRY = {"period_init_ms": 250, "period_max_ms": 1000, "period_increase_factor":
 MAX_MESSAGE_BYTES = 16 * 1024 * 1024
 
 
-def link_settings(lease_ms: int = LEASE_MS) -> dict:
+def link_settings(lease_ms: int = LEASE_MS) -> dict[str, Any]:
     """The lease, reconnection and message-size settings, as zenoh configuration paths."""
     return {"transport/link/tx/lease": lease_ms, "transport/link/rx/max_message_size": MAX_MESSAGE_BYTES,
             "connect/retry": RETRY}
@@ -52,7 +56,7 @@ def link_settings(lease_ms: int = LEASE_MS) -> dict:
 RATE_FACTOR = 4
 
 
-def rate_limits(keys, robots: int, per_second: float) -> list[dict]:
+def rate_limits(keys: Keys, robots: int, per_second: float) -> list[dict[str, Any]]:
     """zenoh downsampling rules (for a router's ingress): at most per_second puts on each
     robot's command and sense key, the leader's and the state's. One rule per key,
     since zenoh counts a rule's messages together whatever key they come on."""
@@ -108,7 +112,7 @@ def open_session(args: argparse.Namespace, stop: "StopFlag | None" = None) -> ze
                            tls_section(args.zenoh_config) if args.zenoh_config else None)
 
 
-def tls_section(path: str) -> dict | None:
+def tls_section(path: str) -> dict[str, Any] | None:
     """transport/link/tls of a config file, secrets included (a zenoh.Config hides
     them), for telling a refused certificate apart; None if the file is not plain
     JSON (a hand-written JSON5 file: then only what zenoh shows is used)."""
@@ -124,7 +128,7 @@ def client_args(endpoint: str) -> argparse.Namespace:
                               multicast_scouting=False, lease_ms=LEASE_MS)
 
 
-def qos(lockstep: bool) -> dict:
+def qos(lockstep: bool) -> dict[str, Any]:
     """Publisher options for sense, command and leader messages.
 
     Lockstep must lose nothing, so a full queue blocks the publisher; in
@@ -158,9 +162,9 @@ class Drops:
             return dict(self.counts)
 
 
-def decoding_callback(kind, drops: Drops, deliver: Callable[[object, str], None],
-                      check: Callable[[object, str], str | None] | None = None,
-                      admit: Callable[[str], str | None] | None = None):
+def decoding_callback(kind: type[M], drops: Drops, deliver: Callable[[M, str], object],
+                      check: Callable[[M, str], str | None] | None = None,
+                      admit: Callable[[str], str | None] | None = None) -> Callable[[zenoh.Sample], None]:
     """A zenoh callback that decodes with kind.unpack and hands the message on
     (``decoder``: the same checks, whether a payload comes from zenoh or a file)."""
     handle = decoder(kind, drops, deliver, check, admit)
@@ -170,8 +174,8 @@ def decoding_callback(kind, drops: Drops, deliver: Callable[[object, str], None]
     return callback
 
 
-def decoder(kind, drops: Drops, deliver: Callable[[object, str], None],
-            check: Callable[[object, str], str | None] | None = None,
+def decoder(kind: type[M], drops: Drops, deliver: Callable[[M, str], object],
+            check: Callable[[M, str], str | None] | None = None,
             admit: Callable[[str], str | None] | None = None) -> Callable[[str, "bytes | zenoh.ZBytes"], None]:
     """handle(key, payload): decode with kind.unpack and hand the message on.
 
@@ -202,16 +206,16 @@ def decoder(kind, drops: Drops, deliver: Callable[[object, str], None],
     return handle
 
 
-class Latest:
+class Latest(Generic[T]):
     """The newest value handed over by a callback (a ring of depth 1)."""
 
     def __init__(self) -> None:
-        self._value = None
+        self._value: T | None = None
 
-    def put(self, value, _key: str = "") -> None:
+    def put(self, value: T, _key: str = "") -> None:
         self._value = value  # one reference assignment: atomic under the GIL
 
-    def get(self):
+    def get(self) -> T | None:
         return self._value
 
 

@@ -20,7 +20,7 @@ import dataclasses
 import functools
 import math
 import time
-from typing import Any, ClassVar
+from typing import Any, ClassVar, Self
 
 import msgpack
 import numpy as np
@@ -78,7 +78,7 @@ def _not_bool(value: Any, name: str) -> None:
 class Int(Kind):
     minimum: int = 0
 
-    def decode(self, value, name, dims):
+    def decode(self, value: Any, name: str, dims: dict[str, int]) -> int:
         _not_bool(value, name)
         if not isinstance(value, int):
             raise BadMessage("bad field", f"{name} has type {type(value).__name__}")
@@ -98,7 +98,7 @@ class Real(Kind):
     unit: str = ""
     positive: bool = False
 
-    def decode(self, value, name, dims):
+    def decode(self, value: Any, name: str, dims: dict[str, int]) -> float:
         _not_bool(value, name)
         if isinstance(value, int):
             value = float(value)
@@ -121,7 +121,7 @@ class Real(Kind):
 class Text(Kind):
     choices: tuple[str, ...]
 
-    def decode(self, value, name, dims):
+    def decode(self, value: Any, name: str, dims: dict[str, int]) -> str:
         if not isinstance(value, str):
             raise BadMessage("bad field", f"{name} has type {type(value).__name__}")
         if value not in self.choices:
@@ -141,7 +141,7 @@ class Label(Kind):
 
     max_len: int = 64
 
-    def decode(self, value, name, dims):
+    def decode(self, value: Any, name: str, dims: dict[str, int]) -> str:
         if not isinstance(value, str):
             raise BadMessage("bad field", f"{name} has type {type(value).__name__}")
         if len(value) > self.max_len or not value.isprintable():
@@ -159,7 +159,7 @@ class Label(Kind):
 class Counts(Kind):
     """A map of names to counts (str -> int ≥ 0)."""
 
-    def decode(self, value, name, dims):
+    def decode(self, value: Any, name: str, dims: dict[str, int]) -> dict[str, int]:
         if not isinstance(value, dict) or not all(
                 isinstance(k, str) and isinstance(v, int) and not isinstance(v, bool) and v >= 0
                 for k, v in value.items()):
@@ -177,7 +177,7 @@ class Counts(Kind):
 class Map(Kind):
     """A free-form map (msgpack-able values)."""
 
-    def decode(self, value, name, dims):
+    def decode(self, value: Any, name: str, dims: dict[str, int]) -> dict[Any, Any]:
         if not isinstance(value, dict):
             raise BadMessage("bad field", f"{name} has type {type(value).__name__}")
         return value
@@ -203,7 +203,7 @@ class Array(Kind):
         a = np.ascontiguousarray(value, dtype=DTYPES[self.dtype])
         return {"dtype": self.dtype, "shape": list(a.shape), "data": a.tobytes()}
 
-    def decode(self, value, name, dims):
+    def decode(self, value: Any, name: str, dims: dict[str, int]) -> np.ndarray:
         if not isinstance(value, dict) or value.keys() != _ARRAY_KEYS:
             raise BadMessage("bad field", f"{name} is not an array")
         if value["dtype"] != self.dtype:
@@ -248,12 +248,12 @@ class Array(Kind):
 class Nested(Kind):
     """A map declared as a Struct of its own; None travels as nil."""
 
-    struct: type
+    struct: type[Struct]
 
-    def encode(self, value):
+    def encode(self, value: Struct | None) -> dict[str, Any] | None:
         return None if value is None else value.to_map()
 
-    def decode(self, value, name, dims):
+    def decode(self, value: Any, name: str, dims: dict[str, int]) -> Struct | None:
         return None if value is None else self.struct.from_map(value, name)
 
     def schema(self) -> dict:
@@ -274,14 +274,14 @@ def wire(kind: Kind, doc: str, *, default: Any = dataclasses.MISSING, default_fa
 
 
 @functools.cache
-def _declared(cls) -> tuple[dataclasses.Field, ...]:
+def _declared(cls: type[Struct]) -> tuple[dataclasses.Field[Any], ...]:
     return tuple(f for f in dataclasses.fields(cls) if "kind" in f.metadata)
 
 
 @functools.cache
-def _plan(cls) -> tuple[frozenset, tuple]:
+def _plan(cls: type[Struct]) -> tuple[frozenset[str], tuple[tuple[str, Any, Any], ...]]:
     """What from_map walks: the names a map may hold, and each field's (name, decode, absent)."""
-    fields = _declared(cls)
+    fields = _declared(cls)  # type: ignore[arg-type]  # mypy checks a class against Hashable with its instances' __hash__
     return (frozenset(f.name for f in fields) | cls._envelope(),
             tuple((f.name, f.metadata["kind"].decode, f.metadata["absent"]) for f in fields))
 
@@ -289,19 +289,23 @@ def _plan(cls) -> tuple[frozenset, tuple]:
 class Struct:
     """A declared map: fields, encoding, decoding and schema."""
 
-    def to_map(self) -> dict:
-        return {f.name: f.metadata["kind"].encode(getattr(self, f.name)) for f in _declared(type(self))}
+    # What @dataclass gives every subclass; declared so that dataclasses.fields() takes a Struct class.
+    __dataclass_fields__: ClassVar[dict[str, dataclasses.Field[Any]]]
+
+    def to_map(self) -> dict[str, Any]:
+        fields = _declared(type(self))  # type: ignore[arg-type]  # mypy checks a class against Hashable with its instances' __hash__
+        return {f.name: f.metadata["kind"].encode(getattr(self, f.name)) for f in fields}
 
     @classmethod
-    def from_map(cls, obj: Any, where: str = "") -> "Struct":
+    def from_map(cls, obj: Any, where: str = "") -> Self:
         if not isinstance(obj, dict):
             raise BadMessage("bad field", f"{where or cls.__name__} is not a map")
-        known, plan = _plan(cls)
+        known, plan = _plan(cls)  # type: ignore[arg-type]  # mypy checks a class against Hashable with its instances' __hash__
         if not known.issuperset(obj):
             unknown = set(obj) - known
             raise BadMessage("bad field", f"unknown field {sorted(map(str, unknown))[0]!r}")
         dims: dict[str, int] = {}
-        values = {}
+        values: dict[str, Any] = {}
         for name, decode, absent in plan:
             if name in obj:
                 values[name] = decode(obj[name], name, dims)
@@ -324,8 +328,8 @@ class Struct:
         return set()
 
     @classmethod
-    def map_schema(cls) -> dict:
-        fields = _declared(cls)
+    def map_schema(cls) -> dict[str, Any]:
+        fields = _declared(cls)  # type: ignore[arg-type]  # mypy checks a class against Hashable with its instances' __hash__
         properties = {f.name: {**f.metadata["kind"].schema(), "description": f.metadata["doc"]} for f in fields}
         required = [f.name for f in fields if f.metadata["absent"] is dataclasses.MISSING]
         return {"type": "object", "description": (cls.__doc__ or "").strip().split("\n\n")[0],
@@ -346,7 +350,7 @@ class Message(Struct):
         return msgpack.packb({"v": self.VERSION, "type": self.TYPE, **self.to_map()})
 
     @classmethod
-    def unpack(cls, payload: bytes) -> "Message":
+    def unpack(cls, payload: bytes) -> Self:
         if len(payload) > cls.MAX_BYTES:
             raise BadMessage("too large", f"{len(payload)} bytes")
         try:
