@@ -8,6 +8,7 @@ the package, by name.
 
 from __future__ import annotations
 
+import functools
 import hashlib
 import json
 import math
@@ -17,7 +18,7 @@ from dataclasses import dataclass
 from importlib import resources
 from importlib.resources.abc import Traversable
 from pathlib import Path
-from typing import Any
+from typing import Any, Callable
 
 from swarm.escape import METHODS as ESCAPE_METHODS, EscapeParams
 from swarm.gamma import LeaderParams
@@ -65,7 +66,7 @@ class Table:
         name = f"{self.where}.{key}" if self.where else key
         return ConfigError(f"{self.file}: {name}: {message}")
 
-    def get(self, key: str, kind: type, default: Any = ..., *, minimum: float | None = None,
+    def get(self, key: str, kind: type[Any], default: Any = ..., *, minimum: float | None = None,
             maximum: float | None = None, positive: bool = False,
             choices: tuple[str, ...] | None = None) -> Any:
         self.used.add(key)
@@ -73,7 +74,7 @@ class Table:
             if default is ...:
                 raise self.error(key, "missing")
             return default
-        value = self.data[key]
+        value: Any = self.data[key]
         if kind is float and isinstance(value, int) and not isinstance(value, bool):
             value = float(value)
         if not isinstance(value, kind) or (kind is not bool and isinstance(value, bool)):
@@ -100,8 +101,7 @@ class Table:
         value = self.get(key, list, default)
         if value is default:
             return value
-        return tuple(as_point(v, lambda message, i=i: self.error(f"{key}[{i}]", message))
-                     for i, v in enumerate(value))
+        return tuple(as_point(v, functools.partial(self.error, f"{key}[{i}]")) for i, v in enumerate(value))
 
     def table(self, key: str) -> "Table":
         self.used.add(key)
@@ -114,7 +114,7 @@ class Table:
             raise self.error(unknown[0], "unknown key")
 
 
-def as_point(value: Any, error) -> tuple[float, float]:
+def as_point(value: Any, error: Callable[[str], Exception]) -> tuple[float, float]:
     if (not isinstance(value, list) or len(value) != 2
             or not all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in value)):
         raise error(f"expected [x, y], got {value!r}")
@@ -173,7 +173,7 @@ def describe(text: str) -> str:
 def read_source(spec: str | Path, package: str = SCENARIOS, what: str = "scenario") -> Source:
     """A file given by path, or else a built-in one by name (e.g. "diamond")."""
     path: Path | Traversable = Path(spec)
-    if not path.exists():
+    if not Path(spec).exists():
         found = builtins(package)
         if str(spec) not in found:
             raise ConfigError(f"{spec}: no such file, and no built-in {what} of that name "
@@ -249,7 +249,7 @@ def bounds_from_table(world: Table) -> tuple[tuple[float, float], tuple[float, f
     bounds = world.points("bounds", Limits().bounds)
     if len(bounds) != 2 or not (bounds[0][0] < bounds[1][0] and bounds[0][1] < bounds[1][1]):
         raise world.error("bounds", f"expected [[xmin, ymin], [xmax, ymax]] with min < max, got {bounds!r}")
-    return tuple(bounds)
+    return bounds[0], bounds[1]
 
 
 def robot_spec_from_tables(top: Table) -> RobotSpec:

@@ -16,7 +16,7 @@ import logging
 import socket
 import threading
 from dataclasses import dataclass
-from typing import Callable
+from typing import Any, Callable
 
 import zenoh
 
@@ -31,7 +31,7 @@ PROBE_TIMEOUT_S = 1.0
 RETRY_S = 1.0
 
 
-class ConnectionFailed(zenoh.ZError):
+class ConnectionFailed(zenoh.ZError):  # type: ignore[misc]  # final in zenoh's stubs only; it subclasses at run time
     """A session could not be opened; the message is one line saying why.
     A zenoh.ZError, so callers that caught zenoh's own error still catch it."""
 
@@ -40,7 +40,7 @@ class ConnectionFailed(zenoh.ZError):
         self.retry = retry
 
 
-class Stopped(ConnectionFailed):
+class Stopped(ConnectionFailed):  # type: ignore[misc]  # as above
     """SIGTERM / SIGINT while waiting for the router: not a failure."""
 
     def __init__(self) -> None:
@@ -108,7 +108,7 @@ def answers(endpoint: str, timeout: float = PROBE_TIMEOUT_S) -> bool:
         return False
 
 
-def _json(config: zenoh.Config, key: str):
+def _json(config: zenoh.Config, key: str) -> Any:
     try:
         return json.loads(config.get_json(key))
     except Exception:   # a key the configuration does not have

@@ -116,7 +116,7 @@ def main(args: argparse.Namespace, params: LeaderParams, dt: float) -> int:
         served = None
         while not stop:
             greet(end.current, time.monotonic())
-            if end.finished and served != end.current.run:
+            if end.finished and end.current is not None and served != end.current.run:  # finished has a run
                 served = end.current.run
                 if not args.persist:
                     log.info("leader: the world finished run %d; exiting", served)

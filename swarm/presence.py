@@ -7,6 +7,8 @@ import os
 import socket
 from importlib import metadata
 
+import zenoh
+
 from swarm.messages import Hello, Run
 
 # Label fields on the wire hold at most this many characters.
@@ -36,7 +38,7 @@ HELLO_S = 1.0
 class Greeter:
     """Puts this process's Hello on a publisher, at most every HELLO_S (call it from the process's loop)."""
 
-    def __init__(self, publisher, role: str, robot: int = 0, digest: str = "") -> None:
+    def __init__(self, publisher: zenoh.Publisher, role: str, robot: int = 0, digest: str = "") -> None:
         self.publisher, self.role, self.robot, self.digest = publisher, role, robot, digest
         self.told = -HELLO_S
 

@@ -19,6 +19,7 @@ import logging
 import sys
 import threading
 import time
+from typing import Any, Protocol
 
 import numpy as np
 import zenoh
@@ -64,7 +65,7 @@ class Brain:
         self.robot = robot
         self.spec = spec
         self.p = np.zeros(2)
-        self.escape = None   # its own escape memory (one row of what the engine keeps for N robots)
+        self.escape: EscapeState | None = None   # its own escape memory (one row of what the engine keeps for N robots)
         self.reset()
 
     @property
@@ -127,6 +128,12 @@ def run(args: argparse.Namespace) -> int:
     return main(args, Brain(args.robot, load_robot_spec(args.scenario)), scenario_digest(args.scenario))
 
 
+class Outbox(Protocol):
+    """Where a node's commands go: its zenoh publisher (None until the world announces the run's mode)."""
+
+    def put(self, payload: bytes) -> None: ...
+
+
 class RobotNode:
     """Wires a Brain to zenoh, event-driven.
 
@@ -139,7 +146,7 @@ class RobotNode:
     keeps steps one at a time, so the node behaves as a single thread.
     """
 
-    def __init__(self, brain: Brain, publisher, lockstep: bool, drops: Drops, cmd_key: str) -> None:
+    def __init__(self, brain: Brain, publisher: Outbox | None, lockstep: bool, drops: Drops, cmd_key: str) -> None:
         self.brain = brain
         self.publisher = publisher
         self.lockstep = lockstep
@@ -155,7 +162,8 @@ class RobotNode:
         self.jumps = 0  # sense messages in a row too far ahead of the last tick
         self.run: Run | None = None   # the run the world announced, once heard
         self.finished = False         # the world announced the end of that run
-        self.leader_ring = None       # realtime: a zenoh ring of leader samples, read at sense time
+        # realtime: a zenoh ring of leader samples, read at sense time
+        self.leader_ring: zenoh.Subscriber[Any] | None = None
         self.decode_leader = decoder(Leader, drops, self._file_leader)
 
     def on_run(self, run: Run, _key: str) -> None:
@@ -217,7 +225,8 @@ class RobotNode:
     def _newest_leader(self) -> None:
         """Under the lock: every leader sample waiting in the ring is decoded and checked in
         turn (so every bad one is counted); the newest good one is kept."""
-        while (sample := self.leader_ring.try_recv()) is not None:
+        ring = self.leader_ring
+        while ring is not None and (sample := ring.try_recv()) is not None:
             self.decode_leader(str(sample.key_expr), sample.payload)
 
     def _file_leader(self, leader: Leader, key: str) -> bool:
@@ -233,7 +242,7 @@ class RobotNode:
 
     def _step(self) -> None:
         sense = self.waiting
-        if sense is None or (self.lockstep and (self.leader is None or self.leader.tick < sense.tick)):
+        if sense is None or self.publisher is None or (self.lockstep and (self.leader is None or self.leader.tick < sense.tick)):
             return
         self.waiting = None
         if self.stopped:
@@ -260,7 +269,7 @@ class RobotNode:
                 return min(left, IDLE_CHECK_S)
             log.warning("robot %d: no sense message for %.2f s; commanding zero velocity", self.brain.robot, timeout)
             stop = self.brain.stop()
-            if self.last_tick >= 0:  # a robot that never sensed has nothing to stop (and no tick)
+            if self.last_tick >= 0 and self.publisher is not None:  # a robot that never sensed has nothing to stop
                 self.publisher.put(Command(self.brain.robot, self.last_tick, stop, model=self.brain.model).pack())
             self.stopped = True
             return IDLE_CHECK_S
@@ -283,18 +292,22 @@ def main(args: argparse.Namespace, brain: Brain, digest: str = "") -> int:
         log.info("robot %d: waiting for the world to announce a run on %s", robot, keys.run)
         while node.run is None and not stop.wait(0.05):
             pass
-        mode, warned, ended, leader_sub = None, None, None, None
+        mode, warned, ended = None, None, None
+        leader_sub: zenoh.Subscriber[Any] | None = None
+        cmd_pub: zenoh.Publisher | None = None
         greet = presence.Greeter(session.declare_publisher(keys.hello(robot)), "robot", robot, digest)
         while not stop:
             run = node.run
+            assert run is not None   # the wait above ends with a run, or with stop
             if run.mode != mode:   # the first run, or a later one in the other mode
                 lockstep = run.mode == "lockstep"
                 publisher = session.declare_publisher(keys.cmd(robot), **qos(lockstep))
                 # lockstep waits for the leader of each tick: a callback; realtime reads a ring
                 subscriber = session.declare_subscriber(keys.leader, decoding_callback(
                     Leader, drops, node.on_leader) if lockstep else zenoh.handlers.RingChannel(LEADER_RING))
+                old, cmd_pub = cmd_pub, publisher
                 with node.lock:
-                    old, node.publisher = node.publisher, publisher
+                    node.publisher = publisher
                     old_sub, leader_sub = leader_sub, subscriber
                     node.leader_ring = None if lockstep else subscriber
                 for entity in (old, old_sub):
