@@ -6,7 +6,7 @@ It is the oracle for the distributed runtime and the engine for experiments.
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Callable
+from typing import Any, Callable, Protocol
 
 import numpy as np
 
@@ -92,8 +92,17 @@ def hamiltonian_of(scenario: Scenario, q: np.ndarray, p: np.ndarray, q_gamma: np
                        det.owner[~robot], det.points[~robot], scenario.controller.gains)
 
 
+class TickRecorder(Protocol):
+    """What simulate() shows every tick and the end to (`swarm sim --record`'s SimRecorder)."""
+
+    def tick(self, k: int, world: WorldModel, q_gamma: np.ndarray, p_gamma: np.ndarray, snapshot: Snapshot,
+             command: np.ndarray | None) -> None: ...
+
+    def finished(self, metrics: dict[str, Any]) -> None: ...
+
+
 def simulate(scenario: Scenario, on_tick: Callable[[int, WorldModel], None] | None = None,
-             record_hamiltonian: bool = False, recorder=None) -> RunResult:
+             record_hamiltonian: bool = False, recorder: TickRecorder | None = None) -> RunResult:
     """Run the scenario to its end; on_tick(k, world) is called after each step.
 
     recorder.tick(k, world, q_gamma, p_gamma, snapshot, command) sees every
@@ -121,7 +130,7 @@ def simulate(scenario: Scenario, on_tick: Callable[[int, WorldModel], None] | No
         if command is None:
             break
         world.step(command)
-        if escaping is not None:
+        if escaping is not None and engine.escape is not None:   # both or neither
             escaping += engine.escape.active
         if on_tick is not None:
             on_tick(k + 1, world)

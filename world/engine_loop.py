@@ -11,7 +11,7 @@ import numpy as np
 
 from swarm.gamma import leader_state
 from swarm.law_loop import olfati_saber_one, sakai_one
-from swarm.world.scenario import Circle, Polygon, Scenario, Wall
+from swarm.world.scenario import Circle, Obstacle, Polygon, Scenario, Wall
 from swarm.world.spawn import spawn_positions
 from swarm.world.obstacles import ObstacleArrays
 
@@ -33,7 +33,7 @@ def _on_segment(q: Vec, a: Vec, b: Vec) -> Vec:
     return a[0] + t * ex, a[1] + t * ey
 
 
-def closest_point(q: Vec, obstacle) -> Vec:
+def closest_point(q: Vec, obstacle: Obstacle) -> Vec:
     if isinstance(obstacle, Circle):
         return _on_disk(q, obstacle.center, obstacle.radius)
     if isinstance(obstacle, Wall):

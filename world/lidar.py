@@ -40,7 +40,8 @@ class LidarWorld:
         if not len(centers):
             return np.zeros(0, np.int64), np.zeros(0, np.int64)
         gap = np.linalg.norm(q[:, None, :] - centers[None], axis=2)
-        return np.nonzero(gap < reach[None] + self.scanner.range_max)
+        robot, shape = np.nonzero(gap < reach[None] + self.scanner.range_max)
+        return robot, shape
 
     def scan(self, q: np.ndarray, headings: np.ndarray, tick: int) -> np.ndarray:
         """float32 ranges (N, beams), m, of scanners at the body centres q (N, 2)."""

@@ -6,6 +6,8 @@ initial one, whether they come from the in-process engine or the world server.
 
 from __future__ import annotations
 
+from typing import Any
+
 import numpy as np
 
 # A particle has no body: two of them "collide" when their centres come
@@ -40,7 +42,7 @@ class MetricsTracker:
         self._contacts = contacts
 
     def summary(self, q: np.ndarray, p: np.ndarray, q_gamma: np.ndarray,
-                p_gamma: np.ndarray) -> dict[str, int | float | None]:
+                p_gamma: np.ndarray) -> dict[str, Any]:
         """The metrics object, given the final state."""
         return {
             "robots": self.robots,

@@ -78,6 +78,7 @@ class WorldModel:
 
     def scan(self) -> np.ndarray:
         """float32 laser ranges (N, beams) of the current state, m (lidar sensing)."""
+        assert self.lidar is not None, "scan() of a world with ideal sensing"
         return self.lidar.scan(self.q, self.headings, self.tick)
 
     def snapshot(self) -> "Snapshot":

@@ -30,7 +30,7 @@ def sense_messages(world: WorldModel, detections: Detections, ranges: np.ndarray
     scanner = world.scenario.sensing.scanner
     none = np.zeros((0, 2))
     messages = []
-    rows = detections.rows(len(world.q)) if ranges is None else None
+    rows = detections.rows(len(world.q)) if ranges is None else []
     for i in range(len(world.q)):
         pose = np.array([world.q[i, 0], world.q[i, 1], world.headings[i]])
         if ranges is None:

@@ -27,6 +27,7 @@ import secrets
 import threading
 import time
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 import zenoh
@@ -296,7 +297,7 @@ class WorldServer:
 
     # -- main loop --
 
-    def event(self, kind: str, robot: int = -1, **detail) -> None:
+    def event(self, kind: str, robot: int = -1, **detail: Any) -> None:
         self.event_pub.put(Event(kind=kind, tick=self.model.tick, robot=robot, detail=detail).pack())
 
     def announce(self, phase: str | None = None, every: float = 0.0) -> None:

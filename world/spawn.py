@@ -28,6 +28,7 @@ def spawn_positions(scenario: Scenario, obstacles: ObstacleArrays,
     robots = scenario.robots
     if robots.positions:
         return np.array(robots.positions, dtype=float)
+    assert robots.spawn_box is not None   # the loader requires one where positions are not listed
     (x0, y0), (x1, y1) = robots.spawn_box
     spacing = robots.min_spacing
     clearance = max(robots.radius, 0.5 * spacing)

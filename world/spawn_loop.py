@@ -9,14 +9,16 @@ from __future__ import annotations
 import numpy as np
 
 from swarm.world.obstacles import ObstacleArrays
+from swarm.world.scenario import Scenario
 
 
-def spawn_twin(scenario, obstacles: ObstacleArrays, rng: np.random.Generator) -> np.ndarray:
+def spawn_twin(scenario: Scenario, obstacles: ObstacleArrays, rng: np.random.Generator) -> np.ndarray:
     """(N, 2) initial positions (m), drawn from the same candidate stream as spawn_positions."""
     robots = scenario.robots
+    assert robots.spawn_box is not None   # the twin of drawing: positions listed in the scenario are not drawn
     (x0, y0), (x1, y1) = robots.spawn_box
     clearance = max(robots.radius, 0.5 * robots.min_spacing)
-    placed = []
+    placed: list[np.ndarray] = []
     while len(placed) < robots.count:
         candidate = np.array([rng.uniform(x0, x1), rng.uniform(y0, y1)])
         if placed and np.min(np.linalg.norm(np.array(placed) - candidate, axis=1)) < robots.min_spacing:
