@@ -15,7 +15,7 @@ from swarm.keys import CHANNELS, ROLES
 from swarm.laws import LAWS
 from swarm.messages import MESSAGES, Scan
 from swarm.tools.markdown import table
-from swarm.wire import Struct
+from swarm.wire import Message, Struct
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -49,7 +49,7 @@ def messages_section() -> str:
     parts = []
     for struct in (*MESSAGES.values(), Scan):
         name = (f"`{struct.TYPE}` ({struct.TITLE}, version {struct.VERSION}, at most {_size(struct.MAX_BYTES)})"
-                if struct in MESSAGES.values() else "`Scan` (the `scan` field of `sense`)")
+                if issubclass(struct, Message) else "`Scan` (the `scan` field of `sense`)")
         parts.append(f"### {name}\n\n{fields_table(struct)}")
     return "\n\n".join(parts)
 

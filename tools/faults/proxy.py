@@ -60,9 +60,9 @@ class FaultProxy:
         self.stats = {"frames": 0, "dropped": 0, "delayed": 0, "connections": 0}
         self._rng = random.Random(seed)
         self._lock = threading.Lock()
-        self._uncut = None  # asyncio.Event, set while the link is not cut
+        self._uncut: asyncio.Event | None = None  # set while the link is not cut
         self._loop = asyncio.new_event_loop()
-        self._server = None
+        self._server: asyncio.Server | None = None
         self._started = threading.Event()
         self._thread = threading.Thread(target=self._serve, args=(host, port), daemon=True,
                                         name="fault-proxy")

@@ -14,6 +14,7 @@ import socket
 import subprocess
 import sys
 import time
+from collections.abc import Sequence
 from pathlib import Path
 
 # Every child must be gone this long after the run ends.
@@ -49,7 +50,7 @@ class Children:
         self.log_dir = log_dir
         self.procs: dict[str, subprocess.Popen] = {}
 
-    def start(self, name: str, argv: list[str], host: list[str] = (), module: str = "swarm.cli") -> subprocess.Popen:
+    def start(self, name: str, argv: list[str], host: Sequence[str] = (), module: str = "swarm.cli") -> subprocess.Popen:
         """Start `swarm ARGV` (or `python -m MODULE ARGV`) as `name` (again, if it was started
         before: its log goes on). host: a command prefix that runs it elsewhere, e.g.
         ["ip", "netns", "exec", NS]."""
