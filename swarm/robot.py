@@ -242,7 +242,8 @@ class RobotNode:
 
     def _step(self) -> None:
         sense = self.waiting
-        if sense is None or self.publisher is None or (self.lockstep and (self.leader is None or self.leader.tick < sense.tick)):
+        if sense is None or self.publisher is None or (
+                self.lockstep and (self.leader is None or self.leader.tick < sense.tick)):
             return
         self.waiting = None
         if self.stopped:
@@ -269,7 +270,8 @@ class RobotNode:
                 return min(left, IDLE_CHECK_S)
             log.warning("robot %d: no sense message for %.2f s; commanding zero velocity", self.brain.robot, timeout)
             stop = self.brain.stop()
-            if self.last_tick >= 0 and self.publisher is not None:  # a robot that never sensed has nothing to stop
+            # a robot that never sensed has nothing to stop (and no tick)
+            if self.last_tick >= 0 and self.publisher is not None:
                 self.publisher.put(Command(self.brain.robot, self.last_tick, stop, model=self.brain.model).pack())
             self.stopped = True
             return IDLE_CHECK_S

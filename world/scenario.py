@@ -247,7 +247,8 @@ def _sensing(t: Table) -> SensingParams:
 def _obstacle(t: Table) -> Obstacle:
     kind = t.get("type", str, choices=("circle", "polygon", "wall"))
     if kind == "circle":
-        obstacle: Obstacle = Circle(center=t.point("center"), radius=t.get("radius", float, positive=True, maximum=MAX_COORDINATE))
+        obstacle: Obstacle = Circle(center=t.point("center"),
+                                    radius=t.get("radius", float, positive=True, maximum=MAX_COORDINATE))
     elif kind == "polygon":
         vertices = t.points("vertices")
         if len(vertices) < 3 or not is_convex_ccw(np.array(vertices)):

@@ -50,7 +50,8 @@ class Children:
         self.log_dir = log_dir
         self.procs: dict[str, subprocess.Popen] = {}
 
-    def start(self, name: str, argv: list[str], host: Sequence[str] = (), module: str = "swarm.cli") -> subprocess.Popen:
+    def start(self, name: str, argv: list[str], host: Sequence[str] = (),
+              module: str = "swarm.cli") -> subprocess.Popen:
         """Start `swarm ARGV` (or `python -m MODULE ARGV`) as `name` (again, if it was started
         before: its log goes on). host: a command prefix that runs it elsewhere, e.g.
         ["ip", "netns", "exec", NS]."""
