@@ -139,7 +139,8 @@ class Keys:
         for channel in CHANNELS:
             pattern = channel.key.split("/")
             tail = parts[len(parts) - len(pattern):] if len(parts) >= len(pattern) else None
-            if tail is not None and all(p == t or (p == ROBOT and t.isdigit()) for p, t in zip(pattern, tail)):
+            if tail is not None and all(p == t or (p == ROBOT and t.isdigit())
+                                        for p, t in zip(pattern, tail, strict=True)):
                 return channel
         return None
 

@@ -215,7 +215,7 @@ class Array(Kind):
         count = math.prod(shape)
         if count > MAX_ELEMENTS:
             raise BadMessage("too large", f"{name} has {count} elements")
-        for d, want in zip(shape, self.shape):
+        for d, want in zip(shape, self.shape, strict=True):
             if isinstance(want, str):
                 want = dims.setdefault(want, d)
             if want is not None and d != want:

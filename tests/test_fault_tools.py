@@ -103,7 +103,8 @@ def test_recovery_is_when_the_lasting_consensus_began():
 def test_lost_commands_are_the_increments_of_the_late_counts_across_a_world_restart():
     counts = [[0, 0], [1, 0], [3, 2], [0, 1], [2, 1]]   # the world restarted before the 4th
     ticks = [5, 6, 7, 0, 1]
-    samples = [Sample(i, _state(t, [[0, 0], [0, 0]], late=c)) for i, (t, c) in enumerate(zip(ticks, counts))]
+    samples = [Sample(i, _state(t, [[0, 0], [0, 0]], late=c))
+               for i, (t, c) in enumerate(zip(ticks, counts, strict=False))]
     assert _lost(samples) == 1 + 4 + 1 + 2
 
 

@@ -13,7 +13,7 @@ TRIANGLE = np.array([[0.0, 0.0], [1.0, 0.0], [0.0, 1.0]])
 
 def _sampled_boundary(vertices, per_edge=4000):
     t = np.linspace(0.0, 1.0, per_edge)[:, None]
-    return np.concatenate([a + t * (b - a) for a, b in zip(vertices, np.roll(vertices, -1, axis=0))])
+    return np.concatenate([a + t * (b - a) for a, b in zip(vertices, np.roll(vertices, -1, axis=0), strict=True)])
 
 
 points = arrays(float, (5, 2), elements=st.floats(-3.0, 14.0))

@@ -28,8 +28,9 @@ def scenes(draw):
 def _all_pairs(n, shapes):
     disks = [(i, j) for i in range(n) for j in range(len(shapes.disk_radius)) if j != i]
     segs = [(i, j) for i in range(n) for j in range(len(shapes.seg_a))]
-    as_arrays = lambda pairs: tuple(np.array(x, dtype=np.int64).reshape(-1) for x in zip(*pairs)) if pairs \
-        else (np.zeros(0, np.int64), np.zeros(0, np.int64))
+    def as_arrays(pairs):
+        return tuple(np.array(x, dtype=np.int64).reshape(-1) for x in zip(*pairs, strict=True)) if pairs \
+            else (np.zeros(0, np.int64), np.zeros(0, np.int64))
     return as_arrays(disks), as_arrays(segs)
 
 

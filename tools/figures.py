@@ -91,8 +91,8 @@ def escape_comparison(without: dict, with_escape: dict, out: Path) -> Path:
               ("min_distance", "minimum distance between objects [m] (Fig. 9)"))
     colours = plt.rcParams["axes.prop_cycle"].by_key()["color"]
     sizes = sorted({r["robots"] for r in with_escape["results"]} & {r["robots"] for r in without["results"]})
-    for ax, (key, label) in zip(axes, curves):
-        for colour, n in zip(colours, sizes):
+    for ax, (key, label) in zip(axes, curves, strict=False):
+        for colour, n in zip(colours, sizes, strict=False):
             for report, style, name in ((without, "--", "paper's law"), (with_escape, "-", "escape")):
                 mine = [r for r in report["results"] if r["robots"] == n and r[f"{key}_mean"] is not None]
                 ax.plot([r["delta"] for r in mine], [r[f"{key}_mean"] for r in mine], style, marker="o",
@@ -125,7 +125,7 @@ def recording_figures(scenario: Scenario, traj, closest: np.ndarray, hamiltonian
     for k in picks:
         q = traj.q[k]
         close = np.linalg.norm(q[:, None] - q[None], axis=2) < r
-        for i, j in zip(*np.nonzero(np.triu(close, 1))):
+        for i, j in zip(*np.nonzero(np.triu(close, 1)), strict=True):
             ax.plot(*q[[i, j]].T, color="tab:blue", lw=0.5, alpha=0.7)
         ax.plot(q[:, 0], q[:, 1], "o", mfc="white", color="tab:blue", ms=4)
         ax.plot(*traj.q_gamma[k], ">", color="tab:red", ms=7)

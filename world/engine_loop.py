@@ -49,7 +49,7 @@ def step_loop(scenario: Scenario, q: list[Vec], p: list[Vec], t: float) -> list[
     gains, law, radius = scenario.controller.gains, scenario.controller.law, scenario.robots.radius
     qg, pg = (tuple(x) for x in leader_state(scenario.leader, t))
     out = []
-    for i, (qi, pi) in enumerate(zip(q, p)):
+    for i, (qi, pi) in enumerate(zip(q, p, strict=True)):
         robots = [(j, q[j] if radius == 0.0 else _on_disk(qi, q[j], radius))
                   for j in range(len(q)) if j != i]
         robots = [(j, c) for j, c in robots if math.hypot(c[0] - qi[0], c[1] - qi[1]) < gains.r]
@@ -79,7 +79,7 @@ def simulate_loop(scenario: Scenario, ticks: int) -> tuple[np.ndarray, np.ndarra
         p = step_loop(scenario, q, p, k * scenario.world.dt)
         (x0, y0), (x1, y1) = scenario.world.bounds
         q = [(min(max(x + vx * scenario.world.dt, x0), x1), min(max(y + vy * scenario.world.dt, y0), y1))
-             for (x, y), (vx, vy) in zip(q, p)]
+             for (x, y), (vx, vy) in zip(q, p, strict=True)]
         qs.append(list(q))
         ps.append(list(p))
     return np.array(qs), np.array(ps)

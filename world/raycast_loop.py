@@ -44,15 +44,16 @@ def cast_loop(origins: np.ndarray, headings: np.ndarray, scanner: Scanner, shape
               own_disk: list[int | None]) -> np.ndarray:
     """Ranges (N, beams); own_disk[i] is the index of robot i's own disk (never hit)."""
     out = np.empty((len(origins), scanner.beams))
-    for i, ((ox, oy), heading) in enumerate(zip(origins.tolist(), headings.tolist())):
+    for i, ((ox, oy), heading) in enumerate(zip(origins.tolist(), headings.tolist(), strict=True)):
         for k in range(scanner.beams):
             angle = heading + scanner.start + k * scanner.increment
             dx, dy = math.cos(angle), math.sin(angle)
             best = math.inf
-            for j, ((cx, cy), r) in enumerate(zip(shapes.disk_center.tolist(), shapes.disk_radius.tolist())):
+            disks = zip(shapes.disk_center.tolist(), shapes.disk_radius.tolist(), strict=True)
+            for j, ((cx, cy), r) in enumerate(disks):
                 if j != own_disk[i]:
                     best = min(best, ray_disk(ox, oy, dx, dy, cx, cy, r))
-            for a, b in zip(shapes.seg_a.tolist(), shapes.seg_b.tolist()):
+            for a, b in zip(shapes.seg_a.tolist(), shapes.seg_b.tolist(), strict=True):
                 best = min(best, ray_segment(ox, oy, dx, dy, a, b))
             out[i, k] = scanner.range_max if best == math.inf else min(max(best, scanner.range_min), scanner.range_max)
     return out

@@ -35,7 +35,7 @@ class Detections:
     def rows(self, n: int) -> list[slice]:
         """The rows of each of robots 0 … n-1 (each robot's are contiguous), found at once."""
         bounds = np.searchsorted(self.owner, np.arange(n + 1)).tolist()
-        return [slice(lo, hi) for lo, hi in zip(bounds[:-1], bounds[1:])]
+        return [slice(lo, hi) for lo, hi in zip(bounds[:-1], bounds[1:], strict=False)]
 
 
 def robot_pairs(q: np.ndarray, reach: float) -> tuple[np.ndarray, np.ndarray]:

@@ -329,7 +329,8 @@ class WorldServer:
         m = self.model
         self.state_pub.put(state_message(m, self.alive, self.drops.as_dict(), late=self.late,
                                          losses=self.losses).pack())
-        for publisher, sense in zip(self.publishers, sense_messages(m, snapshot.detections, snapshot.ranges)):
+        senses = sense_messages(m, snapshot.detections, snapshot.ranges)
+        for publisher, sense in zip(self.publishers, senses, strict=False):
             publisher.put(sense.pack())
 
     def velocities(self, tick: int, pending: dict[int, Command], delayed: dict[int, Command],

@@ -116,7 +116,7 @@ def load_plan(spec: str | Path) -> FaultPlan:
     faults = tuple(_fault(Table(entry, f"fault[{i}]", path)) for i, entry in enumerate(entries))
     if not faults:
         raise ConfigError(f"{path}: fault: the plan has no faults")
-    for i, (a, b) in enumerate(zip(faults, faults[1:]), start=1):
+    for i, (a, b) in enumerate(zip(faults, faults[1:], strict=False), start=1):
         if b.at < a.end:
             raise ConfigError(f"{path}: fault[{i}].at: {b.at:g} s is before the previous fault ends "
                               f"({a.end:g} s); faults may not overlap")

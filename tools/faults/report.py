@@ -148,7 +148,7 @@ def _increments(samples: list[Sample], counts) -> np.ndarray:
         c = counts(state)
         return np.zeros(len(state.q), np.int64) if c is None else c.astype(np.int64)
 
-    for a, b in zip(samples, samples[1:]):
+    for a, b in zip(samples, samples[1:], strict=False):
         old, new = of(a.state), of(b.state)
         if len(old) != len(new) or len(new) != len(total):
             continue

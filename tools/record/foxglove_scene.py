@@ -131,7 +131,7 @@ def scene_update(look: Look, stamp: fm.Timestamp, q: np.ndarray, alive: np.ndarr
     entities = [
         fm.SceneEntity(timestamp=stamp, frame_id="world", id="robots", spheres=[
             fm.SpherePrimitive(pose=_pose(x, y), size=size, color=ROBOT if up else GONE)
-            for (x, y), up in zip(q.tolist(), present.tolist())]),
+            for (x, y), up in zip(q.tolist(), present.tolist(), strict=True)]),
         fm.SceneEntity(timestamp=stamp, frame_id="world", id="links", lines=[
             fm.LinePrimitive(type=fm.LinePrimitiveLineType.LineList, pose=_pose(0, 0), thickness=0.02,
                              scale_invariant=False, color=LINK, points=_points(q[pairs.reshape(-1)]))]),
@@ -146,7 +146,7 @@ def scene_update(look: Look, stamp: fm.Timestamp, q: np.ndarray, alive: np.ndarr
         entities.append(fm.SceneEntity(timestamp=stamp, frame_id="world", id="headings", arrows=[
             fm.ArrowPrimitive(pose=_pose(x, y, 0.05, h), shaft_length=0.7 * length, shaft_diameter=0.02,
                               head_length=0.3 * length, head_diameter=0.06, color=HEADING)
-            for (x, y), h in zip(q.tolist(), headings.tolist())]))
+            for (x, y), h in zip(q.tolist(), headings.tolist(), strict=True)]))
     if q_gamma is not None and np.all(np.isfinite(q_gamma)):
         entities.append(fm.SceneEntity(timestamp=stamp, frame_id="world", id="leader", cubes=[
             fm.CubePrimitive(pose=_pose(*q_gamma), size=fm.Vector3(x=0.2, y=0.2, z=0.2), color=LEADER)]))
@@ -163,7 +163,7 @@ def frame_transforms(stamp: fm.Timestamp, q: np.ndarray, headings: np.ndarray) -
     return fm.FrameTransforms(transforms=[
         fm.FrameTransform(timestamp=stamp, parent_frame_id="world", child_frame_id=f"robot_{n}",
                           translation=fm.Vector3(x=float(x), y=float(y), z=0.0), rotation=_yaw(h))
-        for n, ((x, y), h) in enumerate(zip(q.tolist(), headings.tolist()))])
+        for n, ((x, y), h) in enumerate(zip(q.tolist(), headings.tolist(), strict=True))])
 
 
 def laser_scan(stamp: fm.Timestamp, robot: int, scan: Scan) -> fm.LaserScan:

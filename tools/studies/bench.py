@@ -318,7 +318,7 @@ def bench_recorder(args) -> list[dict]:
         # baseline: the MCAP writer alone, in this process
         start = time.perf_counter()
         writer = RecordingWriter(Path(tmp) / "direct.mcap", {"scenario": ""})
-        for key, payload in zip(keys, payloads):
+        for key, payload in zip(keys, payloads, strict=False):
             writer.add(key, payload, time.time_ns())
         writer.close()
         rows.append({"path": "MCAP writer alone", "messages_per_s": round(count / (time.perf_counter() - start))})
@@ -340,7 +340,7 @@ def bench_recorder(args) -> list[dict]:
                     pubs = {key: session.declare_publisher(key, congestion_control=zenoh.CongestionControl.BLOCK)
                             for key in dict.fromkeys(keys)}
                     start = time.perf_counter()
-                    for key, payload in zip(keys, payloads):
+                    for key, payload in zip(keys, payloads, strict=False):
                         pubs[key].put(payload)
                     sent_s = time.perf_counter() - start
                     time.sleep(2.0)
