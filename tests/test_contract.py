@@ -13,7 +13,7 @@ import pytest
 from conftest import ROOT
 from contract_check import check_against_recorded_schemas
 from swarm.keys import Keys, message_type
-from swarm.messages import MESSAGES, Command, Event, Leader, Scan, Sense, WorldState
+from swarm.messages import MESSAGES, BadMessage, Command, Event, Leader, Scan, Sense, WorldState
 from swarm.tools.contract import keys_table, laws_table, messages_section, verbs_table
 from swarm.tools.record.analyze import analyze
 from swarm.tools.record.sim_record import SimRecorder
@@ -74,7 +74,7 @@ def test_a_schema_refuses_what_unpack_refuses():
     for broken in ({**raw, "velocity": {**raw["velocity"], "dtype": "<f4"}},
                    {k: v for k, v in raw.items() if k != "tick"}, {**raw, "extra": 1}, {**raw, "tick": -1}):
         assert not jsonschema.Draft202012Validator(schema).is_valid(json_view(broken))
-        with pytest.raises(Exception):
+        with pytest.raises(BadMessage):
             Command.unpack(msgpack.packb(broken))
 
 
