@@ -8,10 +8,11 @@ tick k is stamped k * dt later.
 from __future__ import annotations
 
 import time
+from typing import Any
 
 import numpy as np
 
-from swarm.messages import Command, Event, Leader
+from swarm.messages import Command, Event, Leader, Sense, WorldState
 from swarm.keys import Keys
 from swarm.tools.record.mcap_file import RecordingWriter, metadata_for
 from swarm.world.model import Snapshot, WorldModel
@@ -30,10 +31,11 @@ class SimRecorder:
         self.n = scenario.robots.count
         self.model = scenario.robots.model
 
-    def _put(self, key: str, message) -> None:
+    def _put(self, key: str, message: Command | Event | Leader | Sense | WorldState) -> None:
         self.writer.add(key, message.pack(), message.stamp_ns, message.stamp_ns)
 
-    def tick(self, k: int, world: WorldModel, q_gamma, p_gamma, snapshot: Snapshot, command) -> None:
+    def tick(self, k: int, world: WorldModel, q_gamma: np.ndarray, p_gamma: np.ndarray, snapshot: Snapshot,
+             command: np.ndarray | None) -> None:
         stamp = self.start_ns + k * self.dt_ns
         self.tick_ns, self.last_tick = stamp, k
         if k == 0:
@@ -48,7 +50,7 @@ class SimRecorder:
                 self._put(self.keys.cmd(i), Command(robot=i, tick=k, velocity=command[i], stamp_ns=stamp,
                                                     model=self.model))
 
-    def finished(self, metrics: dict) -> None:
+    def finished(self, metrics: dict[str, Any]) -> None:
         self._put(self.keys.events, Event(kind="finished", tick=self.last_tick, detail={"metrics": metrics},
                                           stamp_ns=self.tick_ns))
 
