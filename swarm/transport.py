@@ -15,14 +15,18 @@ import threading
 import time
 from pathlib import Path
 from collections import Counter
-from typing import Callable
+from typing import Any, Callable, Generic, TypeVar
 
 import zenoh
 
 from swarm.connection import ConnectionFailed, open_with_retry
+from swarm.keys import Keys
 from swarm.messages import BadMessage
+from swarm.wire import Message
 
 log = logging.getLogger("swarm")
+M = TypeVar("M", bound=Message)
+T = TypeVar("T")
 
 
 # ---- options and session ----
@@ -42,7 +46,7 @@ RETRY = {"period_init_ms": 250, "period_max_ms": 1000, "period_increase_factor":
 MAX_MESSAGE_BYTES = 16 * 1024 * 1024
 
 
-def link_settings(lease_ms: int = LEASE_MS) -> dict:
+def link_settings(lease_ms: int = LEASE_MS) -> dict[str, Any]:
     """The lease, reconnection and message-size settings, as zenoh configuration paths."""
     return {"transport/link/tx/lease": lease_ms, "transport/link/rx/max_message_size": MAX_MESSAGE_BYTES,
             "connect/retry": RETRY}
@@ -53,7 +57,7 @@ def link_settings(lease_ms: int = LEASE_MS) -> dict:
 RATE_FACTOR = 4
 
 
-def rate_limits(keys, robots: int, per_second: float | None) -> list[dict]:
+def rate_limits(keys: Keys, robots: int, per_second: float | None) -> list[dict[str, Any]]:
     """zenoh downsampling rules (for a router's ingress), derived from the key table
     (swarm/keys.py, each channel's pace), so a key added to it is limited too: a key
     of fixed rate at RATE_FACTOR times it, in both modes; a tick key at per_second
@@ -120,7 +124,7 @@ def open_session(args: argparse.Namespace, stop: "StopFlag | None" = None) -> ze
                            tls_section(args.zenoh_config) if args.zenoh_config else None)
 
 
-def tls_section(path: str) -> dict | None:
+def tls_section(path: str) -> dict[str, Any] | None:
     """transport/link/tls of a config file, secrets included (a zenoh.Config hides
     them), for telling a refused certificate apart; None if the file is not plain
     JSON (a hand-written JSON5 file: then only what zenoh shows is used)."""
@@ -136,7 +140,7 @@ def client_args(endpoint: str) -> argparse.Namespace:
                               multicast_scouting=False, lease_ms=LEASE_MS)
 
 
-def qos(lockstep: bool) -> dict:
+def qos(lockstep: bool) -> dict[str, Any]:
     """Publisher options for sense, command and leader messages.
 
     Lockstep must lose nothing, so a full queue blocks the publisher; in
@@ -170,9 +174,9 @@ class Drops:
             return dict(self.counts)
 
 
-def decoding_callback(kind, drops: Drops, deliver: Callable[[object, str], None],
-                      check: Callable[[object, str], str | None] | None = None,
-                      admit: Callable[[str], str | None] | None = None):
+def decoding_callback(kind: type[M], drops: Drops, deliver: Callable[[M, str], object],
+                      check: Callable[[M, str], str | None] | None = None,
+                      admit: Callable[[str], str | None] | None = None) -> Callable[[zenoh.Sample], None]:
     """A zenoh callback that decodes with kind.unpack and hands the message on
     (``decoder``: the same checks, whether a payload comes from zenoh or a file)."""
     handle = decoder(kind, drops, deliver, check, admit)
@@ -182,8 +186,8 @@ def decoding_callback(kind, drops: Drops, deliver: Callable[[object, str], None]
     return callback
 
 
-def decoder(kind, drops: Drops, deliver: Callable[[object, str], None],
-            check: Callable[[object, str], str | None] | None = None,
+def decoder(kind: type[M], drops: Drops, deliver: Callable[[M, str], object],
+            check: Callable[[M, str], str | None] | None = None,
             admit: Callable[[str], str | None] | None = None) -> Callable[[str, "bytes | zenoh.ZBytes"], None]:
     """handle(key, payload): decode with kind.unpack and hand the message on.
 
@@ -259,16 +263,16 @@ class SlowLane:
             self._handle(key, sample.payload)
 
 
-class Latest:
+class Latest(Generic[T]):
     """The newest value handed over by a callback (a ring of depth 1)."""
 
     def __init__(self) -> None:
-        self._value = None
+        self._value: T | None = None
 
-    def put(self, value, _key: str = "") -> None:
+    def put(self, value: T, _key: str = "") -> None:
         self._value = value  # one reference assignment: atomic under the GIL
 
-    def get(self):
+    def get(self) -> T | None:
         return self._value
 
 

@@ -6,6 +6,8 @@ initial one, whether they come from the in-process engine or the world server.
 
 from __future__ import annotations
 
+from typing import Any
+
 import numpy as np
 
 # A particle has no body: two of them "collide" when their centres come
@@ -32,7 +34,7 @@ class MetricsTracker:
             self.min_distance = min(self.min_distance, float(np.min(distance)))
         touching = inside | (distance < max(self.radius, PARTICLE_CONTACT))
         contacts = set()
-        for a, b in zip(owner[touching].tolist(), obj[touching].tolist()):
+        for a, b in zip(owner[touching].tolist(), obj[touching].tolist(), strict=True):
             # A robot pair is one contact, whichever of the two reports it.
             contacts.add((min(a, b), max(a, b)) if b < self.robots else (a, b))
         self.new_contacts = sorted(contacts - self._contacts)
@@ -40,7 +42,7 @@ class MetricsTracker:
         self._contacts = contacts
 
     def summary(self, q: np.ndarray, p: np.ndarray, q_gamma: np.ndarray,
-                p_gamma: np.ndarray) -> dict:
+                p_gamma: np.ndarray) -> dict[str, Any]:
         """The metrics object, given the final state."""
         return {
             "robots": self.robots,

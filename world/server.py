@@ -27,6 +27,7 @@ import secrets
 import threading
 import time
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 import zenoh
@@ -299,7 +300,7 @@ class WorldServer:
 
     # -- main loop --
 
-    def event(self, kind: str, robot: int = -1, **detail) -> None:
+    def event(self, kind: str, robot: int = -1, **detail: Any) -> None:
         self.event_pub.put(Event(kind=kind, tick=self.model.tick, robot=robot, detail=detail).pack())
 
     def announce(self, phase: str | None = None, every: float = 0.0) -> None:
@@ -336,7 +337,8 @@ class WorldServer:
         m = self.model
         self.state_pub.put(state_message(m, self.alive, self.drops.as_dict(), late=self.late,
                                          losses=self.losses).pack())
-        for publisher, sense in zip(self.publishers, sense_messages(m, snapshot.detections, snapshot.ranges)):
+        senses = sense_messages(m, snapshot.detections, snapshot.ranges)
+        for publisher, sense in zip(self.publishers, senses, strict=False):
             publisher.put(sense.pack())
 
     def velocities(self, tick: int, pending: dict[int, Command], delayed: dict[int, Command],
