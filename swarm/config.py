@@ -15,20 +15,29 @@ import math
 import re
 import sys
 import tomllib
+from collections.abc import Callable
 from dataclasses import dataclass
 from importlib import resources
 from importlib.resources.abc import Traversable
 from pathlib import Path
-from typing import Any, Callable
+from typing import Any
 
 from swarm.escape import EscapeParams
 from swarm.gamma import LeaderParams
 from swarm.law import LawParams
 from swarm.limits import Limits
-from swarm.scenario_keys import (ABSENT, CONTROLLER_KEYS, ESCAPE_KEYS, LEADER_KEYS, MAX_COORDINATE, REQUIRED,
-                                 Derived, Key, read_by)
+from swarm.scenario_keys import (
+    ABSENT,
+    CONTROLLER_KEYS,
+    ESCAPE_KEYS,
+    LEADER_KEYS,
+    MAX_COORDINATE,
+    REQUIRED,
+    Derived,
+    Key,
+    read_by,
+)
 from swarm.step import RobotSpec
-
 
 _LARGEST_FLOAT = int(sys.float_info.max)
 
@@ -145,7 +154,7 @@ class Table:
             return value
         return tuple(as_point(v, functools.partial(self.error, f"{key}[{i}]")) for i, v in enumerate(value))
 
-    def table(self, key: str) -> "Table":
+    def table(self, key: str) -> Table:
         self.used.add(key)
         return Table(self.data.get(key, {}), key if self.where == "" else f"{self.where}.{key}",
                      self.file)

@@ -86,7 +86,7 @@ class EscapeState:
     elapsed: np.ndarray
 
     @classmethod
-    def initial(cls, n: int, params: EscapeParams) -> "EscapeState":
+    def initial(cls, n: int, params: EscapeParams) -> EscapeState:
         w = params.ticks(params.window)
         return cls(positions=np.zeros((n, w, 2)), steps=np.zeros(n, dtype=np.int64), active=np.zeros(n, dtype=bool),
                    circling=np.zeros(n, dtype=bool),

@@ -11,7 +11,6 @@ from dataclasses import dataclass
 import numpy as np
 
 
-
 @dataclass(frozen=True)
 class LeaderParams:
     """Constant velocity from ``position``, or, if ``waypoints`` is given,

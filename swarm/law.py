@@ -19,6 +19,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+
 def c2_beta_default(c1_beta: float) -> float:
     """The damping of detected points the paper pairs with c1_beta (Sec. VI): 2 sqrt(c1_beta)."""
     return float(2.0 * np.sqrt(c1_beta))

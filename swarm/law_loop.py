@@ -6,7 +6,7 @@ Slow and obviously correct; the oracle the batched law is tested against.
 from __future__ import annotations
 
 import math
-from typing import Sequence
+from collections.abc import Sequence
 
 from swarm.law import LawParams
 from swarm.olfati_saber import OS_A, OS_B, OS_H_ALPHA, OS_H_BETA

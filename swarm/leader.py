@@ -22,11 +22,20 @@ import zenoh
 from swarm import presence
 from swarm.config import load_leader
 from swarm.gamma import LeaderParams, leader_state
-from swarm.messages import Leader, Run, WorldState
 from swarm.keys import RUN_HZ, Keys
+from swarm.messages import Leader, Run, WorldState
 from swarm.presence import world_present
-from swarm.transport import (RATE_FACTOR, Drops, SlowLane, StopFlag, add_zenoh_arguments, decoding_callback,
-                             open_session, qos, setup_logging)
+from swarm.transport import (
+    RATE_FACTOR,
+    Drops,
+    SlowLane,
+    StopFlag,
+    add_zenoh_arguments,
+    decoding_callback,
+    open_session,
+    qos,
+    setup_logging,
+)
 
 log = logging.getLogger("swarm")
 

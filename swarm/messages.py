@@ -15,8 +15,22 @@ from typing import ClassVar
 import numpy as np
 
 from swarm.drive import DRIVES, MODELS, Point
-from swarm.wire import (MAX_ELEMENTS, Array, BadMessage, Counts, Int, Label, Message, Nested, Real, Struct, Map,
-                        Text, now_ns, wire)
+from swarm.wire import (
+    MAX_ELEMENTS,
+    Array,
+    BadMessage,
+    Counts,
+    Int,
+    Label,
+    Map,
+    Message,
+    Nested,
+    Real,
+    Struct,
+    Text,
+    now_ns,
+    wire,
+)
 
 __all__ = ["MAX_ELEMENTS", "BadMessage", "Scan", "Sense", "Command", "Leader", "WorldState", "Event", "Run",
            "Hello", "EVENT_KINDS", "RUN_MODES", "RUN_PHASES", "MESSAGES", "MODELS", "encode_array", "now_ns"]

@@ -10,8 +10,17 @@ from __future__ import annotations
 
 import numpy as np
 
-from swarm.law import (LawParams, sum_per_robot, beta_velocity, bump, gamma_term, sigma_gradient, sigma_norm,
-                       sigma_norm_scalar, unit_away)
+from swarm.law import (
+    LawParams,
+    beta_velocity,
+    bump,
+    gamma_term,
+    sigma_gradient,
+    sigma_norm,
+    sigma_norm_scalar,
+    sum_per_robot,
+    unit_away,
+)
 
 # Olfati-Saber's action function (ref. [12], eq. 15-16 there): a = b = 5 gives
 # an even sigmoid with c = |a - b| / sqrt(4ab) = 0.

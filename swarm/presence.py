@@ -46,7 +46,7 @@ class Greeter:
         """Seconds until the next Hello is due."""
         return max(0.0, self.told + HELLO_S - now)
 
-    def __call__(self, run: "Run | None", now: float) -> None:
+    def __call__(self, run: Run | None, now: float) -> None:
         if now - self.told < HELLO_S:
             return
         self.told = now

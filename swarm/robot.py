@@ -25,17 +25,26 @@ import numpy as np
 import zenoh
 
 from swarm import presence
-from swarm.presence import world_present
 from swarm.config import ConfigError, load_robot_spec, scenario_digest
+from swarm.escape import EscapeState
+from swarm.keys import RUN_HZ, Keys
 from swarm.laws import LAWS, Seen
 from swarm.limits import leader_problem, sense_problem
-from swarm.escape import EscapeState
 from swarm.messages import Command, Leader, Run, Sense
+from swarm.presence import world_present
 from swarm.step import RobotSpec, control_points, escaping_step, half_step, seen_in_scans
-from swarm.keys import Keys
-from swarm.keys import RUN_HZ
-from swarm.transport import (RATE_FACTOR, Drops, SlowLane, StopFlag, add_zenoh_arguments, decoder, decoding_callback,
-                             open_session, qos, setup_logging)
+from swarm.transport import (
+    RATE_FACTOR,
+    Drops,
+    SlowLane,
+    StopFlag,
+    add_zenoh_arguments,
+    decoder,
+    decoding_callback,
+    open_session,
+    qos,
+    setup_logging,
+)
 
 log = logging.getLogger("swarm")
 

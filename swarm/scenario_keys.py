@@ -17,11 +17,13 @@ Pure: no I/O, imports the standard library and the robot's pure modules.
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Any, Callable
+from typing import Any
 
 from swarm.drive import DRIVES
-from swarm.escape import METHODS as ESCAPE_METHODS, EscapeParams
+from swarm.escape import METHODS as ESCAPE_METHODS
+from swarm.escape import EscapeParams
 from swarm.gamma import LeaderParams
 from swarm.law import LawParams, c2_beta_default, c2_gamma_default
 from swarm.laws import LAWS

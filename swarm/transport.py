@@ -13,9 +13,10 @@ import os
 import signal
 import threading
 import time
-from pathlib import Path
 from collections import Counter
-from typing import Any, Callable, Generic, TypeVar
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any, Generic, TypeVar
 
 import zenoh
 
@@ -113,7 +114,7 @@ def zenoh_config(args: argparse.Namespace) -> zenoh.Config:
     return config
 
 
-def open_session(args: argparse.Namespace, stop: "StopFlag | None" = None) -> zenoh.Session:
+def open_session(args: argparse.Namespace, stop: StopFlag | None = None) -> zenoh.Session:
     """A session, or ConnectionFailed with one line; with stop, an unreachable
     router is retried until it answers or stop is set (swarm/connection.py)."""
     try:
@@ -188,7 +189,7 @@ def decoding_callback(kind: type[M], drops: Drops, deliver: Callable[[M, str], o
 
 def decoder(kind: type[M], drops: Drops, deliver: Callable[[M, str], object],
             check: Callable[[M, str], str | None] | None = None,
-            admit: Callable[[str], str | None] | None = None) -> Callable[[str, "bytes | zenoh.ZBytes"], None]:
+            admit: Callable[[str], str | None] | None = None) -> Callable[[str, bytes | zenoh.ZBytes], None]:
     """handle(key, payload): decode with kind.unpack and hand the message on.
 
     Before anything is decoded, a payload larger than kind.MAX_BYTES is
@@ -196,7 +197,7 @@ def decoder(kind: type[M], drops: Drops, deliver: Callable[[M, str], object],
     budget); after, check(message, key) may (e.g. an id that does not match
     the key). It does no other work.
     """
-    def handle(key: str, payload: "bytes | zenoh.ZBytes") -> None:
+    def handle(key: str, payload: bytes | zenoh.ZBytes) -> None:
         reason = "too large" if len(payload) > kind.MAX_BYTES else admit(key) if admit else None
         if reason:
             drops.add(reason, key)

@@ -22,10 +22,15 @@ import zenoh
 
 from swarm.keys import Keys
 from swarm.messages import Command, Event, WorldState
+from swarm.tools.run.children import (
+    free_port,  # noqa: F401  (tests import it from here)
+    read_pids,
+    spawn,
+    stop,
+    swarm_command,
+)
 from swarm.transport import Drops, client_args, decoding_callback, open_session
 from swarm.world.engine import RunResult
-from swarm.tools.run.children import free_port  # noqa: F401  (tests import it from here)
-from swarm.tools.run.children import read_pids, spawn, stop, swarm_command
 
 
 def alive(pid: int) -> bool:
@@ -143,7 +148,7 @@ class Started:
             time.sleep(0.05)
         return False
 
-    def __enter__(self) -> "Started":
+    def __enter__(self) -> Started:
         return self
 
     def __exit__(self, *exc) -> None:

@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import socket
 import threading
-from typing import Callable
+from collections.abc import Callable
 
 # flip(chunk, seen_so_far_on_this_connection) -> the index of the byte to flip, or None
 Flipper = Callable[[bytes, int], "int | None"]

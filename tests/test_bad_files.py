@@ -18,10 +18,10 @@ import pytest
 import zstandard
 from mcap.data_stream import RecordBuilder
 from mcap.records import Channel, Chunk, Header, Message, Metadata
-
 from processes import free_port
+
 from swarm.messages import WorldState
-from swarm.tools.record.mcap_file import MAX_CHUNK_BYTES, MAX_MESSAGE_BYTES, MCAP_MAGIC
+from swarm.tools.record.mcap_file import MAX_MESSAGE_BYTES, MCAP_MAGIC
 
 DATA = Path(__file__).parent / "data"
 SCENARIO = (DATA / "golden.toml").read_text()

@@ -52,9 +52,10 @@ def test_bench_without_a_name_prints_usage_and_exits_2():
 
 def test_the_documented_runtime_command_line_parses():
     """What docs/benchmarks.md runs, taken apart as the bench would take it (no run)."""
-    from swarm.cli import VERBS
     import argparse
     import importlib
+
+    from swarm.cli import VERBS
     parser = argparse.ArgumentParser()
     importlib.import_module(VERBS["bench"][0]).add_arguments(parser)
     args = parser.parse_args(["runtime", "--robots", "20", "100", "--repeats", "3", "--duration", "20",

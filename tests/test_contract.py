@@ -9,8 +9,8 @@ import sys
 import jsonschema
 import numpy as np
 import pytest
-
 from conftest import ROOT, check_against_recorded_schemas
+
 from swarm.keys import Keys, message_type
 from swarm.messages import MESSAGES, BadMessage, Command, Event, Leader, Scan, Sense, WorldState
 from swarm.tools.contract import keys_table, laws_table, messages_section, verbs_table
@@ -52,6 +52,7 @@ def test_hand_built_messages_of_every_type_and_option_validate():
         *(Event(kind=kind, tick=2, robot=1, detail={"x": 1.5}) for kind in ("joined", "finished")),
     ]
     import msgpack
+
     from swarm.wire import json_view
     for message in messages:
         schema = type(message).json_schema()
@@ -67,6 +68,7 @@ def test_a_schema_refuses_what_unpack_refuses():
     """The schema is no looser than the decoder on what it can express: a wrong dtype, a missing
     field, an unknown field."""
     import msgpack
+
     from swarm.wire import json_view
     schema = Command.json_schema()
     raw = msgpack.unpackb(Command(robot=1, tick=2, velocity=np.zeros(2)).pack())

@@ -20,8 +20,17 @@ from cryptography.x509.oid import ExtendedKeyUsageOID, NameOID
 
 from swarm.cli import main
 from swarm.keys import Keys
-from swarm.tools.deploy.bundles import (DeployError, Deployment, add, owned, processes, revoke, role_rules, rotate,
-                                        write_keys)
+from swarm.tools.deploy.bundles import (
+    DeployError,
+    Deployment,
+    add,
+    owned,
+    processes,
+    revoke,
+    role_rules,
+    rotate,
+    write_keys,
+)
 from swarm.transport import rate_limits
 
 ENDPOINT = "tls/192.0.2.10:7447"

@@ -22,9 +22,9 @@ import time
 from pathlib import Path
 
 import pytest
-
 from conftest import ROOT
 from processes import Started
+
 from swarm.tools.faults import hosts
 
 pytestmark = pytest.mark.integration

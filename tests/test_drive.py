@@ -3,10 +3,11 @@ the messages and scenario validation ask of it, with no caller asking which it i
 
 import numpy as np
 import pytest
-from hypothesis import given, settings, strategies as st
+from conftest import SCENARIOS
+from hypothesis import given, settings
+from hypothesis import strategies as st
 from hypothesis.extra.numpy import arrays
 
-from conftest import SCENARIOS
 from swarm.config import ConfigError
 from swarm.drive import DRIVES, MODELS, Point, Unicycle, make_drive
 from swarm.law import LawParams

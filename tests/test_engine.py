@@ -2,8 +2,8 @@
 
 import numpy as np
 import pytest
-
 from conftest import with_law
+
 from swarm.world.engine import simulate
 from swarm.world.engine_loop import simulate_loop
 from swarm.world.scenario import load_scenario

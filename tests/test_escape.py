@@ -6,17 +6,17 @@ import json
 
 import numpy as np
 import pytest
-
 from conftest import SCENARIOS
 from processes import swarm_up
+
 from swarm.escape import EscapeParams, EscapeState, escape_input
 from swarm.escape_loop import escape_one, initial_memory
 from swarm.law import LawParams
 from swarm.laws import Seen
 from swarm.step import control_points, escaping_step
+from swarm.tools.studies.experiment import Trial, area_end, run_trial, trial_scenario
 from swarm.world.engine import Engine, simulate
 from swarm.world.scenario import load_scenario
-from swarm.tools.studies.experiment import Trial, area_end, run_trial, trial_scenario
 
 GAINS = LawParams()
 

@@ -8,14 +8,14 @@ import time
 
 import numpy as np
 import pytest
-
 from conftest import ROOT
+
 from swarm.config import ConfigError
 from swarm.messages import Event, WorldState
 from swarm.tools.faults import hosts
 from swarm.tools.faults.plan import load_plan
-from swarm.tools.faults.report import Injected, Sample, _lost, _recovery, report
 from swarm.tools.faults.proxy import HANDSHAKE_FRAMES, FaultProxy, LinkFaults
+from swarm.tools.faults.report import Injected, Sample, _lost, _recovery, report
 from swarm.world.scenario import load_scenario
 
 PARTITION = '[[fault]]\nkind = "partition"\ntarget = "robot-3"\nat = 15.0\nduration = 5.0\n'
@@ -184,7 +184,7 @@ def _read_frames(sock, count, timeout, done=None):
                 n = int.from_bytes(buf[:2], "little")
                 out.append((time.monotonic(), int.from_bytes(buf[2:6], "little")))
                 buf = buf[2 + n:]
-    except socket.timeout:
+    except TimeoutError:
         pass
     return out
 

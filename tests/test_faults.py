@@ -5,9 +5,9 @@ velocity consensus back (scenarios/faults.toml: 8 robots, realtime 10 Hz)."""
 import json
 
 import pytest
-
 from conftest import SCENARIOS
 from processes import swarm_verb
+
 from swarm.tools.faults import hosts
 
 pytestmark = pytest.mark.integration

@@ -3,7 +3,8 @@ crashes, and whatever is accepted is a message that packs back to itself."""
 
 import msgpack
 import numpy as np
-from hypothesis import given, settings, strategies as st
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from swarm.messages import BadMessage, Command, Event, Leader, Sense, WorldState
 from swarm.wire import Message

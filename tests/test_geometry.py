@@ -1,11 +1,11 @@
 """Closest points against dense sampling of each boundary, and no NaN inside."""
 
 import numpy as np
-from hypothesis import given, settings, strategies as st
+from hypothesis import given, settings
+from hypothesis import strategies as st
 from hypothesis.extra.numpy import arrays
 
-from swarm.world.geometry import (closest_on_disks, closest_on_polygons, closest_on_segments,
-                                  is_convex_ccw, pad_polygons)
+from swarm.world.geometry import closest_on_disks, closest_on_polygons, closest_on_segments, is_convex_ccw, pad_polygons
 
 DIAMOND = np.array([[10.0, -1.5], [11.5, 0.0], [10.0, 1.5], [8.5, 0.0]])
 TRIANGLE = np.array([[0.0, 0.0], [1.0, 0.0], [0.0, 1.0]])

@@ -16,8 +16,8 @@ import json
 import msgpack
 import numpy as np
 import pytest
-
 from conftest import ROOT
+
 from swarm.keys import message_type
 from swarm.messages import MESSAGES, Command, Scan, Sense, WorldState
 from swarm.tools.record.analyze import analyze

@@ -3,10 +3,11 @@ nothing raises, nothing moves faster than max_speed or leaves the world."""
 
 import numpy as np
 import zenoh
-from hypothesis import given, settings, strategies as st
+from hypothesis import given, settings
+from hypothesis import strategies as st
 from hypothesis.extra.numpy import arrays
-
 from processes import Outbox
+
 from swarm.keys import Keys
 from swarm.law import LawParams
 from swarm.limits import Limits

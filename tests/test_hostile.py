@@ -11,8 +11,8 @@ import msgpack
 import numpy as np
 import pytest
 import zenoh
-
 from processes import KEYS, Watch, alive, observer, session_as, swarm_up
+
 from swarm.messages import Command, Leader, Sense
 from swarm.transport import RATE_FACTOR
 

@@ -10,8 +10,8 @@ import time
 
 import pytest
 import zenoh
-
 from processes import Started, alive, free_port, observer, session_as, swarm_up
+
 from swarm.connection import ConnectionFailed
 from swarm.keys import BURST, CHANNELS, ROLES, TICK, Keys
 from swarm.messages import Event, Hello, Run, WorldState

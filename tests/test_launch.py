@@ -11,8 +11,8 @@ import time
 from pathlib import Path
 
 import pytest
-
 from processes import alive, observer, swarm_up
+
 from swarm.keys import Keys
 from swarm.messages import WorldState
 from swarm.tools.run.children import Children, LaunchFailed, free_port, read_pids, router_argv

@@ -6,8 +6,20 @@ import numpy as np
 import pytest
 from scipy.integrate import quad
 
-from swarm.law import (LawParams, beta_velocity, bump, gamma_term, mu, phi, psi, sakai,
-                       sigma_gradient, sigma_norm, sigma_norm_scalar, unit_away)
+from swarm.law import (
+    LawParams,
+    beta_velocity,
+    bump,
+    gamma_term,
+    mu,
+    phi,
+    psi,
+    sakai,
+    sigma_gradient,
+    sigma_norm,
+    sigma_norm_scalar,
+    unit_away,
+)
 
 P = LawParams()
 

@@ -3,14 +3,15 @@
 import dataclasses
 
 import numpy as np
-from hypothesis import assume, given, settings, strategies as st
+from hypothesis import assume, given, settings
+from hypothesis import strategies as st
 from hypothesis.extra.numpy import arrays
 
 from swarm.escape import EscapeParams, EscapeState, escape_input
 from swarm.hamiltonian import hamiltonian
 from swarm.law import LawParams, bump, sakai, sigma_norm, sigma_norm_scalar, unit_away
-from swarm.olfati_saber import olfati_saber
 from swarm.law_loop import olfati_saber_one, sakai_one
+from swarm.olfati_saber import olfati_saber
 
 P = LawParams()
 coord = st.floats(-2.0, 2.0, allow_nan=False)

@@ -13,9 +13,9 @@ import time
 
 import numpy as np
 import pytest
-
 from conftest import ROOT
 from processes import Started, free_port, swarm_up
+
 from swarm.messages import Event, Leader, WorldState
 from swarm.tools.run.children import wait_for_port
 from swarm.transport import client_args, open_session

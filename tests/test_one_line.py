@@ -11,8 +11,8 @@ import time
 from pathlib import Path
 
 import pytest
-
 from processes import free_port
+
 from swarm.transport import open_session
 
 SCENARIOS = Path(__file__).resolve().parent.parent / "scenarios"

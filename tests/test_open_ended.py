@@ -8,7 +8,6 @@ import sys
 import time
 
 import pytest
-
 from processes import Watch, observer, swarm_up
 
 pytestmark = pytest.mark.integration

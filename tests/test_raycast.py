@@ -1,7 +1,8 @@
 """The vectorised raycaster against the per-ray loop twin, and perception on synthetic scans."""
 
 import numpy as np
-from hypothesis import given, settings, strategies as st
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from swarm.perception import beta_points, group_labels
 from swarm.world.raycast import Scanner, Shapes, cast

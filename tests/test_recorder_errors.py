@@ -9,8 +9,8 @@ import sys
 import time
 
 import pytest
-
 from processes import free_port
+
 from swarm.keys import Keys
 from swarm.tools.record.mcap_file import read_recording
 from swarm.tools.run.children import wait_for_port

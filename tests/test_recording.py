@@ -11,12 +11,12 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-
 from conftest import check_against_recorded_schemas
 from processes import Watch, free_port, observer, swarm_up
+
+from swarm.messages import Command, Sense
 from swarm.tools.record.analyze import analyze
 from swarm.tools.record.mcap_file import read_recording
-from swarm.messages import Command, Sense
 
 pytestmark = pytest.mark.integration
 DATA = Path(__file__).parent / "data"
@@ -92,8 +92,8 @@ def test_replay_delivers_the_same_payloads_in_the_same_order(tmp_path):
     router = subprocess.Popen([sys.executable, "-m", "swarm.cli", "router", "--listen", f"tcp/127.0.0.1:{port}"],
                               stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True)
     try:
-        from swarm.transport import client_args, open_session
         from swarm.tools.run.children import wait_for_port
+        from swarm.transport import client_args, open_session
         got, lock = [], threading.Lock()
         assert wait_for_port(port, 20.0)
         with open_session(client_args(f"tcp/127.0.0.1:{port}")) as session:

@@ -2,13 +2,13 @@
 
 import numpy as np
 import pytest
-
 from processes import Outbox
+
 from swarm.config import ConfigError
-from swarm.step import RobotSpec
 from swarm.law import LawParams, sakai
-from swarm.messages import Command, Leader, Sense
+from swarm.messages import Leader, Sense
 from swarm.robot import Brain
+from swarm.step import RobotSpec
 
 
 def _sense(tick, points=np.zeros((0, 2)), pose=(0.0, 0.0)):

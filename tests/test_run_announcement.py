@@ -5,11 +5,11 @@ import subprocess
 import sys
 import tomllib
 
-import numpy as np
 import pytest
-from hypothesis import given, settings, strategies as st
-
 from conftest import ROOT
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
 from swarm.config import robot_digest
 from swarm.leader import FOLLOW_SLACK, WallTicks
 from swarm.messages import BadMessage, Run

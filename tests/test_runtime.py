@@ -8,9 +8,9 @@ import time
 import msgpack
 import numpy as np
 import pytest
-
 from conftest import SCENARIOS
 from processes import KEYS, Watch, alive, compare_to_sim, observer, swarm_up
+
 from swarm.messages import Command, Event, Leader, Sense, WorldState, encode_array
 from swarm.world.engine import simulate
 from swarm.world.scenario import load_scenario

@@ -4,7 +4,6 @@ import subprocess
 import sys
 
 import pytest
-
 from conftest import SCENARIOS
 
 GOOD = (SCENARIOS / "diamond.toml").read_text()

@@ -12,15 +12,35 @@ import sys
 import jsonschema
 import numpy as np
 import pytest
-from hypothesis import HealthCheck, given, settings, strategies as st
+from conftest import ROOT
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
 from jsonschema import validators
 
-from conftest import ROOT
-from swarm.config import (LAYOUT_KEYS, ROBOT_SIDE_KEYS, WORLD_SIDE_TABLES, ConfigError, Table, builtins,
-                          read_source, robot_digest, robot_spec_from_tables)
+from swarm.config import (
+    LAYOUT_KEYS,
+    ROBOT_SIDE_KEYS,
+    WORLD_SIDE_TABLES,
+    ConfigError,
+    Table,
+    builtins,
+    read_source,
+    robot_digest,
+    robot_spec_from_tables,
+)
 from swarm.messages import MODELS
-from swarm.scenario_keys import (ABSENT, DRIVE_MODELS, OBSTACLE_KEYS, REQUIRED, RULES, TABLES, Derived, Key,
-                                 json_schema, read_by)
+from swarm.scenario_keys import (
+    ABSENT,
+    DRIVE_MODELS,
+    OBSTACLE_KEYS,
+    REQUIRED,
+    RULES,
+    TABLES,
+    Derived,
+    Key,
+    json_schema,
+    read_by,
+)
 from swarm.step import RobotSpec
 from swarm.tools.contract import scenario_rules, scenario_schema_text, scenario_table
 from swarm.world.engine import simulate

@@ -13,14 +13,14 @@ from pathlib import Path
 import numpy as np
 import pytest
 import zenoh
-
 from processes import Watch, compare_to_sim, free_port, session_as, swarm_up
-from swarm.tools.run.children import wait_for_port
-from swarm.messages import Command
-from swarm.transport import client_args, open_session
 from relay import Relay
-from swarm.tools.deploy.certs import utcnow
+
+from swarm.messages import Command
 from swarm.tools.deploy.bundles import revoke, rotate, write_keys
+from swarm.tools.deploy.certs import utcnow
+from swarm.tools.run.children import wait_for_port
+from swarm.transport import client_args, open_session
 from swarm.world.engine import simulate
 
 pytestmark = pytest.mark.integration
@@ -284,14 +284,13 @@ def test_a_robot_added_later_logs_in_and_speaks_only_for_itself(tmp_path):
         with session_as(configs["world"]) as world, session_as(keys / "hosts/robot-2/zenoh.json5") as robot, \
                 session_as(configs["robot-0"]) as robot_0:
             commands = _received(world, "swarm/robot/*/cmd")
-            time.sleep(0.5)
-            for _ in range(10):
+
+            def put_round() -> None:
                 robot.put("swarm/robot/2/cmd", b"its own")
                 robot.put("swarm/robot/0/cmd", b"as robot 0")
                 robot_0.put("swarm/robot/0/cmd", b"robot 0's own")
-                time.sleep(0.02)
-            assert _until(lambda: sum(payload == b"its own" for _, payload in commands) >= 10
-                          and sum(payload == b"robot 0's own" for _, payload in commands) >= 10), commands
+            assert _put_until(lambda: sum(payload == b"its own" for _, payload in commands) >= 10
+                              and sum(payload == b"robot 0's own" for _, payload in commands) >= 10, put_round), commands
             time.sleep(0.3)
             assert b"as robot 0" not in {payload for _, payload in commands}
             assert {k for k, _ in commands} == {"swarm/robot/2/cmd", "swarm/robot/0/cmd"}

@@ -2,10 +2,11 @@
 
 import numpy as np
 import pytest
-from hypothesis import given, settings, strategies as st
+from conftest import SCENARIOS
+from hypothesis import given, settings
+from hypothesis import strategies as st
 from hypothesis.extra.numpy import arrays
 
-from conftest import SCENARIOS
 from swarm.kinematics import integrate_unicycle, offset_point, offset_velocity, saturate, wheel_command
 from swarm.world.engine import simulate
 from swarm.world.scenario import load_scenario

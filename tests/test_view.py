@@ -13,8 +13,8 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-
 from processes import alive, free_port, session_as, swarm_up
+
 from swarm.keys import Keys
 from swarm.messages import Command, Event, Leader, Sense, WorldState
 from swarm.tools.studies.foxglove_client import SUBPROTOCOL, watch

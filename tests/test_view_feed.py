@@ -8,13 +8,14 @@ from pathlib import Path
 import foxglove
 import msgpack
 import numpy as np
-from hypothesis import given, settings, strategies as st
+from foxglove import messages as fm
+from google.protobuf import descriptor_pb2, descriptor_pool, json_format, message_factory
+from hypothesis import given, settings
+from hypothesis import strategies as st
 from hypothesis.extra.numpy import arrays
 
 from swarm.keys import Keys
 from swarm.messages import Event, Leader, Sense, WorldState
-from foxglove import messages as fm
-from google.protobuf import descriptor_pb2, descriptor_pool, json_format, message_factory
 from swarm.tools.record.foxglove_scene import Look, Trails, links, scene_update, timestamp
 from swarm.tools.record.view_feed import MAX_PENDING_EVENTS, MAX_VIEW_ROBOTS, METRICS_SCHEMA, LiveView
 from swarm.tools.record.view_layout import layout_text, topics

@@ -14,8 +14,8 @@ from pathlib import Path
 
 import msgpack
 import pytest
-
 from processes import free_port
+
 from swarm.keys import Keys
 from swarm.messages import BadMessage, Event
 from swarm.tools.record.mcap_file import RecordingWriter, read_recording

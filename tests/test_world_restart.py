@@ -5,12 +5,12 @@ import time
 
 import numpy as np
 import pytest
-
 from conftest import ROOT
 from processes import Started, free_port
+
 from swarm.messages import Command, Event
-from swarm.transport import client_args, open_session
 from swarm.tools.run.children import wait_for_port
+from swarm.transport import client_args, open_session
 
 pytestmark = pytest.mark.integration
 SCENARIO = str(ROOT / "tests" / "data" / "golden.toml")   # 4 robots

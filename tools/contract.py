@@ -17,8 +17,21 @@ from swarm.cli import VERBS
 from swarm.keys import CHANNELS, ROLES
 from swarm.laws import LAWS
 from swarm.messages import MESSAGES, Scan
-from swarm.scenario_keys import (MAX_COORDINATE, MAX_SEED, MAX_WINDOW_TICKS, OBSTACLE_KEYS, OBSTACLE_TYPE, OBSTACLE_TYPES, RULES,
-                                 TABLES, Absent, Derived, Key, Required, json_schema)
+from swarm.scenario_keys import (
+    MAX_COORDINATE,
+    MAX_SEED,
+    MAX_WINDOW_TICKS,
+    OBSTACLE_KEYS,
+    OBSTACLE_TYPE,
+    OBSTACLE_TYPES,
+    RULES,
+    TABLES,
+    Absent,
+    Derived,
+    Key,
+    Required,
+    json_schema,
+)
 from swarm.tools.markdown import table
 from swarm.wire import Message, Struct
 

@@ -9,7 +9,8 @@ import matplotlib
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
-from matplotlib.patches import Circle as CirclePatch, Polygon as PolygonPatch  # noqa: E402
+from matplotlib.patches import Circle as CirclePatch  # noqa: E402
+from matplotlib.patches import Polygon as PolygonPatch
 
 from swarm.world.scenario import Circle, Polygon, Scenario, Wall  # noqa: E402
 

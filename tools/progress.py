@@ -8,7 +8,8 @@ from __future__ import annotations
 
 import sys
 import time
-from typing import Callable, TextIO
+from collections.abc import Callable
+from typing import TextIO
 
 # A non-terminal stderr gets a progress line this often, s.
 LINE_S = 10.0
@@ -30,7 +31,7 @@ class Progress:
         self.lines = 0
         self.bar = None
         if self.terminal:
-            from tqdm import tqdm   # only where a bar is drawn (the light install has no tqdm)
+            from tqdm import tqdm  # only where a bar is drawn (the light install has no tqdm)
             self.bar = tqdm(total=total, unit=unit, desc=desc, file=self.stream, leave=False)
 
     def update(self, n: int = 1) -> None:

@@ -5,15 +5,16 @@ It is the oracle for the distributed runtime and the engine for experiments.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Any, Callable, Protocol
+from typing import Any, Protocol
 
 import numpy as np
 
+from swarm.escape import EscapeState
 from swarm.gamma import leader_state
 from swarm.hamiltonian import hamiltonian
 from swarm.laws import LAWS, Seen
-from swarm.escape import EscapeState
 from swarm.step import control_points, escaping_step, half_step, seen_in_scans
 from swarm.world.model import Snapshot, WorldModel
 from swarm.world.scenario import Scenario, check_history

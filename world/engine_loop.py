@@ -11,9 +11,9 @@ import numpy as np
 
 from swarm.gamma import leader_state
 from swarm.law_loop import olfati_saber_one, sakai_one
+from swarm.world.obstacles import ObstacleArrays
 from swarm.world.scenario import Circle, Obstacle, Polygon, Scenario, Wall
 from swarm.world.spawn import spawn_positions
-from swarm.world.obstacles import ObstacleArrays
 
 Vec = tuple[float, float]
 

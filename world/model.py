@@ -75,7 +75,7 @@ class WorldModel:
         assert self.lidar is not None, "scan() of a world with ideal sensing"
         return self.lidar.scan(self.q, self.headings, self.tick)
 
-    def snapshot(self) -> "Snapshot":
+    def snapshot(self) -> Snapshot:
         """The world's half of a tick, before the robots act: sense every robot
         from the current state (one snapshot for all), feed the metrics, and
         cast the scans (lidar sensing)."""

@@ -28,7 +28,7 @@ class ObstacleArrays:
         return len(self.order)
 
     @classmethod
-    def from_scenario(cls, obstacles: tuple[Any, ...]) -> "ObstacleArrays":
+    def from_scenario(cls, obstacles: tuple[Any, ...]) -> ObstacleArrays:
         """From world.scenario's Circle (center, radius), Wall (start, end) and
         Polygon (vertices) records, told apart by their fields (Any: a pure
         module cannot import world.scenario to name them)."""

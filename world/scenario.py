@@ -14,16 +14,32 @@ from pathlib import Path
 import numpy as np
 import tomli_w
 
-from swarm.config import (ConfigError, ControllerParams, Table, controller_from_table, escape_from_table,
-                          leader_from_table, parse_toml, read_source, spec_fields)
+from swarm.config import (
+    ConfigError,
+    ControllerParams,
+    Table,
+    controller_from_table,
+    escape_from_table,
+    leader_from_table,
+    parse_toml,
+    read_source,
+    spec_fields,
+)
 from swarm.drive import DRIVES
 from swarm.escape import EscapeParams
+from swarm.gamma import LeaderParams
 from swarm.laws import LAWS
 from swarm.limits import Limits, within
-from swarm.scenario_keys import (MAX_COVERAGE, OBSTACLE_KEYS, OBSTACLE_TYPE, ROBOTS_KEYS, SENSING_KEYS,
-                                 WORLD_KEYS, default_of)
+from swarm.scenario_keys import (
+    MAX_COVERAGE,
+    OBSTACLE_KEYS,
+    OBSTACLE_TYPE,
+    ROBOTS_KEYS,
+    SENSING_KEYS,
+    WORLD_KEYS,
+    default_of,
+)
 from swarm.step import RobotSpec
-from swarm.gamma import LeaderParams
 from swarm.world.geometry import is_convex_ccw
 from swarm.world.raycast import Scanner
 
@@ -139,10 +155,10 @@ class Scenario:
         fields = {**spec_fields("robots", self.robots), **spec_fields("sensing", self.sensing)}
         return RobotSpec(self.controller.law, self.controller.gains, limits=self.limits, escape=self.escape, **fields)
 
-    def with_seed(self, seed: int) -> "Scenario":
+    def with_seed(self, seed: int) -> Scenario:
         return replace(self, world=replace(self.world, seed=seed))
 
-    def with_duration(self, duration: float) -> "Scenario":
+    def with_duration(self, duration: float) -> Scenario:
         return replace(self, world=replace(self.world, duration=duration))
 
 

@@ -34,11 +34,20 @@ import zenoh
 
 from swarm import presence
 from swarm.config import parse_toml, robot_digest
-from swarm.messages import Command, Event, Hello, Leader, Run
 from swarm.keys import HELLO_HZ, RUN_HZ, Keys
 from swarm.limits import leader_problem
-from swarm.transport import (RATE_FACTOR, Drops, SlowLane, StopFlag, add_zenoh_arguments, decoding_callback,
-                             open_session, qos, setup_logging)
+from swarm.messages import Command, Event, Hello, Leader, Run
+from swarm.transport import (
+    RATE_FACTOR,
+    Drops,
+    SlowLane,
+    StopFlag,
+    add_zenoh_arguments,
+    decoding_callback,
+    open_session,
+    qos,
+    setup_logging,
+)
 from swarm.world.engine import RunResult
 from swarm.world.model import Snapshot, WorldModel
 from swarm.world.outbound import sense_messages, state_message
@@ -118,7 +127,7 @@ class Counters:
     delayed: int = 0
     stale: int = 0
     skipped: int = 0
-    latency: "LatencyHistogram" = field(default_factory=lambda: LatencyHistogram())
+    latency: LatencyHistogram = field(default_factory=lambda: LatencyHistogram())
 
     def as_dict(self, drops: dict) -> dict:
         percentiles = self.latency.percentiles()

@@ -148,5 +148,5 @@ def host_name(host: str) -> x509.GeneralName:
 
 
 def utcnow() -> dt.datetime:
-    return dt.datetime.now(dt.timezone.utc)
+    return dt.datetime.now(dt.UTC)
 

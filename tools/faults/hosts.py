@@ -139,7 +139,7 @@ class Hosts:
             subprocess.run(["ip", "netns", "del", name], capture_output=True)
         self._made = []
 
-    def __enter__(self) -> "Hosts":
+    def __enter__(self) -> Hosts:
         return self
 
     def __exit__(self, *exc) -> None:

@@ -85,7 +85,7 @@ class FaultProxy:
             self._loop.call_soon_threadsafe(self._loop.stop)
         self._thread.join(timeout=5.0)
 
-    def __enter__(self) -> "FaultProxy":
+    def __enter__(self) -> FaultProxy:
         return self
 
     def __exit__(self, *exc) -> None:

@@ -28,16 +28,16 @@ from contextlib import ExitStack, contextmanager
 from pathlib import Path
 
 from swarm.config import ConfigError
-from swarm.messages import Event, WorldState
 from swarm.keys import Keys
-from swarm.transport import Drops, client_args, decoding_callback, open_session
+from swarm.messages import Event, WorldState
 from swarm.tools.faults import hosts as hosts_module
 from swarm.tools.faults.plan import LINK_KINDS, Fault, FaultPlan, load_plan
-from swarm.tools.faults.report import Injected, Sample, report, table
 from swarm.tools.faults.proxy import FaultProxy, LinkFaults
+from swarm.tools.faults.report import Injected, Sample, report, table
 from swarm.tools.progress import Progress
 from swarm.tools.run.children import Children, free_port, router_argv
 from swarm.tools.run.up import RunSpec, prepare, role_argvs
+from swarm.transport import Drops, client_args, decoding_callback, open_session
 from swarm.world.scenario import add_scenario_overrides, load_with_overrides
 
 

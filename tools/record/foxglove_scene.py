@@ -46,7 +46,7 @@ class Look:
     obstacles: tuple[fm.CylinderPrimitive | fm.LinePrimitive, ...] = ()
 
     @classmethod
-    def of(cls, scenario: Scenario | None) -> "Look":
+    def of(cls, scenario: Scenario | None) -> Look:
         """A scenario's look; without one (a view not told the scenario): particles,
         links within the paper's r, no obstacles."""
         if scenario is None:

@@ -20,11 +20,11 @@ import zenoh
 
 from swarm import presence
 from swarm.config import read_source
-from swarm.messages import MESSAGES, BadMessage, Event
-from swarm.wire import Message
 from swarm.keys import HELLO_HZ, Keys
-from swarm.transport import RATE_FACTOR, StopFlag, add_zenoh_arguments, open_session, setup_logging
+from swarm.messages import MESSAGES, BadMessage, Event
 from swarm.tools.record.mcap_file import RecordingWriter, metadata_for, stamp_of
+from swarm.transport import RATE_FACTOR, StopFlag, add_zenoh_arguments, open_session, setup_logging
+from swarm.wire import Message
 
 log = logging.getLogger("swarm")
 

@@ -19,8 +19,8 @@ import zenoh
 
 from swarm.config import ConfigError
 from swarm.keys import message_type
-from swarm.transport import StopFlag, add_zenoh_arguments, open_session, setup_logging
 from swarm.tools.record.mcap_file import Recording, stream_messages
+from swarm.transport import StopFlag, add_zenoh_arguments, open_session, setup_logging
 
 log = logging.getLogger("swarm")
 

@@ -12,8 +12,8 @@ from typing import Any
 
 import numpy as np
 
-from swarm.messages import Command, Event, Leader, Sense, WorldState
 from swarm.keys import Keys
+from swarm.messages import Command, Event, Leader, Sense, WorldState
 from swarm.tools.record.mcap_file import RecordingWriter, metadata_for
 from swarm.world.model import Snapshot, WorldModel
 from swarm.world.outbound import sense_messages, state_message

@@ -23,9 +23,9 @@ from pathlib import Path
 import foxglove
 
 from swarm.config import ConfigError
-from swarm.transport import StopFlag, add_zenoh_arguments, open_session, setup_logging
 from swarm.tools.record.view_feed import LiveView
 from swarm.tools.record.view_layout import LAYOUT_ROBOTS, layout_text
+from swarm.transport import StopFlag, add_zenoh_arguments, open_session, setup_logging
 from swarm.world.scenario import Scenario, load_scenario
 
 log = logging.getLogger("swarm")

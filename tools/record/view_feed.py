@@ -22,7 +22,7 @@ import json
 import threading
 import time
 from collections import deque
-from typing import Callable
+from collections.abc import Callable
 
 import foxglove
 import numpy as np
@@ -31,8 +31,8 @@ from foxglove.channels import FrameTransformsChannel, LaserScanChannel, LogChann
 
 from swarm.keys import Keys
 from swarm.messages import Event, Leader, Sense, WorldState
-from swarm.transport import Drops, decoder
 from swarm.tools.record.foxglove_scene import Look, Trails, frame_transforms, laser_scan, scene_update, timestamp
+from swarm.transport import Drops, decoder
 from swarm.world.engine import hamiltonian_of
 from swarm.world.model import WorldModel
 from swarm.world.scenario import Scenario

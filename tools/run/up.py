@@ -22,9 +22,9 @@ from swarm.config import ConfigError
 from swarm.keys import Keys
 from swarm.laws import LAWS
 from swarm.messages import Run, WorldState
-from swarm.transport import Drops, Latest, client_args, decoding_callback, open_session
 from swarm.tools.progress import Progress
 from swarm.tools.run.children import Children, describe_exit, free_port, router_argv
+from swarm.transport import Drops, Latest, client_args, decoding_callback, open_session
 from swarm.world.scenario import Scenario, add_scenario_overrides, check_history, load_with_overrides
 
 

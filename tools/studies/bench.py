@@ -23,6 +23,7 @@ from pathlib import Path
 import numpy as np
 
 from swarm.keys import Keys
+from swarm.tools import markdown
 from swarm.tools.run.children import Children, free_port, read_pids, router_argv, started, swarm_command
 from swarm.tools.studies.procstat import cpu_s, rss_mb
 from swarm.tools.studies.runtime_bench import bench_runtime, run_up
@@ -31,7 +32,7 @@ from swarm.world.engine import Engine
 from swarm.world.engine_loop import step_loop
 from swarm.world.model import WorldModel
 from swarm.world.scenario import load_scenario
-from swarm.tools import markdown
+
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     benches = parser.add_subparsers(dest="name", required=True, metavar="BENCH")
@@ -174,6 +175,7 @@ def flood_run(scenario: str, robots: int, flood: bool, seconds: float) -> dict:
     """One realtime `swarm up`; after 5 s, for `seconds`: the world's CPU per tick and the
     late fraction of every robot but 2, with or without robot 2's key flooded."""
     import zenoh
+
     from swarm.messages import Command
     with watched_up(scenario, robots, seconds + 15, "swarm-flood-") as (pids, session, latest):
         _until_tick(latest, 50)
@@ -308,8 +310,9 @@ SCAN_BYTES = 1000 * 4
 def bench_recorder(args) -> list[dict]:
     """Messages/s that `swarm record` writes without loss, against the bare MCAP writer."""
     import msgpack
-    from swarm.transport import client_args, open_session
+
     from swarm.tools.record.mcap_file import RecordingWriter, read_recording
+    from swarm.transport import client_args, open_session
 
     count = 20000
     payloads = [msgpack.packb({"v": 1, "type": "sense", "stamp_ns": time.time_ns(), "robot": k % 100,

@@ -164,7 +164,7 @@ class Study:
     escape: str | None = None                 # see Trial.escape
 
     @classmethod
-    def from_args(cls, args: argparse.Namespace) -> "Study":
+    def from_args(cls, args: argparse.Namespace) -> Study:
         base = TRAPS[args.name] if args.name in TRAPS and args.scenario == BASE else args.scenario
         return cls(args.name, tuple(args.robots), args.trials, tuple(args.delta) if args.delta else None,
                    args.law, args.workers, args.seed, args.duration, base, args.escape)

@@ -58,7 +58,7 @@ def robot_main(args: argparse.Namespace) -> int:
 
 
 def _counters():
-    from swarm.world.server import Counters   # the world's own counting (a robot does not import it)
+    from swarm.world.server import Counters  # the world's own counting (a robot does not import it)
     return Counters()
 
 

@@ -52,7 +52,7 @@ async def _watch(url: str, seconds: float, connect_timeout: float) -> Watched:
                 break                  # advertised, but nothing ever came
             try:
                 frame = await asyncio.wait_for(ws.recv(), 0.5)
-            except asyncio.TimeoutError:
+            except TimeoutError:
                 continue
             if isinstance(frame, str):
                 op = json.loads(frame)

@@ -21,10 +21,10 @@ import numpy as np
 
 from swarm.keys import Keys
 from swarm.messages import Command, now_ns
-from swarm.transport import client_args, open_session
 from swarm.tools.run.children import Children, free_port, read_pids, router_argv, started, swarm_command
 from swarm.tools.studies.procstat import cpu_s, pss_mb, rss_mb
 from swarm.tools.studies.scaling import scaled, scaled_file
+from swarm.transport import client_args, open_session
 from swarm.world.model import WorldModel
 from swarm.world.outbound import sense_messages, state_message
 from swarm.world.scenario import load_scenario
