@@ -44,10 +44,10 @@ def test_another_benchs_flag_is_a_usage_error(bench, flag):
     assert done.returncode == 2 and "unrecognized arguments" in done.stderr
 
 
-def test_bench_without_a_name_prints_usage_and_exits_2():
+def test_bench_without_a_name_is_one_line_and_exit_2():
     done = _swarm("bench")
     assert done.returncode == 2
-    assert "usage: swarm bench" in done.stderr and "BENCH" in done.stderr
+    assert done.stderr.count("\n") == 1 and "swarm bench" in done.stderr and "BENCH" in done.stderr
 
 
 def test_the_documented_runtime_command_line_parses():

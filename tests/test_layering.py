@@ -13,7 +13,7 @@ PURE = ["swarm.law", "swarm.scenario_keys", "swarm.escape", "swarm.escape_loop",
         "swarm.gamma", "swarm.perception", "swarm.kinematics", "swarm.drive", "swarm.world.geometry",
         "swarm.world.obstacles", "swarm.world.metrics", "swarm.world.layouts", "swarm.world.raycast",
         "swarm.world.raycast_loop"]
-ALLOWED = {"numpy", "math", "dataclasses", "typing", "__future__"}
+ALLOWED = {"numpy", "math", "dataclasses", "typing", "collections.abc", "__future__"}
 
 
 def _file(module: str) -> Path:
@@ -42,7 +42,7 @@ def test_pure_modules_import_numpy_only(module):
         if name.startswith("swarm."):
             assert name in PURE, f"{module} imports the non-pure {name}"
         else:
-            assert name.split(".")[0] in ALLOWED, f"{module} imports {name}"
+            assert name in ALLOWED or name.split(".")[0] in ALLOWED, f"{module} imports {name}"
 
 
 def test_robot_side_never_imports_the_world_or_the_tools():
