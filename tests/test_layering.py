@@ -77,3 +77,14 @@ def test_the_folders_install_as_one_package():
     for folder, package in (("swarm", "swarm"), ("world", "swarm.world"), ("tools", "swarm.tools"),
                             ("scenarios", "swarm.scenarios")):
         assert _file(package) == ROOT / folder / "__init__.py"
+
+
+def test_only_the_ros2_room_imports_rosbags():
+    """The `[ros2]` extra is optional: nothing outside tools/ros2 may import rosbags or the room itself,
+    so every other verb runs on an install without it (swarm/cli.py imports a verb's module only when it runs)."""
+    for folder, package in (("swarm", "swarm"), ("world", "swarm.world"), ("tools", "swarm.tools")):
+        for module, path in _modules(folder, package):
+            if module.startswith("swarm.tools.ros2"):
+                continue
+            for name in _imports(path):
+                assert not name.startswith(("rosbags", "swarm.tools.ros2")), f"{module} imports {name}"
