@@ -29,6 +29,7 @@ VERBS = {
     "deploy": ("swarm.tools.deploy.cli", "certificates (mutual TLS), per-host bundles and access control for real hosts"),
     "export": ("swarm.tools.record.foxglove_export", "convert a recording to Foxglove's well-known schemas"),
     "view": ("swarm.tools.record.view", "serve a running swarm live to Foxglove over its WebSocket protocol"),
+    "ros2": ("swarm.tools.ros2.bridge", "a running swarm as ROS 2 robots over rmw_zenoh (the [ros2] extra)"),
     "experiment": ("swarm.tools.studies.experiment",
                    "Monte-Carlo experiments of the paper's Sec. VI (Fig. 7-10) and of the escape layer's traps"),
     "faults": ("swarm.tools.faults.run", "run a scenario under a fault plan and report what each fault did"),

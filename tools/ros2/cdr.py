@@ -69,6 +69,15 @@ def laser_frame(robot: int) -> str:
     return f"robot_{robot}/laser"
 
 
+# builtin_interfaces/Time's sec is an int32: a stamp must fit it.
+MAX_STAMP_S = 2.0 ** 31 - 1
+
+
+def stampable(seconds: float) -> bool:
+    """A time (s) a ROS 2 stamp can hold: finite, 0 … MAX_STAMP_S."""
+    return math.isfinite(seconds) and 0.0 <= seconds <= MAX_STAMP_S
+
+
 def _time(seconds: float) -> object:
     """builtin_interfaces/Time of a simulated time in s (>= 0)."""
     t = typestore().types["builtin_interfaces/msg/Time"]
