@@ -79,12 +79,22 @@ def test_the_folders_install_as_one_package():
         assert _file(package) == ROOT / folder / "__init__.py"
 
 
-def test_only_the_ros2_room_imports_rosbags():
-    """The `[ros2]` extra is optional: nothing outside tools/ros2 may import rosbags or the room itself,
-    so every other verb runs on an install without it (swarm/cli.py imports a verb's module only when it runs)."""
+def _top_level_imports(path: Path):
+    for node in ast.parse(path.read_text()).body:
+        if isinstance(node, ast.Import):
+            yield from (a.name for a in node.names)
+        elif isinstance(node, ast.ImportFrom) and node.module:
+            yield node.module
+
+
+def test_only_the_ros2_room_imports_rosbags_and_only_when_used():
+    """The `[ros2]` extra is optional: nothing outside tools/ros2 imports rosbags, nothing imports
+    the room at module level (swarm/cli.py imports a verb's module only when it runs; `swarm export`
+    imports the ros2 exporter only for that format), and the room loads rosbags on first use."""
     for folder, package in (("swarm", "swarm"), ("world", "swarm.world"), ("tools", "swarm.tools")):
         for module, path in _modules(folder, package):
             if module.startswith("swarm.tools.ros2"):
+                assert not any(n.startswith("rosbags") for n in _top_level_imports(path)), module
                 continue
-            for name in _imports(path):
-                assert not name.startswith(("rosbags", "swarm.tools.ros2")), f"{module} imports {name}"
+            assert not any(n.startswith("rosbags") for n in _imports(path)), module
+            assert not any(n.startswith("swarm.tools.ros2") for n in _top_level_imports(path)), module

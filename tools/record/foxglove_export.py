@@ -31,7 +31,7 @@ from swarm.tools.record.mcap_file import read_recording
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("format", choices=("foxglove",))
+    parser.add_argument("format", choices=("foxglove", "ros2"), help="ros2: a ROS 2 bag (docs/ros2.md)")
     parser.add_argument("source", metavar="IN.mcap")
     parser.add_argument("target", metavar="OUT.mcap")
 
@@ -82,6 +82,9 @@ def export(source: str, target: str) -> int:
 
 
 def run(args: argparse.Namespace) -> int:
+    if args.format == "ros2":   # the [ros2] extra's own exporter, imported only when asked for
+        from swarm.tools.ros2.export import run as run_ros2
+        return run_ros2(args)
     ticks = export(args.source, args.target)
     print(f"swarm export: wrote {ticks} scene updates and transforms to {args.target}", file=sys.stderr)
     return 0

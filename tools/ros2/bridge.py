@@ -16,7 +16,7 @@ publisher holds its liveliness token. Zenoh's callbacks only hand messages
 over; one thread converts and publishes the newest of each.
 
 Every message from the swarm is hostile, checked as the view checks it: a
-state of more than MAX_ROS2_ROBOTS robots (or of more robots than --scenario's),
+state of more than MAX_ROS2_ROBOTS robots (tools/ros2/cdr.py; or more than --scenario's),
 and a sense whose robot is not its key's or not one of the latest state's, are
 dropped and counted.
 """
@@ -45,9 +45,6 @@ from swarm.world.scenario import load_scenario
 
 log = logging.getLogger("swarm")
 
-# Robots made ROS 2 robots: three tokens and two publishers each; a state of more is dropped
-# (a hostile one would otherwise have the bridge declare tokens without end).
-MAX_ROS2_ROBOTS = 1000
 # How long the publishing thread sleeps without news (s).
 IDLE_S = 0.05
 BRIDGE_NODE = "swarm_bridge"
@@ -92,7 +89,7 @@ def run(args: argparse.Namespace) -> int:
     setup_logging("ros2")
     scenario = load_scenario(args.scenario) if args.scenario else None
     config = BridgeConfig(domain=domain_of(args.ros_domain, dict(os.environ)),
-                          max_robots=min(MAX_ROS2_ROBOTS, scenario.robots.count) if scenario else MAX_ROS2_ROBOTS,
+                          max_robots=min(cdr.MAX_ROS2_ROBOTS, scenario.robots.count if scenario else cdr.MAX_ROS2_ROBOTS),
                           prefix=args.prefix)
     stop = StopFlag()
     session = open_session(args, stop)

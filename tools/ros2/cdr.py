@@ -13,13 +13,16 @@ from __future__ import annotations
 
 import math
 from functools import lru_cache
+from typing import TYPE_CHECKING
 
 import numpy as np
-from rosbags.typesys import Stores, get_typestore
-from rosbags.typesys.store import Typestore
 
+from swarm.config import ConfigError
 from swarm.messages import Leader, Scan
 from swarm.tools.ros2.rmw import WireError
+
+if TYPE_CHECKING:
+    from rosbags.typesys.store import Typestore
 
 STRING = "std_msgs/msg/String"
 LASER_SCAN = "sensor_msgs/msg/LaserScan"
@@ -29,12 +32,21 @@ TF_MESSAGE = "tf2_msgs/msg/TFMessage"
 CLOCK = "rosgraph_msgs/msg/Clock"
 POSE_STAMPED = "geometry_msgs/msg/PoseStamped"
 TYPES = (STRING, LASER_SCAN, TWIST, ODOMETRY, TF_MESSAGE, CLOCK, POSE_STAMPED)
+# Robots made ROS 2 robots (bridge) or exported (export): more in one state is refused, so a
+# hostile message cannot have either declare topics without end.
+MAX_ROS2_ROBOTS = 1000
 WORLD_FRAME = "world"
 LEADER_FRAME = "swarm/leader"
 
 
 @lru_cache(maxsize=1)
-def typestore() -> Typestore:
+def typestore() -> "Typestore":
+    """rosbags' ROS 2 Jazzy types, loaded on first use: a ROS 2 verb on an install without the
+    `[ros2]` extra says so in one line (swarm/cli.py prints a ConfigError) instead of a traceback."""
+    try:
+        from rosbags.typesys import Stores, get_typestore
+    except ModuleNotFoundError as e:
+        raise ConfigError(f"needs {e.name}, which this install lacks: pip install 'swarm-flocking[ros2]'") from None
     return get_typestore(Stores.ROS2_JAZZY)
 
 
@@ -180,6 +192,12 @@ def twist(v: float, omega: float) -> bytes:
     types = typestore().types
     return serialize(types[TWIST](linear=_vector(v, 0.0), angular=types["geometry_msgs/msg/Vector3"](
         x=0.0, y=0.0, z=float(omega))), TWIST)
+
+
+def planar_twist(vx: float, vy: float) -> bytes:
+    """A point robot's velocity (m/s) as a Twist in world axes: it has no body frame."""
+    types = typestore().types
+    return serialize(types[TWIST](linear=_vector(vx, vy), angular=_vector(0.0, 0.0)), TWIST)
 
 
 def pose_stamped(seconds: float, frame: str, x: float, y: float, yaw: float) -> bytes:
