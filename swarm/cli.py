@@ -27,7 +27,7 @@ VERBS = {
     "analyze": ("swarm.tools.record.analyze", "metrics, Hamiltonian, message statistics and figures from an MCAP file"),
     "replay": ("swarm.tools.record.replay", "republish an MCAP recording into zenoh"),
     "deploy": ("swarm.tools.deploy.cli", "certificates (mutual TLS), per-host bundles and access control for real hosts"),
-    "export": ("swarm.tools.record.foxglove_export", "convert a recording to Foxglove's well-known schemas"),
+    "export": ("swarm.tools.record.foxglove_export", "convert a recording to Foxglove's well-known schemas, or to a ROS 2 bag"),
     "view": ("swarm.tools.record.view", "serve a running swarm live to Foxglove over its WebSocket protocol"),
     "ros2": ("swarm.tools.ros2.bridge", "a running swarm as ROS 2 robots over rmw_zenoh (the [ros2] extra)"),
     "experiment": ("swarm.tools.studies.experiment",
