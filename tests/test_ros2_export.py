@@ -114,3 +114,19 @@ def test_a_file_that_is_not_mcap_is_one_line_and_exit_2(tmp_path):
     done = _swarm("export", "ros2", str(source), str(tmp_path / "out.mcap"))
     assert done.returncode == 2 and "Traceback" not in done.stderr
     assert len(done.stderr.strip().splitlines()) == 1
+
+
+BLOCK_ROSBAGS = ("import sys; sys.modules['rosbags'] = None; from swarm.cli import main; "
+                 "sys.exit(main(sys.argv[1:]))")
+
+
+@pytest.mark.parametrize("argv", [["ros2", "--connect", "tcp/127.0.0.1:9"], ["export", "ros2", "IN", "OUT"]])
+def test_without_the_ros2_extra_a_ros2_verb_says_so_in_one_line(tmp_path, argv):
+    """An install without rosbags (here: its import refused) runs every other verb and says what a ROS 2 one needs."""
+    if argv[0] == "export":
+        source = tmp_path / "in.mcap"
+        RecordingWriter(source, {"scenario": ""}).close()
+        argv = ["export", "ros2", str(source), str(tmp_path / "out.mcap")]
+    done = subprocess.run([sys.executable, "-c", BLOCK_ROSBAGS, *argv], capture_output=True, text=True, timeout=120)
+    assert done.returncode == 2 and "Traceback" not in done.stderr, done.stderr
+    assert "swarm-flocking[ros2]" in done.stderr and len(done.stderr.strip().splitlines()) == 1

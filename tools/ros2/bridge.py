@@ -88,9 +88,10 @@ def domain_of(flag: int | None, environ: dict[str, str]) -> int:
 def run(args: argparse.Namespace) -> int:
     setup_logging("ros2")
     scenario = load_scenario(args.scenario) if args.scenario else None
+    robots = scenario.robots.count if scenario else cdr.MAX_ROS2_ROBOTS
     config = BridgeConfig(domain=domain_of(args.ros_domain, dict(os.environ)),
-                          max_robots=min(cdr.MAX_ROS2_ROBOTS, scenario.robots.count if scenario else cdr.MAX_ROS2_ROBOTS),
-                          prefix=args.prefix)
+                          max_robots=min(cdr.MAX_ROS2_ROBOTS, robots), prefix=args.prefix)
+    cdr.typestore()   # without the [ros2] extra: one line now, before any session
     stop = StopFlag()
     session = open_session(args, stop)
     try:
