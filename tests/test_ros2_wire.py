@@ -9,8 +9,9 @@ Sources of the expected values written in below:
   NN/MP/MS, '/' mangled to '%', qos_to_keyexpr's fields);
 * the attachment: rmw_zenoh's AttachmentData (attachment_helpers.hpp: sequence number, source
   timestamp, 16-byte GID), serialised field by field: int64 LE, int64 LE, a length byte, the bytes;
-* the RIHS01 hashes: those ROS 2 Jazzy's rosidl generates for its interfaces (String's is the one
-  rmw_zenoh's docs/design.md quotes for /chatter).
+* the RIHS01 hashes: those ROS 2 Jazzy's rosidl generates for its interfaces, as they appear in the
+  rmw_zenoh key expressions of ROS 2 systems (String's on /chatter: `ros2 topic pub /chatter`), here
+  written out, not computed, so that rosbags' own hashing is what is tested.
 """
 
 from __future__ import annotations
