@@ -7,8 +7,9 @@ Sources of the expected values written in below:
   (``<namespace>::dds_::<Name>_``);
 * the liveliness tokens: liveliness_utils.cpp (``@ros2_lv``, the chunk order of Entity's constructor,
   NN/MP/MS, '/' mangled to '%', qos_to_keyexpr's fields);
-* the attachment: rmw_zenoh's AttachmentData (attachment_helpers.hpp: sequence number, source
-  timestamp, 16-byte GID), serialised field by field: int64 LE, int64 LE, a length byte, the bytes;
+* the attachment: rmw_zenoh's AttachmentData of its Zenoh 1.x releases (attachment_helpers.hpp as the
+  Jazzy API docs give it: sequence number, source timestamp, 16-byte GID), serialised field by field:
+  int64 LE, int64 LE, a length byte, the bytes (older releases sent named text fields instead);
 * the RIHS01 hashes: those ROS 2 Jazzy's rosidl generates for its interfaces, as they appear in the
   rmw_zenoh key expressions of ROS 2 systems (String's on /chatter: `ros2 topic pub /chatter`), here
   written out, not computed, so that rosbags' own hashing is what is tested.

@@ -85,7 +85,9 @@ class Qos:
 
 
 # What rmw_zenoh leaves out of a token's QoS because it is its own default (qos.cpp); a
-# subscriber reads an empty field as that default. Deadline, lifespan and liveliness
+# subscriber reads an empty field as that default. Volatile, as the tokens of rmw_zenoh's
+# Zenoh 1.x releases show it (a default publisher announces ``::,10:,:,:,,``, a latched
+# /tf_static ``:1:,1:,:,:,,``); the 2024 sources read had transient local. Deadline, lifespan and liveliness
 # are always the defaults here (infinite, infinite, automatic), so their fields stay empty.
 RMW_ZENOH_DEFAULT_QOS = Qos(reliability=1, durability=2, history=1, depth=42)
 
