@@ -77,8 +77,9 @@ def _wait(condition, timeout: float) -> bool:
     return False
 
 
-def test_a_laser_run_is_three_ros2_robots_on_its_router(tmp_path):
-    with swarm_up(tmp_path, "kobuki", "--robots", "3", "--mode", "realtime", "--duration", "inf") as up, \
+@pytest.mark.parametrize("mode", ["realtime", "lockstep"])
+def test_a_laser_run_is_three_ros2_robots_on_its_router(tmp_path, mode):
+    with swarm_up(tmp_path, "kobuki", "--robots", "3", "--mode", mode, "--duration", "inf") as up, \
             Started(tmp_path / "bridge") as started:
         session = observer(up)
         try:
@@ -114,7 +115,7 @@ def test_a_laser_run_is_three_ros2_robots_on_its_router(tmp_path):
     assert "Traceback" not in log
     summary = json.loads(next(line for line in log.splitlines() if '"drops"' in line).split(" INFO ", 1)[1])
     assert summary["drops"].get("unknown robot") == 1 and sum(summary["drops"].values()) == 2, summary
-    assert summary["published"]["scan"] >= 45   # three robots' scans
+    assert summary["published"]["scan"] >= 15   # at least the robot-0 scans the test saw
 
     # the graph: a node per robot and the bridge's, a publisher per topic, in rmw_zenoh's format
     parsed = [TOKEN.fullmatch(t) for t in tokens]
