@@ -21,9 +21,9 @@ import pytest
 
 pytest.importorskip("rosbags")
 
+from processes import Started, observer, swarm_up  # noqa: E402
 from rosbags.typesys import Stores, get_typestore  # noqa: E402
 
-from processes import Started, observer, swarm_up  # noqa: E402
 from swarm.keys import Keys  # noqa: E402
 from swarm.messages import Sense  # noqa: E402
 from swarm.tools.ros2.bridge import domain_of  # noqa: E402

@@ -26,8 +26,17 @@ from rosbags.typesys import Stores, get_typestore  # noqa: E402
 
 from swarm.messages import Leader, Scan  # noqa: E402
 from swarm.tools.ros2 import cdr  # noqa: E402
-from swarm.tools.ros2.rmw import (ATTACHMENT_SIZE, Attachment, Node, Publisher, Qos, WireError,  # noqa: E402
-                                  dds_type_name, mangle, topic_key)
+from swarm.tools.ros2.rmw import (  # noqa: E402
+    ATTACHMENT_SIZE,
+    Attachment,
+    Node,
+    Publisher,
+    Qos,
+    WireError,
+    dds_type_name,
+    mangle,
+    topic_key,
+)
 
 PUBLISHED_RIHS01 = {
     "std_msgs/msg/String": "RIHS01_df668c740482bbd48fb39d76a70dfd4bd59db1288021743503259e948f6b1a18",

@@ -38,9 +38,9 @@ import zenoh
 from swarm.config import ConfigError
 from swarm.keys import Keys
 from swarm.messages import Leader, Sense, WorldState
-from swarm.transport import Drops, StopFlag, add_zenoh_arguments, decoder, open_session, setup_logging
 from swarm.tools.ros2 import cdr
 from swarm.tools.ros2.rmw import MAX_DOMAIN, Node, Publisher, Qos
+from swarm.transport import Drops, StopFlag, add_zenoh_arguments, decoder, open_session, setup_logging
 from swarm.world.scenario import load_scenario
 
 log = logging.getLogger("swarm")
@@ -108,7 +108,7 @@ def run(args: argparse.Namespace) -> int:
 class _Robot:
     """One simulated robot's ROS 2 node and publishers."""
 
-    def __init__(self, bridge: "Bridge", robot: int) -> None:
+    def __init__(self, bridge: Bridge, robot: int) -> None:
         self.robot = robot
         self.node = bridge.node(f"robot_{robot}")
         self.odom = bridge.publisher(self.node, f"/robot_{robot}/odom", cdr.ODOMETRY)

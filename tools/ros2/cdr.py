@@ -40,7 +40,7 @@ LEADER_FRAME = "swarm/leader"
 
 
 @lru_cache(maxsize=1)
-def typestore() -> "Typestore":
+def typestore() -> Typestore:
     """rosbags' ROS 2 Jazzy types, loaded on first use: a ROS 2 verb on an install without the
     `[ros2]` extra says so in one line (swarm/cli.py prints a ConfigError) instead of a traceback."""
     try:

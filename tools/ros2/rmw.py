@@ -150,7 +150,7 @@ class Attachment:
         return _ATTACHMENT.pack(self.sequence, self.stamp_ns, GID_SIZE, self.gid)
 
     @classmethod
-    def unpack(cls, data: bytes) -> "Attachment":
+    def unpack(cls, data: bytes) -> Attachment:
         if len(data) != ATTACHMENT_SIZE:
             raise WireError(f"an attachment is {ATTACHMENT_SIZE} bytes, not {len(data)}")
         sequence, stamp_ns, size, gid = _ATTACHMENT.unpack(data)
