@@ -27,7 +27,8 @@ VERBS = {
     "record": ("swarm.tools.record.recorder", "record the swarm's key space into an MCAP file"),
     "analyze": ("swarm.tools.record.analyze", "metrics, Hamiltonian, message statistics and figures from an MCAP file"),
     "replay": ("swarm.tools.record.replay", "republish an MCAP recording into zenoh"),
-    "deploy": ("swarm.tools.deploy.cli", "certificates (mutual TLS), per-host bundles and access control for real hosts"),
+    "deploy": ("swarm.tools.deploy.cli",
+               "certificates (mutual TLS), per-host bundles and access control for real hosts"),
     "export": ("swarm.tools.record.foxglove_export", "convert a recording to Foxglove's well-known schemas"),
     "view": ("swarm.tools.record.view", "serve a running swarm live to Foxglove over its WebSocket protocol"),
     "experiment": ("swarm.tools.studies.experiment",
@@ -51,7 +52,7 @@ class OneLineParser(argparse.ArgumentParser):
         sys.exit(2)
 
 
-def _clip(text: str) -> str:
+def _clip(text: object) -> str:
     text = " ".join(str(text).split())
     return text if len(text) <= MAX_ERROR_CHARS else text[:MAX_ERROR_CHARS] + "…"
 

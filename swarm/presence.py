@@ -9,6 +9,7 @@ from importlib import metadata
 
 import zenoh
 
+from swarm.keys import Keys
 from swarm.messages import Hello, Run
 
 # Label fields on the wire hold at most this many characters.
@@ -59,7 +60,7 @@ class Greeter:
 WORLD_QUERY_S = 2.0
 
 
-def world_present(session, keys) -> bool:
+def world_present(session: zenoh.Session, keys: Keys) -> bool:
     """Whether a world's liveliness token is present now (a liveliness query: the
     router answers from the tokens it knows, at once)."""
     replies = session.liveliness().get(keys.alive("world", "*"), timeout=WORLD_QUERY_S)

@@ -310,7 +310,8 @@ class Rule:
 RULES = (
     Rule(("controller.d",), "`d < r`"),
     Rule(("sensing.range_max",), "`range_min < range_max`"),
-    Rule(("world.bounds", "robots.spawn_box"), "a box is [[xmin, ymin], [xmax, ymax]] with xmin < xmax and ymin < ymax"),
+    Rule(("world.bounds", "robots.spawn_box"),
+         "a box is [[xmin, ymin], [xmax, ymax]] with xmin < xmax and ymin < ymax"),
     Rule(("world.duration",), "`duration` is a whole number of `dt`, and at most "
                               f"{MAX_DURATION:.0e} s".replace("e+0", "e") + " unless `inf`: an open-ended run, "
                               "which keeps no per-tick history (no `--out`); the schema says only > 0, since JSON "
@@ -330,7 +331,8 @@ RULES = (
     Rule(("controller.law",), "with lidar sensing, only a law that needs no robot/obstacle labels (`laser sensing` "
                               "in the law table)"),
     Rule(("robots.radius",), "lidar sensing needs `radius > 0` (a laser cannot see particles)"),
-    Rule(("obstacles.vertices", "obstacles.to"), "a polygon has at least 3 vertices, strictly convex, counter-clockwise; a wall's ends differ"),
+    Rule(("obstacles.vertices", "obstacles.to"),
+         "a polygon has at least 3 vertices, strictly convex, counter-clockwise; a wall's ends differ"),
     Rule(("escape.window", "escape.ramp"), f"at most {MAX_WINDOW_TICKS:,} ticks of `world.dt`".replace(",", " ")),
 )
 

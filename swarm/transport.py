@@ -227,15 +227,16 @@ SLOW_RING = 16
 SLOW_PAUSE_S = 0.01
 
 
-class SlowLane:
+class SlowLane(Generic[M]):
     """A subscriber for slow, non-tick traffic (hellos, run announcements): a zenoh
     ring drained by its own thread, which decodes at most per_s messages a second
     and counts the rest it sees as "over budget", so a flood on such a key never
     runs Python on the thread that delivers sense messages and commands. The thread
     ends when the session closes."""
 
-    def __init__(self, session: zenoh.Session, key: str, kind, drops: Drops, deliver: Callable[[object, str], None],
-                 per_s: float, check: Callable[[object, str], str | None] | None = None,
+    def __init__(self, session: zenoh.Session, key: str, kind: type[M], drops: Drops,
+                 deliver: Callable[[M, str], None], per_s: float,
+                 check: Callable[[M, str], str | None] | None = None,
                  admit: Callable[[str], str | None] | None = None) -> None:
         self.subscriber = session.declare_subscriber(key, zenoh.handlers.RingChannel(SLOW_RING))
         self.per_s = per_s
@@ -245,7 +246,7 @@ class SlowLane:
                                         name=f"slow {key}")
         self._thread.start()
 
-    def _drain(self, ring) -> None:
+    def _drain(self, ring: zenoh.handlers.Handler[zenoh.Sample]) -> None:
         second, taken = -1, 0
         while True:
             try:

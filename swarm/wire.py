@@ -260,7 +260,9 @@ class Array(Kind):
 
     def describe(self) -> str:
         shape = ", ".join("K" if d is None else str(d) for d in self.shape)
-        return f"array `{self.dtype}` ({shape}{',' if len(self.shape) == 1 else ''}){f', {self.unit}' if self.unit else ''}"
+        comma = "," if len(self.shape) == 1 else ""
+        unit = f", {self.unit}" if self.unit else ""
+        return f"array `{self.dtype}` ({shape}{comma}){unit}"
 
 
 @dataclasses.dataclass(frozen=True)
