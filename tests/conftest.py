@@ -2,6 +2,7 @@ import dataclasses
 import gc
 import json
 from collections import Counter
+from collections.abc import Mapping
 from pathlib import Path
 
 import jsonschema
@@ -53,6 +54,8 @@ def check_against_recorded_schemas(path: Path) -> Counter:
         message = json_view(msgpack.unpackb(m.data, raw=False))
         errors = sorted(validator.iter_errors(message), key=str)
         assert not errors, f"{m.topic}: {errors[0].message} at {list(errors[0].absolute_path)}"
-        assert set(message) == set(validator.schema["properties"]), m.topic
-        checked[validator.schema["title"]] += 1
+        schema = validator.schema
+        assert isinstance(schema, Mapping), m.topic   # every schema of ours is an object, never `true`/`false`
+        assert set(message) == set(schema["properties"]), m.topic
+        checked[schema["title"]] += 1
     return checked

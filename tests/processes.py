@@ -14,6 +14,7 @@ import subprocess
 import sys
 import threading
 import time
+from collections.abc import Sequence
 from contextlib import contextmanager
 from pathlib import Path
 
@@ -126,7 +127,7 @@ class Started:
         logs.mkdir(parents=True, exist_ok=True)
         self.procs: dict[str, subprocess.Popen] = {}
 
-    def start(self, name: str, argv: list[str], prefix: list[str] = ()) -> subprocess.Popen:
+    def start(self, name: str, argv: list[str], prefix: Sequence[str] = ()) -> subprocess.Popen:
         """`swarm ARGV` (argv[0] == "swarm" is allowed), optionally under a prefix such as `ip netns exec NS`."""
         argv = argv[1:] if argv and argv[0] == "swarm" else argv
         return self.command(name, [*prefix, sys.executable, "-m", "swarm.cli", *argv])
@@ -185,6 +186,7 @@ class Watch:
             session.declare_subscriber(KEYS.cmd(robot), decoding_callback(Command, drops, self._command))
 
     def _state(self, state: WorldState, _key: str) -> None:
+        assert state.late is not None   # WorldState.__post_init__ fills a missing one with zeros
         with self.lock:
             self.rows.append((time.monotonic(), state.tick, float(np.hypot(*state.p.T).max())))
             self.late.append(state.late.copy())

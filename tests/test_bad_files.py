@@ -17,7 +17,7 @@ import numpy as np
 import pytest
 import zstandard
 from mcap.data_stream import RecordBuilder
-from mcap.records import Channel, Chunk, Header, Message, Metadata
+from mcap.records import Channel, Chunk, Header, McapRecord, Message, Metadata
 from processes import free_port
 
 from swarm.messages import WorldState
@@ -38,7 +38,8 @@ def _prelude(b: RecordBuilder) -> None:
 
 def _chunk(records: bytes, *, declared: int | None = None, frame: bytes | None = None) -> Chunk:
     data = frame if frame is not None else zstandard.ZstdCompressor().compress(records)
-    return Chunk(message_start_time=0, message_end_time=0, uncompressed_size=len(records) if declared is None else declared,
+    return Chunk(message_start_time=0, message_end_time=0,
+                 uncompressed_size=len(records) if declared is None else declared,
                  uncompressed_crc=0, compression="zstd", data=data)
 
 
@@ -123,7 +124,8 @@ def _states_file(path: Path, robots_per_tick: list[int]) -> Path:
     """A recording of the golden scenario whose states have these robot counts."""
     b = RecordBuilder()
     _prelude(b)
-    records = [Channel(id=1, schema_id=0, topic="swarm/world/state", message_encoding="msgpack", metadata={})]
+    records: list[McapRecord] = [Channel(id=1, schema_id=0, topic="swarm/world/state", message_encoding="msgpack",
+                                         metadata={})]
     for tick, n in enumerate(robots_per_tick):
         state = WorldState(tick=tick, time=tick * 0.01, q=np.zeros((n, 2)), p=np.zeros((n, 2)),
                            alive=np.ones(n, dtype=np.uint8), late=np.zeros(n, dtype=np.uint32))
@@ -174,7 +176,8 @@ def test_analyze_of_a_run_with_gaps_gives_the_runs_length(tmp_path):
     n = _golden_robots()
     b = RecordBuilder()
     _prelude(b)
-    records = [Channel(id=1, schema_id=0, topic="swarm/world/state", message_encoding="msgpack", metadata={})]
+    records: list[McapRecord] = [Channel(id=1, schema_id=0, topic="swarm/world/state", message_encoding="msgpack",
+                                         metadata={})]
     for tick in (0, 1, 7, 10):   # ticks 2-6, 8, 9 lost
         state = WorldState(tick=tick, time=tick * 0.01, q=np.arange(2 * n, dtype=float).reshape(n, 2) * 3,
                            p=np.zeros((n, 2)), alive=np.ones(n, dtype=np.uint8), late=np.zeros(n, dtype=np.uint32))
@@ -217,7 +220,7 @@ def test_replay_of_many_topics_stops_on_sigterm(tmp_path):
     """50 000 keys: declaring a publisher for each up front took ~45 s (20 000: 18 s), SIGTERM ignored meanwhile."""
     b = RecordBuilder()
     _prelude(b)
-    records = []
+    records: list[McapRecord] = []
     for i in range(50_000):
         records.append(Channel(id=i + 1, schema_id=0, topic=f"swarm/many/{i}", message_encoding="msgpack",
                                metadata={}))

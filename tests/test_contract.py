@@ -39,7 +39,8 @@ def test_every_recorded_message_is_exactly_its_recorded_schema(tmp_path, name, s
 
 
 def test_hand_built_messages_of_every_type_and_option_validate():
-    scan = Scan(start=-np.pi, increment=np.pi / 500, range_min=0.02, range_max=4.0, ranges=np.full(1000, 4.0, np.float32))
+    scan = Scan(start=-np.pi, increment=np.pi / 500, range_min=0.02, range_max=4.0,
+                ranges=np.full(1000, 4.0, np.float32))
     messages = [
         Sense(robot=1, tick=2, time=0.2, dt=0.1, pose=np.zeros(3), velocity=np.zeros(2), points=np.ones((3, 2))),
         Sense(robot=1, tick=2, time=0.2, dt=0.1, pose=np.zeros(3), velocity=np.zeros(2), points=np.zeros((0, 2)),

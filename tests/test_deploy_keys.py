@@ -195,7 +195,8 @@ def deploy(*argv: str) -> int:
     try:
         return main(["deploy", *argv])
     except SystemExit as e:   # argparse's usage errors
-        return int(e.code)
+        assert isinstance(e.code, int), e.code
+        return e.code
 
 
 def refused(capsys, *argv: str) -> str:

@@ -142,6 +142,7 @@ def test_the_deploy_walkthrough_runs_as_written_on_three_hosts(tmp_path):
                 done = subprocess.run([*prefix[tag], "bash", "-euo", "pipefail", "-c", text], capture_output=True,
                                       text=True, env=env, timeout=120, cwd=tmp_path)
                 assert done.returncode == 0, (text, done.stderr)
+        assert status_output is not None, "the walkthrough ran no `swarm status`"
         same_shape(expected, status_output)
 
         world, recorder = procs.procs["hub-world"], procs.procs["hub-record"]

@@ -72,8 +72,8 @@ def test_the_registry_is_what_commands_and_robots_may_name():
     assert Command.map_schema()["properties"]["model"]["enum"] == list(MODELS)
     assert all(DRIVES[name].name == name for name in DRIVES)
     assert {name: DRIVES[name].heading for name in DRIVES} == {"point": False, "unicycle": True}
-    assert isinstance(RobotSpec("sakai", LawParams(), model="unicycle", offset=0.2).drive, Unicycle)
-    assert RobotSpec("sakai", LawParams(), model="unicycle", offset=0.2).drive.offset == 0.2
+    drive = RobotSpec("sakai", LawParams(), model="unicycle", offset=0.2).drive
+    assert isinstance(drive, Unicycle) and drive.offset == 0.2
 
 
 def test_the_world_and_the_robot_build_the_scenarios_drive():

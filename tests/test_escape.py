@@ -16,7 +16,7 @@ from swarm.laws import Seen
 from swarm.step import control_points, escaping_step
 from swarm.tools.studies.experiment import Trial, area_end, run_trial, trial_scenario
 from swarm.world.engine import Engine, simulate
-from swarm.world.scenario import load_scenario
+from swarm.world.scenario import Polygon, load_scenario
 
 GAINS = LawParams()
 
@@ -69,6 +69,7 @@ def test_in_free_space_escape_never_fires_and_theorem1_still_holds(free):
     escaping = simulate(_on(free), record_hamiltonian=True)
     np.testing.assert_array_equal(escaping.q, plain.q)
     np.testing.assert_array_equal(escaping.p, plain.p)
+    assert escaping.hamiltonian is not None   # record_hamiltonian=True
     rise = np.diff(escaping.hamiltonian)
     assert rise.max() <= 1e-9 * np.abs(escaping.hamiltonian).max()
 
@@ -80,6 +81,7 @@ def test_each_robot_alone_computes_the_bits_of_the_batch_and_the_scalar_twin_agr
     scenario = dataclasses.replace(load_scenario(SCENARIOS / "pocket.toml").with_duration(160.0),
                                    robots=dataclasses.replace(load_scenario("pocket").robots, count=6))
     engine = Engine(scenario)
+    assert engine.escape is not None   # the pocket scenario has escape on
     states = [EscapeState(*(getattr(engine.escape, f.name)[i:i + 1] for f in dataclasses.fields(EscapeState)))
               for i in range(6)]
     ps = [engine.p[i:i + 1].copy() for i in range(6)]
@@ -134,7 +136,9 @@ def test_the_pocket_holds_the_papers_law_and_escape_frees_every_robot():
 
 def test_the_kobuki_flock_gets_past_the_box_whole_only_with_escape():
     box = load_scenario("kobuki_box")
-    end = max(v[0] for v in box.obstacles[0].vertices)
+    obstacle = box.obstacles[0]
+    assert isinstance(obstacle, Polygon)
+    end = max(v[0] for v in obstacle.vertices)
     stuck = simulate(dataclasses.replace(box, escape=EscapeParams()))
     assert not (stuck.q[-1][:, 0] > end).all()
     result = simulate(box)
@@ -160,7 +164,8 @@ def test_lockstep_up_with_escaping_kobuki_unicycles_equals_sim(tmp_path):
     scenario_file.write_text(text)
     scenario = load_scenario(scenario_file)
     engine = Engine(scenario)
-    stages = set()
+    assert engine.escape is not None   # kobuki_box has escape on
+    stages: set[str] = set()
     for _ in range(scenario.world.ticks):
         engine.step()
         stages |= {"pushing"} if (engine.escape.active & ~engine.escape.circling).any() else set()

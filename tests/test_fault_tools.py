@@ -79,7 +79,8 @@ def _state(tick, p, alive=None, late=None, losses=None):
     n = len(p)
     counts = lambda c: np.zeros(n, np.uint32) if c is None else np.asarray(c, np.uint32)  # noqa: E731
     return WorldState(tick=tick, time=tick * 0.1, q=np.arange(2 * n, dtype=float).reshape(n, 2) * 3.0,
-                      p=np.asarray(p, float), alive=np.ones(n, np.uint8) if alive is None else np.asarray(alive, np.uint8),
+                      p=np.asarray(p, float),
+                      alive=np.ones(n, np.uint8) if alive is None else np.asarray(alive, np.uint8),
                       late=counts(late),
                       losses=counts(losses))
 
@@ -173,7 +174,8 @@ def _frame(i: int, size: int = 20) -> bytes:
 def _read_frames(sock, count, timeout, done=None):
     """Frames as they come back, until `count` of them (or `done(frames)`), or no byte for `timeout` s."""
     sock.settimeout(timeout)
-    out, buf = [], b""
+    out: list[tuple[float, int]] = []
+    buf = b""
     try:
         while len(out) < count and not (done and done(out)):
             chunk = sock.recv(65536)

@@ -12,6 +12,8 @@ also once a message has gained a field declared with ``absent=``.
 
 import dataclasses
 import json
+from collections.abc import Callable
+from typing import TypeVar
 
 import msgpack
 import numpy as np
@@ -22,10 +24,11 @@ from swarm.keys import message_type
 from swarm.messages import MESSAGES, Command, Scan, Sense, WorldState
 from swarm.tools.record.analyze import analyze
 from swarm.tools.record.mcap_file import read_recording
-from swarm.wire import Array, BadMessage, Int, Nested, Real, wire
+from swarm.wire import Array, BadMessage, Int, Message, Nested, Real, wire
 
 DATA = ROOT / "tests" / "data"
 GOLDEN = ("golden", "golden_unicycle")
+T = TypeVar("T")
 # Fields each file's messages were written without, by message type: what `absent=` must fill in.
 WRITTEN_WITHOUT = {
     "golden": {"sense": {"scan"}, "cmd": {"model"}, "state": {"late", "losses"}},
@@ -37,7 +40,12 @@ def _recorded(name: str) -> list[tuple[str, bytes]]:
     """(message type, payload) of every message of a golden file, in file order."""
     recording = read_recording(DATA / f"{name}.mcap")
     assert recording.complete and not recording.error
-    return [(message_type(m.topic), m.data) for m in recording.messages]
+    out = []
+    for m in recording.messages:
+        kind = message_type(m.topic)
+        assert kind is not None, m.topic
+        out.append((kind, m.data))
+    return out
 
 
 def _fields(message) -> dict:
@@ -49,14 +57,16 @@ def _same(a, b) -> bool:
         return isinstance(a, np.ndarray) and isinstance(b, np.ndarray) and a.dtype == b.dtype \
             and np.array_equal(a, b)
     if dataclasses.is_dataclass(a) and dataclasses.is_dataclass(b):
-        return all(_same(x, y) for x, y in zip(_fields(a).values(), _fields(b).values()))
+        return all(_same(x, y) for x, y in zip(_fields(a).values(), _fields(b).values(), strict=True))
     return a == b
 
 
-def _extended(cls: type, *fields: tuple) -> type:
+def _extended(cls: type[T], *fields: tuple) -> type[T]:
     """The declaration of cls with fields added, as a later version of the code would
     declare them (kw_only, so where a field goes changes no construction)."""
-    return dataclasses.make_dataclass(cls.__name__, fields, bases=(cls,), frozen=True, kw_only=True)
+    later = dataclasses.make_dataclass(cls.__name__, fields, bases=(cls,), frozen=True, kw_only=True)
+    assert issubclass(later, cls)   # make_dataclass is typed as returning a bare `type`
+    return later
 
 
 # A field every type gains, read as 0 from a message written without it.
@@ -68,7 +78,7 @@ CHARGE = ("charge", np.ndarray, wire(Array("<f8", ("N",)), "battery charge of ea
 GAIN = ("gain", float, wire(Real(), "receiver gain", default=1.0, absent=1.0))
 
 
-def _later_declarations() -> dict[str, type]:
+def _later_declarations() -> dict[str, type[Message]]:
     scan = _extended(Scan, GAIN)
     later = {kind: _extended(cls, HOPS) for kind, cls in MESSAGES.items()}
     later["state"] = _extended(WorldState, HOPS, CHARGE)
@@ -110,6 +120,7 @@ def test_a_golden_file_lacks_only_fields_declared_with_absent(name):
             if not callable(absent):
                 assert getattr(message, field) == absent, field
         if kind == "cmd":
+            assert isinstance(message, Command)
             assert message.model == ("unicycle" if name == "golden_unicycle" else "point")
 
 
@@ -119,14 +130,16 @@ def test_a_golden_file_decodes_after_a_field_with_absent_is_added(name):
     for kind, payload in _recorded(name):
         today, extended = MESSAGES[kind].unpack(payload), later[kind].unpack(payload)
         assert type(extended) is later[kind]
-        assert extended.hops == 0
+        added = _fields(extended)   # the later fields, which the declarations mypy sees lack
+        assert added["hops"] == 0
         for field, value in _fields(today).items():
             if field == "scan" and value is not None:
-                assert extended.scan.gain == 1.0 and _same(extended.scan, value)
+                assert added["scan"].gain == 1.0 and _same(added["scan"], value)
             else:
-                assert _same(getattr(extended, field), value), (kind, field)
+                assert _same(added[field], value), (kind, field)
         if kind == "state":
-            assert extended.charge.shape == (len(today.q),) and not extended.charge.any()
+            assert isinstance(today, WorldState)
+            assert added["charge"].shape == (len(today.q),) and not added["charge"].any()
 
 
 def test_a_message_with_the_new_field_reads_back_and_an_old_receiver_refuses_it():
@@ -135,8 +148,10 @@ def test_a_message_with_the_new_field_reads_back_and_an_old_receiver_refuses_it(
     later = _later_declarations()
     payload = next(p for kind, p in _recorded("golden_unicycle") if kind == "cmd")
     old = Command.unpack(payload)
-    newer = later["cmd"](**_fields(old), hops=2)
-    assert later["cmd"].unpack(newer.pack()).hops == 2
+    # the later Command's fields are made at run time: its constructor is one mypy cannot see
+    declare: Callable[..., Message] = later["cmd"]
+    newer = declare(**_fields(old), hops=2)
+    assert _fields(later["cmd"].unpack(newer.pack()))["hops"] == 2
     with pytest.raises(BadMessage, match="unknown field 'hops'") as refused:
         Command.unpack(newer.pack())
     assert refused.value.reason == "bad field"
@@ -148,6 +163,7 @@ def test_a_version_bump_leaves_no_golden_message_readable(name):
     for kind, payload in _recorded(name):
         bumped = dataclasses.make_dataclass(kind, (), bases=(MESSAGES[kind],), namespace={"VERSION": 2},
                                             frozen=True, kw_only=True)
+        assert issubclass(bumped, Message)   # make_dataclass is typed as returning a bare `type`
         with pytest.raises(BadMessage) as refused:
             bumped.unpack(payload)
         assert refused.value.reason == "wrong version"
@@ -156,7 +172,9 @@ def test_a_version_bump_leaves_no_golden_message_readable(name):
 def test_messages_are_keyword_only():
     payload = next(p for kind, p in _recorded("golden_unicycle") if kind == "cmd")
     command = Command.unpack(payload)
+    # called as untyped code would call it: the refusal under test is the runtime's, not mypy's
+    construct: Callable[..., object] = Command
     with pytest.raises(TypeError):
-        Command(command.robot, command.tick, command.velocity)
+        construct(command.robot, command.tick, command.velocity)
     for cls in (*MESSAGES.values(), Scan):
         assert all(f.kw_only for f in dataclasses.fields(cls)), cls.__name__

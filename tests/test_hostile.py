@@ -36,7 +36,8 @@ def test_robot_2s_own_credentials_cannot_crash_stall_or_speed_up_the_swarm(tmp_p
                   "--metrics", str(metrics)) as up:
         pids = up.pids()
         keys = up.logs / "keys"
-        with session_as(keys / "hosts/observer/zenoh.json5") as watcher, session_as(keys / "hosts/robot-2/zenoh.json5") as attacker:
+        with session_as(keys / "hosts/observer/zenoh.json5") as watcher, \
+                session_as(keys / "hosts/robot-2/zenoh.json5") as attacker:
             states = Watch(watcher)
             states.until_tick(20)
             cmd2 = attacker.declare_publisher(KEYS.cmd(2), congestion_control=zenoh.CongestionControl.BLOCK)

@@ -49,8 +49,9 @@ def test_every_key_any_role_may_write_has_a_router_limit(per_second):
         for ident in ([0, 1, 2] if role == "robot" else [0]):
             for written in KEYS.writes(role, ident):   # the world writes every robot's sense: "*"
                 for key in [written.replace("*", str(i)) for i in range(3)] if "*" in written else [written]:
-                    channel = KEYS.channel_of(key)
-                    if channel.pace == BURST or (channel.pace == TICK and per_second is None):
+                    found = KEYS.channel_of(key)
+                    assert found is not None, (role, key)   # a key a role writes is a declared channel
+                    if found.pace == BURST or (found.pace == TICK and per_second is None):
                         continue
                     assert key in limits and 0 < limits[key] < math.inf, (role, key)
     assert limits[KEYS.hello(2)] < limits.get(KEYS.cmd(2), math.inf), "a hello's limit is its own slow rate"

@@ -99,10 +99,10 @@ def test_swarm_up_fails_naming_a_robot_killed_mid_run(tmp_path):
     with swarm_up(tmp_path, "diamond", "--duration", "20", "--json") as up:
         pids = up.pids()
         with observer(up) as session:
-            latest = Latest()
+            latest: Latest[WorldState] = Latest()
             session.declare_subscriber(Keys().state, decoding_callback(WorldState, Drops("test"), latest.put))
             deadline = time.monotonic() + 60
-            while (latest.get() is None or latest.get().tick < 20) and time.monotonic() < deadline:
+            while ((state := latest.get()) is None or state.tick < 20) and time.monotonic() < deadline:
                 time.sleep(0.05)
             assert latest.get() is not None, "the run never started"
             os.kill(pids["robot-2"], signal.SIGKILL)

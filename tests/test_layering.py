@@ -18,7 +18,9 @@ ALLOWED = {"numpy", "math", "dataclasses", "typing", "__future__"}
 
 def _file(module: str) -> Path:
     # resolve(): through the swarm/world and swarm/tools symlinks to the folder itself.
-    return Path(importlib.util.find_spec(module).origin).resolve()
+    spec = importlib.util.find_spec(module)
+    assert spec is not None and spec.origin is not None, f"{module} is not a module file"
+    return Path(spec.origin).resolve()
 
 
 def _imports(path: Path):
@@ -54,7 +56,8 @@ def test_robot_side_never_imports_the_world_or_the_tools():
 def test_the_tools_have_no_import_cycle():
     graph = {module: {name for name in _imports(path) if name.startswith("swarm.tools")}
              for module, path in _modules("tools", "swarm.tools")}
-    seen, done = set(), set()
+    seen: set[str] = set()
+    done: set[str] = set()
 
     def visit(module, trail):
         assert module not in seen - done, f"import cycle: {' -> '.join([*trail, module])}"

@@ -29,8 +29,9 @@ def readme_commands() -> list[str]:
     """The fenced block of README.md's "A swarm assembled by hand"."""
     text = (ROOT / "README.md").read_text()
     section = text[text.index("## A swarm assembled by hand"):]
-    block = re.search(r"```sh\n(.*?)```", section, re.S).group(1)
-    return [line.strip() for line in block.splitlines() if line.strip()]
+    block = re.search(r"```sh\n(.*?)```", section, re.S)
+    assert block is not None, "README.md's hand-assembled swarm has no ```sh block"
+    return [line.strip() for line in block.group(1).splitlines() if line.strip()]
 
 
 def finished_metrics(log: str) -> dict:
@@ -111,7 +112,7 @@ def test_a_wall_clock_leader_follows_the_worlds_ticks_and_a_differing_robot_is_r
         procs.start("router", ["router", "--listen", endpoint])
         assert wait_for_port(port, 20.0)
         with open_session(client_args(endpoint)) as session:
-            newest = {}
+            newest: dict[str, int] = {}
 
             def on_state(sample):
                 state = WorldState.unpack(sample.payload.to_bytes())
@@ -169,13 +170,13 @@ def test_connection_failures_are_one_line(tmp_path):
         procs.start("router", ["router", "--zenoh-config", str(keys / "hosts" / "router" / "zenoh.json5")])
         assert wait_for_port(port, 20.0)
 
-        def robot(*zenoh):
+        def run_robot(*zenoh: str) -> subprocess.CompletedProcess[str]:
             return subprocess.run([sys.executable, "-m", "swarm.cli", "robot", "--id", "0", "--scenario", "faults",
                                    *zenoh], capture_output=True, text=True, timeout=60)
-        refused = robot("--zenoh-config", str(tmp_path / "wrong.json5"))
+        refused = run_robot("--zenoh-config", str(tmp_path / "wrong.json5"))
         assert refused.returncode == 2
         _one_line_error(refused, "refused user 'robot-0': wrong user or password")
-        anonymous = robot("--connect", endpoint)
+        anonymous = run_robot("--connect", endpoint)
         assert anonymous.returncode == 2
         _one_line_error(anonymous, "refused a session without credentials")
     bad = subprocess.run([sys.executable, "-m", "swarm.cli", "status", "--connect", "tcp/"], capture_output=True,

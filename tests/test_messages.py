@@ -1,6 +1,7 @@
 """Message round trips and the validation every receiver relies on."""
 
 import math
+from typing import Any
 
 import msgpack
 import numpy as np
@@ -9,8 +10,8 @@ import pytest
 from swarm.messages import MAX_ELEMENTS, BadMessage, Command, Event, Leader, Sense, WorldState, encode_array
 
 
-def _sense(**kw):
-    base = dict(robot=3, tick=7, time=0.7, dt=0.1, pose=np.array([1.0, 2.0, 0.5]),
+def _sense(**kw: Any) -> Sense:
+    base: dict[str, Any] = dict(robot=3, tick=7, time=0.7, dt=0.1, pose=np.array([1.0, 2.0, 0.5]),
                 velocity=np.array([0.1, -0.2]), points=np.array([[1.5, 2.0], [0.3, 0.4]]))
     base.update(kw)
     return Sense(**base)

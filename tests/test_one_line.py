@@ -80,6 +80,7 @@ def test_a_robot_token_with_a_superscript_id_does_not_crash_status_and_a_closed_
         # `swarm status | head`: the reader is gone before status writes
         status = subprocess.Popen([sys.executable, "-m", "swarm.cli", "status", "--connect", f"tcp/127.0.0.1:{port}"],
                                   stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+        assert status.stdout is not None and status.stderr is not None   # both are pipes
         status.stdout.close()
         stderr = status.stderr.read()
         status.wait(timeout=60)

@@ -60,4 +60,5 @@ def test_a_stalled_realtime_world_skips_the_ticks_it_missed(tmp_path):
     # arrive in the first second after the stall; the pace is this run's, measured before the stall
     period = watch.seconds_per_tick(end=stopped)
     burst = [t for t, _, _ in watch.rows if resumed <= t <= resumed + 1.0]
-    assert len(burst) <= 1.0 / period + 10, f"{len(burst)} states in the first 1 s after the stall ({period:.3f} s a tick)"
+    assert len(burst) <= 1.0 / period + 10, \
+        f"{len(burst)} states in the first 1 s after the stall ({period:.3f} s a tick)"

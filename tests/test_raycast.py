@@ -123,7 +123,7 @@ def test_a_beam_along_a_wall_hits_its_near_end():
     # beam 0 points along +x exactly: a wall from 3 m to 1 m ahead reads 1 m, one
     # from 1.5 m to 3 m reads 1.5 m; a scanner on a wall's line, inside it, sees out
     np.testing.assert_array_equal(fast[:, 0], [1.0, 1.5, 4.0])
-    own = [None] * 3
+    own: list[int | None] = [None] * 3
     for i in range(3):   # the per-ray twin, one scanner and its wall at a time
         one = Shapes(disk_center=np.zeros((0, 2)), disk_radius=np.zeros(0), seg_a=shapes.seg_a[i:i + 1],
                      seg_b=shapes.seg_b[i:i + 1])

@@ -69,6 +69,7 @@ def test_a_recorder_whose_disk_fills_stops_with_one_line_and_a_readable_file(sma
                     break
                 time.sleep(0.001)
         code = recorder.wait(timeout=30)
+        assert recorder.stderr is not None   # a pipe
         stderr = recorder.stderr.read()
     finally:
         for proc in (recorder, router):

@@ -38,7 +38,7 @@ def test_recorded_lockstep_run_has_every_message_and_analyses_like_up_and_sim(tm
     assert recording.complete
     checked = check_against_recorded_schemas(mcap)   # real processes' messages, events included
     assert checked["swarm.Event"] >= 20 + 2 and checked["swarm.Cmd"] >= 20 * 200
-    seen = {("sense", i): set() for i in range(20)} | {("cmd", i): set() for i in range(20)}
+    seen: dict[tuple[str, int], set[int]] = {(kind, i): set() for kind in ("sense", "cmd") for i in range(20)}
     for m in recording.messages:
         if m.topic.endswith("/sense"):
             s = Sense.unpack(m.data)
@@ -49,7 +49,7 @@ def test_recorded_lockstep_run_has_every_message_and_analyses_like_up_and_sim(tm
     for (kind, robot), ticks in seen.items():
         assert set(range(201 if kind == "sense" else 200)) <= ticks, (kind, robot)
     # per channel: sequence numbers count up from 0 without a hole
-    by_topic = {}
+    by_topic: dict[str, list[int]] = {}
     for m in recording.messages:
         by_topic.setdefault(m.topic, []).append(m.sequence)
     assert all(seq == list(range(len(seq))) for seq in by_topic.values())
@@ -146,7 +146,7 @@ def test_sigterm_finishes_the_file(tmp_path):
                 assert time.monotonic() < deadline, "recorder never came up"
                 time.sleep(0.1)
             for k in range(500):
-                session.put("swarm/robot/3/cmd", Command(robot=3, tick=k, velocity=[0.0, 0.0]).pack())
+                session.put("swarm/robot/3/cmd", Command(robot=3, tick=k, velocity=np.zeros(2)).pack())
             time.sleep(1.0)
         recorder.send_signal(signal.SIGTERM)
         assert recorder.wait(timeout=10) == 0
@@ -167,7 +167,8 @@ def test_foxglove_export_of_a_laser_run_has_a_laser_scan_per_robot(tmp_path):
     subprocess.run([sys.executable, "-m", "swarm.cli", "export", "foxglove", str(mcap), str(out)],
                    check=True, capture_output=True, timeout=120)
     recording = read_recording(out)
-    scans = {c.topic for c in recording.channels.values() if recording.schemas[c.schema_id].name == "foxglove.LaserScan"}
+    scans = {c.topic for c in recording.channels.values()
+             if recording.schemas[c.schema_id].name == "foxglove.LaserScan"}
     assert scans == {f"/robot_{i}/scan" for i in range(8)}
     assert sum(m.topic == "/robot_0/scan" for m in recording.messages) == 21
 

@@ -11,9 +11,9 @@ from swarm.robot import Brain
 from swarm.step import RobotSpec
 
 
-def _sense(tick, points=np.zeros((0, 2)), pose=(0.0, 0.0)):
+def _sense(tick: int, points: np.ndarray | None = None, pose: tuple[float, float] = (0.0, 0.0)) -> Sense:
     return Sense(robot=0, tick=tick, time=tick * 0.1, dt=0.1, pose=np.array([*pose, 0.0]),
-                 velocity=np.zeros(2), points=points)
+                 velocity=np.zeros(2), points=np.zeros((0, 2)) if points is None else points)
 
 
 def test_one_robot_step_is_the_batched_law_for_that_robot():
@@ -80,10 +80,11 @@ def test_a_robot_follows_the_announced_run_and_no_other_while_it_runs():
     node.on_leader(Leader(tick=0, time=0.0, q=np.array([5.0, 0.0]), p=np.array([0.1, 0.0])), "k")
     assert [c.tick for c in out.sent] == [0]
     node.on_run(_run(8), "k")                           # another run while sense messages come
-    assert node.run.run == 7 and drops.as_dict() == {"another run": 1}
+    assert node.run is not None and node.run.run == 7 and drops.as_dict() == {"another run": 1}
     node.on_run(_run(7, phase="finished", mode="lockstep"), "k")
     assert node.finished and np.all(node.brain.p == 0.0)
     node.on_run(_run(9), "k")                           # the next run, from a clean start
+    assert node.run is not None
     assert node.run.run == 9 and not node.lockstep and not node.finished and node.last_tick == -1
     node.on_sense(_sense(0), "k")                       # realtime: no wait for the leader
     assert [c.tick for c in out.sent] == [0, 0]
@@ -113,9 +114,10 @@ def test_realtime_reads_the_newest_good_leader_from_a_zenoh_ring():
             leader(tick, 1.0 + tick)
         session.put("test/leader", Leader(tick=3, time=0.0, q=np.array([1e308, 0.0]), p=np.zeros(2)).pack())
         node.on_sense(_sense(3), "k")
+        assert node.leader is not None
         assert node.leader.tick == 2 and node.leader.q[0] == 3.0 and drops.as_dict() == {"out of bounds": 1}
         node.on_sense(_sense(4), "k")          # nothing new: the last good leader stays
-        assert node.leader.tick == 2
+        assert node.leader is not None and node.leader.tick == 2
         leader(5, 9.0)
         node.on_sense(_sense(5), "k")
-        assert node.leader.tick == 5 and [c.tick for c in out.sent] == [3, 4, 5]
+        assert node.leader is not None and node.leader.tick == 5 and [c.tick for c in out.sent] == [3, 4, 5]

@@ -4,6 +4,7 @@ wall-clock leader's tick numbering, the light robot install."""
 import subprocess
 import sys
 import tomllib
+from typing import Any
 
 import pytest
 from conftest import ROOT
@@ -69,8 +70,9 @@ def test_a_run_announcement_is_bounded():
     good = Run(run=1, phase="running", mode="lockstep", tick=3, dt=0.1, timeout=2.0, robots=8, digest="ab",
                host="h", pid=1, version="0.1.0")
     assert Run.unpack(good.pack()) == good
-    for bad in [{"mode": "fast"}, {"phase": "paused"}, {"host": "x" * 65}, {"digest": "a\nb"}, {"dt": float("nan")},
-                {"dt": 0.0}, {"timeout": 1e6}]:
+    bads: list[dict[str, Any]] = [{"mode": "fast"}, {"phase": "paused"}, {"host": "x" * 65}, {"digest": "a\nb"},
+                                  {"dt": float("nan")}, {"dt": 0.0}, {"timeout": 1e6}]
+    for bad in bads:
         with pytest.raises(BadMessage):
             Run.unpack(Run(**{**good.__dict__, **bad}).pack())
 

@@ -122,8 +122,8 @@ def test_every_built_in_scenario_validates_loads_and_runs_a_tick(name):
     data = BASES[name]
     jsonschema.validate(data, json.loads(SCHEMA_FILE.read_text()), cls=jsonschema.Draft202012Validator)
     assert TomlValidator(json_schema()).is_valid(data)
-    scenario = load_scenario(builtins()[name])
-    one_tick = load_scenario(builtins()[name], Overrides(duration=scenario.world.dt))
+    scenario = load_scenario(name)
+    one_tick = load_scenario(name, Overrides(duration=scenario.world.dt))
     result = simulate(one_tick)
     assert result.q.shape == (2, scenario.robots.count, 2)
     assert np.all(np.isfinite(result.q)) and np.all(np.isfinite(result.p))
@@ -159,9 +159,9 @@ def test_derived_defaults_follow_the_key_they_derive_from():
     assert _load({"robots": {"positions": [[0.0, 0.0], [1.0, 0.0]]}}).robots.count == 2
 
 
-def _out_of_bounds(k: Key) -> list:
+def _out_of_bounds(k: Key) -> list[object]:
     """Values the declaration refuses by a bound of its own (not a rule between keys)."""
-    values = []
+    values: list[object] = []
     if k.maximum is not None and not k.open_ended:
         values.append(k.maximum * 10 + 1)
     if k.below is not None:

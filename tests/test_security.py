@@ -89,7 +89,8 @@ def test_a_relay_on_robot_2s_link_reads_no_payload_over_tls(tmp_path, scheme):
     (over plain TCP, the control, both are)."""
     port = free_port()
     configs = write_keys(3, f"{scheme}/127.0.0.1:{port}", tmp_path / "keys", plaintext=scheme == "tcp")
-    down, up = b"MARKER-FROM-THE-LEADER-" + os.urandom(8).hex().encode(), b"MARKER-OF-ROBOT-2-" + os.urandom(8).hex().encode()
+    down = b"MARKER-FROM-THE-LEADER-" + os.urandom(8).hex().encode()
+    up = b"MARKER-OF-ROBOT-2-" + os.urandom(8).hex().encode()
     with _router(configs["router"], port), Relay(port) as relay, \
             session_as(configs["leader"]) as leader, session_as(configs["world"]) as world, \
             session_as(configs["robot-2"], f"{scheme}/127.0.0.1:{relay.port}") as robot:
@@ -97,7 +98,8 @@ def test_a_relay_on_robot_2s_link_reads_no_payload_over_tls(tmp_path, scheme):
         def put_round():
             leader.put("swarm/leader", down)
             robot.put("swarm/robot/2/cmd", up)
-        assert _put_until(lambda: len(at_robot) >= 20 and len(at_world) >= 20, put_round), (len(at_robot), len(at_world))
+        assert _put_until(lambda: len(at_robot) >= 20 and len(at_world) >= 20, put_round), \
+            (len(at_robot), len(at_world))
         captured = bytes(relay.captured)
     assert relay.connections == 1 and len(captured) > 20 * len(down)
     assert (down in captured, up in captured) == ((False, False) if scheme == "tls" else (True, True))
@@ -155,12 +157,12 @@ def test_a_relay_that_flips_bytes_delivers_no_altered_command(tmp_path, scheme):
                                 f"{scheme}/127.0.0.1:{relay.port}", "5.0"], capture_output=True, text=True, timeout=60)
         assert robot.returncode == 0, robot.stderr
         time.sleep(0.5)
-        arrived = [payload for _, payload in arrived]
+        payloads = [payload for _, payload in arrived]
     sent = {_tampered(n) for n in range(int(robot.stdout.split()[-1]))}
-    altered = [p for p in arrived if p not in sent]
-    print(f"{scheme}: sent {len(sent)}, arrived {len(arrived)}, altered {len(altered)}, "
+    altered = [p for p in payloads if p not in sent]
+    print(f"{scheme}: sent {len(sent)}, arrived {len(payloads)}, altered {len(altered)}, "
           f"flips {relay.flipped}, connections {relay.connections}")
-    assert relay.flipped >= 1 and arrived
+    assert relay.flipped >= 1 and payloads
     if scheme == "tls":
         assert altered == []
         assert relay.connections >= 2, "the link should have failed on the flipped byte and reconnected"
@@ -290,7 +292,8 @@ def test_a_robot_added_later_logs_in_and_speaks_only_for_itself(tmp_path):
                 robot.put("swarm/robot/0/cmd", b"as robot 0")
                 robot_0.put("swarm/robot/0/cmd", b"robot 0's own")
             assert _put_until(lambda: sum(payload == b"its own" for _, payload in commands) >= 10
-                              and sum(payload == b"robot 0's own" for _, payload in commands) >= 10, put_round), commands
+                              and sum(payload == b"robot 0's own" for _, payload in commands) >= 10,
+                              put_round), commands
             time.sleep(0.3)
             assert b"as robot 0" not in {payload for _, payload in commands}
             assert {k for k, _ in commands} == {"swarm/robot/2/cmd", "swarm/robot/0/cmd"}

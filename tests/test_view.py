@@ -99,7 +99,8 @@ def test_the_viewers_credentials_cannot_publish_on_the_swarms_keys(tmp_path):
         up.pids()
         keys = up.logs / "keys"
         seen = watch(f"ws://127.0.0.1:{port}", seconds=2.0)      # the viewer's rights suffice to view
-        with session_as(keys / "hosts/recorder/zenoh.json5") as witness, session_as(keys / "hosts/observer/zenoh.json5") as watcher, \
+        with session_as(keys / "hosts/recorder/zenoh.json5") as witness, \
+                session_as(keys / "hosts/observer/zenoh.json5") as watcher, \
                 session_as(keys / "hosts/viewer/zenoh.json5") as viewer:
             got: dict[str, list[bytes]] = {}
             witness.declare_subscriber(KEYS.everything, lambda s: got.setdefault(str(s.key_expr), []).append(

@@ -111,6 +111,7 @@ def test_hostile_messages_are_dropped_and_counted_before_they_are_drawn():
 
 def test_metrics_follow_the_states_late_counts():
     view = LiveView(foxglove.Context(), load_scenario("free"))
+    assert view.scenario is not None and view.model is not None   # given a scenario, the view has both
     n = view.scenario.robots.count
     first = view._metrics(_state(n, 10), None, True)
     later = WorldState(tick=12, time=1.2, q=view.model.q.copy(), p=np.ones((n, 2)), alive=np.ones(n, np.uint8),

@@ -85,10 +85,11 @@ def test_an_event_nested_1000_deep_does_not_end_the_view(tmp_path):
 
 async def _flood(url: str, subscriptions: int) -> None:
     from websockets.asyncio.client import connect
+    from websockets.typing import Subprotocol
     deadline = time.monotonic() + 60
     while True:
         try:
-            ws = await connect(url, subprotocols=[SUBPROTOCOL], open_timeout=5)
+            ws = await connect(url, subprotocols=[Subprotocol(SUBPROTOCOL)], open_timeout=5)
             break
         except OSError:
             if time.monotonic() > deadline:

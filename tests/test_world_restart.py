@@ -33,7 +33,7 @@ def test_robots_stop_when_the_world_dies_and_resume_when_it_is_back(tmp_path):
                 with lock:
                     commands.append((time.monotonic(), Command.unpack(sample.payload.to_bytes())))
             session.declare_subscriber("swarm/robot/*/cmd", on)
-            collisions = []
+            collisions: list[Event] = []
             session.declare_subscriber("swarm/world/events", lambda sample: collisions.extend(
                 e for e in [Event.unpack(sample.payload.to_bytes())] if e.kind == "collision"))
             world = started.start("world", world_argv)
@@ -51,13 +51,19 @@ def test_robots_stop_when_the_world_dies_and_resume_when_it_is_back(tmp_path):
             world.kill()
             world.wait()
             killed = time.monotonic()
+
             # every robot commands zero once it has heard no sense for 3 ticks: only its own watchdog
             # sends a command with no world to answer (how soon is the robot's unit test, not this one's)
-            stopped = lambda c: {m.robot for t, m in c if t > killed and not np.any(m.velocity)} == {0, 1, 2, 3}
+            def stopped(c: list[tuple[float, Command]]) -> bool:
+                return {m.robot for t, m in c if t > killed and not np.any(m.velocity)} == {0, 1, 2, 3}
+
             assert wait_until(stopped, 60)
             world = started.start("world", world_argv)
             restarted = time.monotonic()
-            resumed = lambda c: {m.robot for t, m in c if t > restarted and 0 < m.tick < 20 and np.any(m.velocity)}
+
+            def resumed(c: list[tuple[float, Command]]) -> set[int]:
+                return {m.robot for t, m in c if t > restarted and 0 < m.tick < 20 and np.any(m.velocity)}
+
             assert wait_until(lambda c: resumed(c) == {0, 1, 2, 3}, 60)
             assert all(proc.poll() is None for proc in [router, *others, world])
             assert collisions == []
