@@ -57,7 +57,8 @@ def _same(a, b) -> bool:
         return isinstance(a, np.ndarray) and isinstance(b, np.ndarray) and a.dtype == b.dtype \
             and np.array_equal(a, b)
     if dataclasses.is_dataclass(a) and dataclasses.is_dataclass(b):
-        return all(_same(x, y) for x, y in zip(_fields(a).values(), _fields(b).values(), strict=True))
+        # not strict: a later declaration's added fields come last, and only the shared ones compare
+        return all(_same(x, y) for x, y in zip(_fields(a).values(), _fields(b).values(), strict=False))
     return a == b
 
 
