@@ -13,7 +13,9 @@ PURE = ["swarm.law", "swarm.scenario_keys", "swarm.escape", "swarm.escape_loop",
         "swarm.gamma", "swarm.perception", "swarm.kinematics", "swarm.drive", "swarm.world.geometry",
         "swarm.world.obstacles", "swarm.world.metrics", "swarm.world.layouts", "swarm.world.raycast",
         "swarm.world.raycast_loop"]
-ALLOWED = {"numpy", "math", "dataclasses", "typing", "__future__"}
+# collections.abc by its full name only: it is where typing's Callable lives now (pyupgrade's
+# UP035 moves the import there); the rest of collections stays out of the pure modules.
+ALLOWED = {"numpy", "math", "dataclasses", "typing", "__future__", "collections.abc"}
 
 
 def _file(module: str) -> Path:
@@ -44,7 +46,7 @@ def test_pure_modules_import_numpy_only(module):
         if name.startswith("swarm."):
             assert name in PURE, f"{module} imports the non-pure {name}"
         else:
-            assert name.split(".")[0] in ALLOWED, f"{module} imports {name}"
+            assert name in ALLOWED or name.split(".")[0] in ALLOWED, f"{module} imports {name}"
 
 
 def test_robot_side_never_imports_the_world_or_the_tools():
