@@ -13,12 +13,16 @@ PURE = ["swarm.law", "swarm.scenario_keys", "swarm.escape", "swarm.escape_loop",
         "swarm.gamma", "swarm.perception", "swarm.kinematics", "swarm.drive", "swarm.world.geometry",
         "swarm.world.obstacles", "swarm.world.metrics", "swarm.world.layouts", "swarm.world.raycast",
         "swarm.world.raycast_loop"]
-ALLOWED = {"numpy", "math", "dataclasses", "typing", "collections.abc", "__future__"}
+# collections.abc by its full name only: it is where typing's Callable lives now (pyupgrade's
+# UP035 moves the import there); the rest of collections stays out of the pure modules.
+ALLOWED = {"numpy", "math", "dataclasses", "typing", "__future__", "collections.abc"}
 
 
 def _file(module: str) -> Path:
     # resolve(): through the swarm/world and swarm/tools symlinks to the folder itself.
-    return Path(importlib.util.find_spec(module).origin).resolve()
+    spec = importlib.util.find_spec(module)
+    assert spec is not None and spec.origin is not None, f"{module} is not a module file"
+    return Path(spec.origin).resolve()
 
 
 def _imports(path: Path):
@@ -54,7 +58,8 @@ def test_robot_side_never_imports_the_world_or_the_tools():
 def test_the_tools_have_no_import_cycle():
     graph = {module: {name for name in _imports(path) if name.startswith("swarm.tools")}
              for module, path in _modules("tools", "swarm.tools")}
-    seen, done = set(), set()
+    seen: set[str] = set()
+    done: set[str] = set()
 
     def visit(module, trail):
         assert module not in seen - done, f"import cycle: {' -> '.join([*trail, module])}"
