@@ -33,7 +33,7 @@ from swarm.wire import (
 )
 
 __all__ = ["MAX_ELEMENTS", "BadMessage", "Scan", "Sense", "Command", "Leader", "WorldState", "Event", "Run",
-           "Hello", "EVENT_KINDS", "RUN_MODES", "RUN_PHASES", "MESSAGES", "MODELS", "encode_array", "now_ns"]
+           "Hello", "EVENT_KINDS", "RUN_MODES", "RUN_PHASES", "MESSAGES", "MODELS", "now_ns"]
 
 EVENT_KINDS = ("joined", "lost", "late", "stopped", "collision", "started", "finished", "mismatch")
 RUN_MODES = ("lockstep", "realtime")
@@ -221,10 +221,3 @@ class Hello(Message):
 # Every message type, by its TYPE. **contract**
 MESSAGES: dict[str, type[Message]] = {cls.TYPE: cls for cls in (Sense, Command, Leader, WorldState, Event, Run,
                                                                  Hello)}
-
-
-def encode_array(a: np.ndarray) -> dict:
-    """An array as the wire carries it, in its own dtype (for tests that build raw maps)."""
-    a = np.ascontiguousarray(a)
-    return Array(a.dtype.newbyteorder("<").str if a.dtype.byteorder == ">" else a.dtype.str,
-                 (None,) * a.ndim).encode(a)

@@ -152,8 +152,9 @@ class RobotNode:
     (the sense message, or in lockstep the leader of the same tick if it
     comes second): a hand-off to another thread would cost a wake-up, more
     than the law itself (docs/benchmarks.md). In realtime the leader's
-    messages wait in a ring (``leader_ring``) and only the newest is decoded,
-    when a sense message comes: no Python runs per leader message. A lock
+    messages wait in a ring (``leader_ring``) and are decoded when a sense
+    message comes, each one checked (a bad one counted) and the newest good one
+    used: no Python runs per leader message as it arrives. A lock
     keeps steps one at a time, so the node behaves as a single thread.
     """
 

@@ -7,14 +7,22 @@ from pathlib import Path
 
 import jsonschema
 import msgpack
+import numpy as np
 import pytest
 
 from swarm.tools.record.mcap_file import read_recording
-from swarm.wire import json_view
+from swarm.wire import Array, json_view
 from swarm.world.scenario import load_scenario
 
 ROOT = Path(__file__).resolve().parent.parent
 SCENARIOS = ROOT / "scenarios"
+
+
+def encode_array(a: np.ndarray) -> dict:
+    """An array as the wire carries it, in its own dtype: for tests that build raw maps."""
+    a = np.ascontiguousarray(a)
+    return Array(a.dtype.newbyteorder("<").str if a.dtype.byteorder == ">" else a.dtype.str,
+                 (None,) * a.ndim).encode(a)
 
 
 def with_law(scenario, law):

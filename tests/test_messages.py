@@ -6,8 +6,9 @@ from typing import Any
 import msgpack
 import numpy as np
 import pytest
+from conftest import encode_array
 
-from swarm.messages import MAX_ELEMENTS, BadMessage, Command, Event, Leader, Sense, WorldState, encode_array
+from swarm.messages import MAX_ELEMENTS, BadMessage, Command, Event, Leader, Sense, WorldState
 
 
 def _sense(**kw: Any) -> Sense:

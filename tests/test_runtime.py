@@ -8,10 +8,10 @@ import time
 import msgpack
 import numpy as np
 import pytest
-from conftest import SCENARIOS
+from conftest import SCENARIOS, encode_array
 from processes import KEYS, Watch, alive, compare_to_sim, observer, swarm_up
 
-from swarm.messages import Command, Event, Leader, Sense, WorldState, encode_array
+from swarm.messages import Command, Event, Leader, Sense, WorldState
 from swarm.world.engine import simulate
 from swarm.world.scenario import load_scenario
 
