@@ -15,6 +15,7 @@ import subprocess
 import sys
 import threading
 import time
+from typing import TYPE_CHECKING, TypeVar
 
 import numpy as np
 import pytest
@@ -23,15 +24,22 @@ pytest.importorskip("rosbags")
 
 from processes import Started, observer, swarm_up  # noqa: E402
 from rosbags.typesys import Stores, get_typestore  # noqa: E402
+from rosbags.typesys.stores.ros2_jazzy import nav_msgs__msg__Odometry as Odometry  # noqa: E402
+from rosbags.typesys.stores.ros2_jazzy import sensor_msgs__msg__LaserScan as LaserScan  # noqa: E402
+from rosbags.typesys.stores.ros2_jazzy import tf2_msgs__msg__TFMessage as TFMessage  # noqa: E402
 
 from swarm.keys import Keys  # noqa: E402
 from swarm.messages import Sense  # noqa: E402
 from swarm.tools.ros2.bridge import domain_of  # noqa: E402
 from swarm.tools.ros2.rmw import Attachment  # noqa: E402
 
+if TYPE_CHECKING:
+    from rosbags.typesys.store import Msg
+
 pytestmark = pytest.mark.integration
 KEYS = Keys()
 READER = get_typestore(Stores.ROS2_JAZZY)
+M = TypeVar("M", bound="Msg")
 DOMAIN = 5
 SCAN_KEY = (f"{DOMAIN}/robot_0/scan/sensor_msgs::msg::dds_::LaserScan_/"
             "RIHS01_64c191398013af96509d518dac71d5164f9382553fce5c1f8cca5be7924bd828")
@@ -62,6 +70,19 @@ class Samples:
     def count(self, key: str) -> int:
         with self.lock:
             return len(self.by_key.get(key, []))
+
+
+def _decode(data: bytes, kind: type[M]) -> M:
+    """READER's reading of data as kind (one of rosbags' Jazzy message classes, whose __msgtype__
+    names the type): rosbags types the result as object, so it is checked to be that class."""
+    msg = READER.deserialize_cdr(data, kind.__msgtype__)
+    assert isinstance(msg, kind)
+    return msg
+
+
+def _attached(attachment: bytes | None) -> bytes:
+    assert attachment is not None, "a sample without rmw_zenoh's attachment"
+    return attachment
 
 
 def _tokens(session) -> list[str]:
@@ -118,8 +139,9 @@ def test_a_laser_run_is_three_ros2_robots_on_its_router(tmp_path, mode):
     assert summary["published"]["scan"] >= 15   # at least the robot-0 scans the test saw
 
     # the graph: a node per robot and the bridge's, a publisher per topic, in rmw_zenoh's format
-    parsed = [TOKEN.fullmatch(t) for t in tokens]
-    assert all(parsed), [t for t, m in zip(tokens, parsed) if not m]
+    unparsed = [t for t in tokens if TOKEN.fullmatch(t) is None]
+    assert not unparsed, unparsed
+    parsed = [m for t in tokens if (m := TOKEN.fullmatch(t)) is not None]
     nodes = {m[4] for m in parsed if m[3] == "NN"}
     assert nodes == {"robot_0", "robot_1", "robot_2", "swarm_bridge"}
     publishers = {(m[4], m[5], m[6]) for m in parsed if m[3] == "MP"}
@@ -137,14 +159,14 @@ def test_a_laser_run_is_three_ros2_robots_on_its_router(tmp_path, mode):
 
     # scans: a valid 33-byte attachment, sequence numbers from 1 up, one GID; the world's scan inside
     scans = ros.by_key[SCAN_KEY]
-    attachments = [Attachment.unpack(a) for _, a in scans]
+    attachments = [Attachment.unpack(_attached(a)) for _, a in scans]
     sequences = [a.sequence for a in attachments]
     assert sequences == sorted(set(sequences)) and sequences[0] >= 1
     assert len({a.gid for a in attachments}) == 1
     assert all(abs(a.stamp_ns - time.time_ns()) < 600e9 for a in attachments)
     matched = 0
     for payload, _ in scans:
-        msg = READER.deserialize_cdr(payload, "sensor_msgs/msg/LaserScan")
+        msg = _decode(payload, LaserScan)
         assert msg.header.frame_id == "robot_0/laser"
         seconds = msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9
         with world_lock:
@@ -152,24 +174,25 @@ def test_a_laser_run_is_three_ros2_robots_on_its_router(tmp_path, mode):
         if sense is None:
             continue
         matched += 1
-        np.testing.assert_array_equal(msg.ranges, sense.scan.ranges)
-        assert msg.angle_min == pytest.approx(sense.scan.start, abs=1e-6)
-        assert msg.angle_increment == pytest.approx(sense.scan.increment, rel=1e-6)
-        assert msg.angle_max == pytest.approx(sense.scan.start + sense.scan.increment * (len(sense.scan.ranges) - 1),
-                                              abs=1e-5)
-        assert (msg.range_min, msg.range_max) == (pytest.approx(sense.scan.range_min),
-                                                  pytest.approx(sense.scan.range_max))
+        scan = sense.scan
+        assert scan is not None   # the bridge publishes a /scan only from a sense that has one
+        np.testing.assert_array_equal(msg.ranges, scan.ranges)
+        assert msg.angle_min == pytest.approx(scan.start, abs=1e-6)
+        assert msg.angle_increment == pytest.approx(scan.increment, rel=1e-6)
+        assert msg.angle_max == pytest.approx(scan.start + scan.increment * (len(scan.ranges) - 1), abs=1e-5)
+        assert msg.range_min == pytest.approx(scan.range_min)
+        assert msg.range_max == pytest.approx(scan.range_max)
     assert matched >= 5
 
     for key, ros_type in ((ODOM_KEY, "nav_msgs/msg/Odometry"), (TF_KEY, "tf2_msgs/msg/TFMessage"),
                           (CLOCK_KEY, "rosgraph_msgs/msg/Clock"), (LEADER_KEY, "nav_msgs/msg/Odometry")):
         assert ros.by_key.get(key), key
         for payload, attachment in ros.by_key[key]:
-            assert len(attachment) == 33
+            assert len(_attached(attachment)) == 33
             READER.deserialize_cdr(payload, ros_type)
-    odom = READER.deserialize_cdr(ros.by_key[ODOM_KEY][-1][0], "nav_msgs/msg/Odometry")
+    odom = _decode(ros.by_key[ODOM_KEY][-1][0], Odometry)
     assert (odom.header.frame_id, odom.child_frame_id) == ("world", "robot_1")
-    tf = READER.deserialize_cdr(ros.by_key[TF_KEY][-1][0], "tf2_msgs/msg/TFMessage")
+    tf = _decode(ros.by_key[TF_KEY][-1][0], TFMessage)
     assert {t.child_frame_id for t in tf.transforms} == {"robot_0", "robot_1", "robot_2", "robot_0/laser",
                                                          "robot_1/laser", "robot_2/laser"}
 

@@ -75,10 +75,12 @@ def test_every_message_decodes_with_an_independent_reader_and_scans_are_the_worl
             seconds = msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9
             sense = next(s for (r, t), s in senses.items() if r == robot and abs(t - seconds) < 1e-6)
             assert msg.header.frame_id == f"robot_{robot}/laser"
-            np.testing.assert_array_equal(np.asarray(msg.ranges, dtype=np.float32), sense.scan.ranges)
-            assert msg.angle_min == pytest.approx(sense.scan.start, abs=1e-6)
-            assert msg.angle_increment == pytest.approx(sense.scan.increment, rel=1e-6)
-            assert msg.range_max == pytest.approx(sense.scan.range_max)
+            scan = sense.scan
+            assert scan is not None   # a /scan is exported only from a sense that has one
+            np.testing.assert_array_equal(np.asarray(msg.ranges, dtype=np.float32), scan.ranges)
+            assert msg.angle_min == pytest.approx(scan.start, abs=1e-6)
+            assert msg.angle_increment == pytest.approx(scan.increment, rel=1e-6)
+            assert msg.range_max == pytest.approx(scan.range_max)
             scans += 1
         elif topic.endswith("/cmd_vel"):
             twists.setdefault(int(topic.split("/")[1].removeprefix("robot_")), []).append(msg)

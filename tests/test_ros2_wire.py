@@ -17,12 +17,21 @@ Sources of the expected values written in below:
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING, TypeVar
+
 import numpy as np
 import pytest
 
 pytest.importorskip("rosbags")
 
 from rosbags.typesys import Stores, get_typestore  # noqa: E402
+from rosbags.typesys.stores.ros2_jazzy import geometry_msgs__msg__PoseStamped as PoseStamped  # noqa: E402
+from rosbags.typesys.stores.ros2_jazzy import geometry_msgs__msg__Twist as Twist  # noqa: E402
+from rosbags.typesys.stores.ros2_jazzy import nav_msgs__msg__Odometry as Odometry  # noqa: E402
+from rosbags.typesys.stores.ros2_jazzy import rosgraph_msgs__msg__Clock as Clock  # noqa: E402
+from rosbags.typesys.stores.ros2_jazzy import sensor_msgs__msg__LaserScan as LaserScan  # noqa: E402
+from rosbags.typesys.stores.ros2_jazzy import std_msgs__msg__String as String  # noqa: E402
+from rosbags.typesys.stores.ros2_jazzy import tf2_msgs__msg__TFMessage as TFMessage  # noqa: E402
 
 from swarm.messages import Leader, Scan  # noqa: E402
 from swarm.tools.ros2 import cdr  # noqa: E402
@@ -38,6 +47,9 @@ from swarm.tools.ros2.rmw import (  # noqa: E402
     topic_key,
 )
 
+if TYPE_CHECKING:
+    from rosbags.typesys.store import Msg
+
 PUBLISHED_RIHS01 = {
     "std_msgs/msg/String": "RIHS01_df668c740482bbd48fb39d76a70dfd4bd59db1288021743503259e948f6b1a18",
     "sensor_msgs/msg/LaserScan": "RIHS01_64c191398013af96509d518dac71d5164f9382553fce5c1f8cca5be7924bd828",
@@ -49,6 +61,15 @@ PUBLISHED_RIHS01 = {
 }
 # An independent reader: rosbags' own deserialiser, its own store (not cdr.py's cache).
 READER = get_typestore(Stores.ROS2_JAZZY)
+M = TypeVar("M", bound="Msg")
+
+
+def _decode(data: bytes, kind: type[M]) -> M:
+    """READER's reading of data as kind (one of rosbags' Jazzy message classes, whose __msgtype__
+    names the type): rosbags types the result as object, so it is checked to be that class."""
+    msg = READER.deserialize_cdr(data, kind.__msgtype__)
+    assert isinstance(msg, kind)
+    return msg
 
 
 @pytest.mark.parametrize("ros_type", sorted(PUBLISHED_RIHS01))
@@ -138,20 +159,21 @@ def test_a_scan_decodes_with_rosbags_to_the_worlds_scan():
     scan = Scan(start=-2.0943951, increment=0.0061359, range_min=0.02, range_max=4.0, ranges=ranges)
     data = cdr.laser_scan(12.34, 3, scan)
     _cdr_header(data)
-    msg = READER.deserialize_cdr(data, "sensor_msgs/msg/LaserScan")
+    msg = _decode(data, LaserScan)
     assert msg.header.frame_id == "robot_3/laser"
     assert (msg.header.stamp.sec, msg.header.stamp.nanosec) == (12, 340_000_000)
     assert msg.angle_min == pytest.approx(-2.0943951, abs=1e-6)
     assert msg.angle_increment == pytest.approx(0.0061359, abs=1e-7)
     assert msg.angle_max == pytest.approx(-2.0943951 + 3 * 0.0061359, abs=1e-6)
-    assert (msg.range_min, msg.range_max) == (pytest.approx(0.02), pytest.approx(4.0))
+    assert msg.range_min == pytest.approx(0.02)
+    assert msg.range_max == pytest.approx(4.0)
     np.testing.assert_array_equal(msg.ranges, ranges)
 
 
 def test_odometry_decodes_with_its_twist_in_the_body_frame():
     data = cdr.robot_odometry(1.5, 2, np.array([1.0, -2.0, np.pi / 2]), np.array([0.0, 0.3]))
     _cdr_header(data)
-    msg = READER.deserialize_cdr(data, "nav_msgs/msg/Odometry")
+    msg = _decode(data, Odometry)
     assert (msg.header.frame_id, msg.child_frame_id) == ("world", "robot_2")
     assert (msg.pose.pose.position.x, msg.pose.pose.position.y) == (1.0, -2.0)
     q = msg.pose.pose.orientation
@@ -163,15 +185,15 @@ def test_odometry_decodes_with_its_twist_in_the_body_frame():
 
 def test_the_leader_decodes_as_odometry_of_q_and_p_gamma():
     leader = Leader(tick=5, time=0.5, q=np.array([3.0, 4.0]), p=np.array([0.2, -0.1]))
-    msg = READER.deserialize_cdr(cdr.leader_odometry(0.5, leader), "nav_msgs/msg/Odometry")
+    msg = _decode(cdr.leader_odometry(0.5, leader), Odometry)
     assert (msg.header.frame_id, msg.child_frame_id) == ("world", "swarm/leader")
     assert (msg.pose.pose.position.x, msg.pose.pose.position.y) == (3.0, 4.0)
-    assert (msg.twist.twist.linear.x, msg.twist.twist.linear.y) == (pytest.approx(0.2), pytest.approx(-0.1))
+    assert msg.twist.twist.linear.x == pytest.approx(0.2)
+    assert msg.twist.twist.linear.y == pytest.approx(-0.1)
 
 
 def test_tf_decodes_to_world_robot_and_laser_frames():
-    msg = READER.deserialize_cdr(cdr.tf_message(2.0, [(0, 1.0, 2.0, 0.5), (7, -1.0, 0.0, -3.0)]),
-                                 "tf2_msgs/msg/TFMessage")
+    msg = _decode(cdr.tf_message(2.0, [(0, 1.0, 2.0, 0.5), (7, -1.0, 0.0, -3.0)]), TFMessage)
     pairs = [(t.header.frame_id, t.child_frame_id) for t in msg.transforms]
     assert pairs == [("world", "robot_0"), ("robot_0", "robot_0/laser"), ("world", "robot_7"),
                      ("robot_7", "robot_7/laser")]
@@ -181,12 +203,12 @@ def test_tf_decodes_to_world_robot_and_laser_frames():
 
 
 def test_clock_twist_string_and_pose_decode():
-    clock = READER.deserialize_cdr(cdr.clock(3.000000001), "rosgraph_msgs/msg/Clock")
+    clock = _decode(cdr.clock(3.000000001), Clock)
     assert (clock.clock.sec, clock.clock.nanosec) == (3, 1)
-    twist = READER.deserialize_cdr(cdr.twist(0.25, -0.5), "geometry_msgs/msg/Twist")
+    twist = _decode(cdr.twist(0.25, -0.5), Twist)
     assert (twist.linear.x, twist.angular.z) == (0.25, -0.5)
-    assert READER.deserialize_cdr(cdr.string("hello"), "std_msgs/msg/String").data == "hello"
-    pose = READER.deserialize_cdr(cdr.pose_stamped(1.0, "world", 1.0, 2.0, 0.0), "geometry_msgs/msg/PoseStamped")
+    assert _decode(cdr.string("hello"), String).data == "hello"
+    pose = _decode(cdr.pose_stamped(1.0, "world", 1.0, 2.0, 0.0), PoseStamped)
     assert (pose.header.frame_id, pose.pose.position.y, pose.pose.orientation.w) == ("world", 2.0, 1.0)
 
 

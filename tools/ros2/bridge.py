@@ -31,6 +31,7 @@ import os
 import sys
 import threading
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import zenoh
@@ -50,6 +51,15 @@ IDLE_S = 0.05
 BRIDGE_NODE = "swarm_bridge"
 # /tf carries every robot each tick: a deeper queue, as tf2's own broadcasters use.
 TF_QOS = Qos(depth=100)
+# rmw's default QoS, one instance (Qos is frozen) rather than a call in a parameter default
+DEFAULT_QOS = Qos()
+
+
+def _on_sample(handle: Callable[[str, bytes | zenoh.ZBytes], None]) -> Callable[[zenoh.Sample], None]:
+    """A subscriber's callback: zenoh hands a Sample, the decoder takes its key and payload."""
+    def on_sample(sample: zenoh.Sample) -> None:
+        handle(str(sample.key_expr), sample.payload)
+    return on_sample
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -154,7 +164,7 @@ class Bridge:
         self._tokens.append(self.session.liveliness().declare_token(node.token()))
         return node
 
-    def publisher(self, node: Node, topic: str, ros_type: str, qos: Qos = Qos()) -> Publisher:
+    def publisher(self, node: Node, topic: str, ros_type: str, qos: Qos = DEFAULT_QOS) -> Publisher:
         pub = Publisher(node, self._entity_id(), topic, ros_type, cdr.type_hash(ros_type), qos)
         self._publishers[pub.key] = self.session.declare_publisher(
             pub.key, congestion_control=zenoh.CongestionControl.DROP, reliability=zenoh.Reliability.RELIABLE)
@@ -203,7 +213,7 @@ class Bridge:
         for key, handle in ((keys.state, decoder(WorldState, self.drops, self.put_state, self._check_state)),
                             (keys.leader, decoder(Leader, self.drops, self.put_leader, self._check_leader)),
                             (keys.sense("*"), decoder(Sense, self.drops, self.put_sense, self._check_sense))):
-            self.session.declare_subscriber(key, lambda sample, h=handle: h(str(sample.key_expr), sample.payload))
+            self.session.declare_subscriber(key, _on_sample(handle))
 
     # ---- publishing: the bridge's own thread ----
 

@@ -22,7 +22,8 @@ from swarm.messages import Leader, Scan
 from swarm.tools.ros2.rmw import WireError
 
 if TYPE_CHECKING:
-    from rosbags.typesys.store import Typestore
+    # Msg: rosbags' type of a message instance, what its message classes take as a nested field
+    from rosbags.typesys.store import Msg, Typestore
 
 STRING = "std_msgs/msg/String"
 LASER_SCAN = "sensor_msgs/msg/LaserScan"
@@ -90,7 +91,7 @@ def stampable(seconds: float) -> bool:
     return math.isfinite(seconds) and 0.0 <= seconds <= MAX_STAMP_S
 
 
-def _time(seconds: float) -> object:
+def _time(seconds: float) -> Msg:
     """builtin_interfaces/Time of a simulated time in s (>= 0)."""
     t = typestore().types["builtin_interfaces/msg/Time"]
     whole = math.floor(seconds)
@@ -98,21 +99,21 @@ def _time(seconds: float) -> object:
     return t(sec=int(whole), nanosec=nanosec)
 
 
-def _header(seconds: float, frame: str) -> object:
+def _header(seconds: float, frame: str) -> Msg:
     return typestore().types["std_msgs/msg/Header"](stamp=_time(seconds), frame_id=frame)
 
 
-def _quaternion(yaw: float) -> object:
+def _quaternion(yaw: float) -> Msg:
     """A rotation by yaw (rad) about z."""
     return typestore().types["geometry_msgs/msg/Quaternion"](x=0.0, y=0.0, z=math.sin(yaw / 2),
                                                              w=math.cos(yaw / 2))
 
 
-def _vector(x: float, y: float) -> object:
+def _vector(x: float, y: float) -> Msg:
     return typestore().types["geometry_msgs/msg/Vector3"](x=float(x), y=float(y), z=0.0)
 
 
-def _pose(x: float, y: float, yaw: float) -> object:
+def _pose(x: float, y: float, yaw: float) -> Msg:
     types = typestore().types
     return types["geometry_msgs/msg/Pose"](position=types["geometry_msgs/msg/Point"](x=float(x), y=float(y), z=0.0),
                                            orientation=_quaternion(yaw))

@@ -90,45 +90,49 @@ def export(source: str, target: str) -> Exported:
     recording = read_recording(source)
     keys = Keys(recording.messages[0].topic.split("/", 1)[0]) if recording.messages else Keys()
     result = Exported()
-    decoded = []
+    decoded: list[tuple[WorldState | Leader | Sense | Command, int]] = []
     headings: dict[tuple[int, int], float] = {}   # (robot, tick) -> heading, for that tick's /tf
+    kinds: dict[str, type[WorldState] | type[Leader] | type[Sense] | type[Command]] = {
+        "state": WorldState, "leader": Leader, "sense": Sense, "cmd": Command}
     for m in recording.messages:
-        kind = message_type(m.topic)
-        if kind not in ("state", "leader", "sense", "cmd"):
+        name = message_type(m.topic)
+        kind = kinds.get(name) if name else None
+        if kind is None:
             continue
         reason = None
+        message: WorldState | Leader | Sense | Command
         try:
-            message = {"state": WorldState, "leader": Leader, "sense": Sense, "cmd": Command}[kind].unpack(m.data)
+            message = kind.unpack(m.data)
         except BadMessage as e:
             result.skipped[e.reason] += 1
             continue
-        if kind in ("sense", "cmd") and keys.robot_of(m.topic) != message.robot:
+        if isinstance(message, (Sense, Command)) and keys.robot_of(m.topic) != message.robot:
             reason = "id mismatch"
-        elif kind in ("sense", "cmd") and not 0 <= message.robot < cdr.MAX_ROS2_ROBOTS:
+        elif isinstance(message, (Sense, Command)) and not 0 <= message.robot < cdr.MAX_ROS2_ROBOTS:
             reason = "unknown robot"
-        elif kind == "state" and len(message.q) > cdr.MAX_ROS2_ROBOTS:
+        elif isinstance(message, WorldState) and len(message.q) > cdr.MAX_ROS2_ROBOTS:
             reason = "too many robots"
-        elif kind != "cmd" and not cdr.stampable(message.time):
+        elif not isinstance(message, Command) and not cdr.stampable(message.time):
             reason = "time out of range"
         if reason:
             result.skipped[reason] += 1
             continue
-        if kind == "sense":
+        if isinstance(message, Sense):
             headings[message.robot, message.tick] = float(message.pose[2])
-        decoded.append((kind, message, m.log_time))
+        decoded.append((message, m.log_time))
     with open(target, "wb") as f:
         writer = Writer(f, compression=CompressionType.ZSTD)
         writer.start(profile="ros2", library="swarm export ros2")
         bag = _Bag(writer)
-        for kind, message, log_time in decoded:
-            if kind == "state":
+        for message, log_time in decoded:
+            if isinstance(message, WorldState):
                 poses = [(i, float(message.q[i, 0]), float(message.q[i, 1]), headings.get((i, message.tick), 0.0))
                          for i in range(len(message.q)) if message.alive[i]]
                 bag.add("/tf", cdr.TF_MESSAGE, cdr.tf_message(message.time, poses), log_time)
                 bag.add("/clock", cdr.CLOCK, cdr.clock(message.time), log_time)
-            elif kind == "leader":
+            elif isinstance(message, Leader):
                 bag.add("/swarm/leader", cdr.ODOMETRY, cdr.leader_odometry(message.time, message), log_time)
-            elif kind == "sense":
+            elif isinstance(message, Sense):
                 bag.add(f"/robot_{message.robot}/odom", cdr.ODOMETRY,
                         cdr.robot_odometry(message.time, message.robot, message.pose, message.velocity), log_time)
                 if message.scan is not None:
