@@ -142,5 +142,5 @@ class Hosts:
     def __enter__(self) -> Hosts:
         return self
 
-    def __exit__(self, *exc) -> None:
+    def __exit__(self, *exc: object) -> None:
         self.close()

@@ -71,6 +71,14 @@ class Fault:
         return int(match.group(1)) if match else None
 
     @property
+    def link_robot(self) -> int:
+        """The robot whose link a partition or degrade fault is on (_fault refuses any other target)."""
+        robot = self.robot
+        if robot is None:
+            raise ValueError(f"a {self.kind} fault on {self.target!r} is not on a robot's link")
+        return robot
+
+    @property
     def end(self) -> float:
         """When the fault is over: the link or process is back (a kill without restart: at once)."""
         if self.kind == "kill":

@@ -69,7 +69,8 @@ class FaultProxy:
         self._thread.start()
         if not self._started.wait(10.0):
             raise RuntimeError("fault proxy did not start")
-        self.port = self._server.sockets[0].getsockname()[1]
+        assert self._server is not None  # _serve sets it before it sets _started
+        self.port: int = self._server.sockets[0].getsockname()[1]
 
     @property
     def endpoint(self) -> str:
@@ -88,16 +89,22 @@ class FaultProxy:
     def __enter__(self) -> FaultProxy:
         return self
 
-    def __exit__(self, *exc) -> None:
+    def __exit__(self, *exc: object) -> None:
         self.close()
 
     # -- the event loop thread --
 
+    @property
+    def _link_up(self) -> asyncio.Event:
+        # Made by _serve on the loop thread before the loop runs any callback or coroutine.
+        assert self._uncut is not None
+        return self._uncut
+
     def _apply_cut(self, cut: bool) -> None:
         if cut:
-            self._uncut.clear()
+            self._link_up.clear()
         else:
-            self._uncut.set()
+            self._link_up.set()
 
     def _serve(self, host: str, port: int) -> None:
         asyncio.set_event_loop(self._loop)
@@ -115,9 +122,9 @@ class FaultProxy:
             self._loop.run_until_complete(asyncio.sleep(0))
             self._loop.close()
 
-    async def _connection(self, down_reader, down_writer) -> None:
+    async def _connection(self, down_reader: asyncio.StreamReader, down_writer: asyncio.StreamWriter) -> None:
         self.stats["connections"] += 1
-        await self._uncut.wait()
+        await self._link_up.wait()
         try:
             up_reader, up_writer = await asyncio.open_connection(*self.upstream)
         except OSError:
@@ -171,6 +178,6 @@ class FaultProxy:
             wait = due - time.monotonic()
             if wait > 0:
                 await asyncio.sleep(wait)
-            await self._uncut.wait()
+            await self._link_up.wait()
             writer.write(frame)
             await writer.drain()

@@ -28,6 +28,7 @@ the observer's clock.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -90,7 +91,8 @@ def report(samples: list[Sample], events: list[tuple[float, Event]], injected: l
     return rows
 
 
-def _when(events, kind: str, start: float, until: float, pick=min) -> float | None:
+def _when(events: list[tuple[float, Event]], kind: str, start: float, until: float,
+          pick: Callable[[list[float]], float] = min) -> float | None:
     """pick (min or max) of the times of `kind` events in [start, until), less start."""
     times = [t for t, e in events if e.kind == kind and start <= t < until]
     return round(pick(times) - start, 2) if times else None
@@ -121,7 +123,7 @@ def _recovery(samples: list[Sample], expected: np.ndarray, tolerance: float, hol
             streak = None
         elif streak is None:
             streak = s.t
-    return streak if streak is not None and last - streak >= hold else None
+    return streak if streak is not None and last is not None and last - streak >= hold else None
 
 
 def _speed(state: WorldState, expected: np.ndarray) -> float | None:
@@ -140,7 +142,7 @@ def _min_distance(samples: list[Sample], scenario: Scenario, obstacles: Obstacle
     return round(best, 3) if np.isfinite(best) else None
 
 
-def _increments(samples: list[Sample], counts) -> np.ndarray:
+def _increments(samples: list[Sample], counts: Callable[[WorldState], np.ndarray | None]) -> np.ndarray:
     """Per-robot increments of a cumulative counter over consecutive samples
     (a restarted world counts from 0 again)."""
     total = np.zeros(len(samples[-1].state.q) if samples else 0, np.int64)

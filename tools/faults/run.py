@@ -24,8 +24,11 @@ import signal
 import sys
 import threading
 import time
+from collections.abc import Iterator
 from contextlib import ExitStack, contextmanager
 from pathlib import Path
+
+import zenoh
 
 from swarm.config import ConfigError
 from swarm.keys import Keys
@@ -38,7 +41,7 @@ from swarm.tools.progress import Progress
 from swarm.tools.run.children import Children, free_port, router_argv
 from swarm.tools.run.up import RunSpec, prepare, role_argvs
 from swarm.transport import Drops, client_args, decoding_callback, open_session
-from swarm.world.scenario import add_scenario_overrides, load_with_overrides
+from swarm.world.scenario import Scenario, add_scenario_overrides, load_with_overrides
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -67,9 +70,9 @@ class Links:
         self.proxies: dict[int, FaultProxy] = {}
         for f in plan.faults:
             needs_proxy = f.kind == "degrade" or (f.kind == "partition" and hosts is None)
-            if f.kind in LINK_KINDS and needs_proxy and f.robot not in self.proxies:
-                self.proxies[f.robot] = FaultProxy(self.router, host=hosts.local_ip if hosts else "127.0.0.1",
-                                                   seed=f.robot)
+            if f.kind in LINK_KINDS and needs_proxy and f.link_robot not in self.proxies:
+                self.proxies[f.link_robot] = FaultProxy(self.router, host=hosts.local_ip if hosts else "127.0.0.1",
+                                                        seed=f.link_robot)
 
     @property
     def listen(self) -> str:
@@ -114,7 +117,7 @@ def _robot(name: str) -> int | None:
 class Observer:
     """Every world state and event, stamped on arrival; t0 is the first state's arrival."""
 
-    def __init__(self, session, keys: Keys) -> None:
+    def __init__(self, session: zenoh.Session, keys: Keys) -> None:
         self.samples: list[tuple[float, WorldState]] = []
         self.events: list[tuple[float, Event]] = []
         self.lock = threading.Lock()
@@ -156,11 +159,11 @@ class Faults:
         start = time.monotonic()
         dropped = self.links.dropped(f.robot)
         if f.kind == "partition":
-            self.links.cut(f.robot, True)
+            self.links.cut(f.link_robot, True)
             self.sleep_until(start + f.duration)
-            self.links.cut(f.robot, False)
+            self.links.cut(f.link_robot, False)
         elif f.kind == "degrade":
-            proxy = self.links.proxies[f.robot]
+            proxy = self.links.proxies[f.link_robot]
             proxy.set_faults(LinkFaults(loss=f.loss, delay_s=f.delay_s, jitter_s=f.jitter_s))
             self.sleep_until(start + f.duration)
             proxy.set_faults(LinkFaults())
@@ -232,6 +235,7 @@ def run(args: argparse.Namespace) -> int:
         crashed = sorted(name for name, proc in children.procs.items()
                          if proc.poll() not in (None, 0) and name not in killed | {"world", "recorder"})
     t0 = observer.t0
+    assert t0 is not None  # _carry_out returns an outcome only once the first state has arrived
     samples = [Sample(t - t0, s) for t, s in observer.samples]
     events = [(t - t0, e) for t, e in observer.events]
     rows = report(samples, events, injected, samples[-1].t if samples else 0.0, scenario,
@@ -251,7 +255,7 @@ def run(args: argparse.Namespace) -> int:
 
 
 @contextmanager
-def _progress(observer: Observer, ticks: int):
+def _progress(observer: Observer, ticks: int) -> Iterator[None]:
     """The world's tick as the run's progress, read from the observer twice a second."""
     bar, done = Progress(ticks, "tick", "faults"), threading.Event()
 
@@ -271,7 +275,8 @@ def _progress(observer: Observer, ticks: int):
         bar.close()
 
 
-def _carry_out(plan, scenario, children, argvs, links, observer, stop):
+def _carry_out(plan: FaultPlan, scenario: Scenario, children: Children, argvs: dict[str, list[str]], links: Links,
+               observer: Observer, stop: dict) -> tuple[list[Injected], int] | None:
     """Wait for the first state, carry out every fault, wait for the world to finish.
     (the Injected list, the world's exit code), or None if stopped or the world never started."""
     faults = Faults(children, argvs, links, stop)
