@@ -7,6 +7,7 @@ import json
 
 from swarm.tools.progress import Progress
 from swarm.world.engine import simulate
+from swarm.world.model import WorldModel
 from swarm.world.scenario import add_scenario_overrides, load_with_overrides
 
 
@@ -23,7 +24,7 @@ def run(args: argparse.Namespace) -> int:
     scenario = load_with_overrides(args)
     bar = Progress(scenario.world.ticks, "tick", "sim")
 
-    def on_tick(k, world):
+    def on_tick(k: int, world: WorldModel) -> None:
         bar.update(1)
 
     recorder = None

@@ -30,7 +30,8 @@ MAX_TOKENS = 100_000
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--json", action="store_true",
-                        help="one JSON object: world, leader, recorder, robots, run, details (with --watch: one a line)")
+                        help="one JSON object: world, leader, recorder, robots, run, details "
+                             "(with --watch: one a line)")
     parser.add_argument("--watch", action="store_true", help="refresh until Ctrl-C")
     parser.add_argument("--interval", type=float, default=1.0, metavar="S", help="--watch: refresh period")
     parser.add_argument("--listen-s", type=float, default=LISTEN_S, metavar="S",
@@ -107,9 +108,9 @@ class Census:
             summary = {"id": run.run, "phase": run.phase, "mode": run.mode, "tick": tick, "dt": run.dt,
                        "robots": run.robots, "digest": run.digest}
             details["world"] = {"host": run.host, "pid": run.pid, "version": run.version}
-        for role, hello in others.items():
+        for role, other in others.items():
             if (role, "0") in tokens:
-                details[role] = {"host": hello.host, "pid": hello.pid, "version": hello.version}
+                details[role] = {"host": other.host, "pid": other.pid, "version": other.version}
         for i in robots:
             info: dict = {}
             hello = hellos.get(i)
@@ -118,7 +119,7 @@ class Census:
                         "run": hello.run, "mode": hello.mode}
                 if summary:
                     info["digest_matches"] = hello.digest == summary["digest"]
-            if state is not None and i < len(state.late):
+            if state is not None and state.late is not None and i < len(state.late):
                 info["late"] = int(state.late[i])
             details[f"robot-{i}"] = info
         return {"world": world, "leader": any(role == "leader" for role, _ in tokens),

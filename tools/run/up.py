@@ -15,8 +15,10 @@ import subprocess
 import sys
 import tempfile
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
+from types import FrameType
 
 from swarm.config import ConfigError
 from swarm.keys import Keys
@@ -82,9 +84,9 @@ def prepare(scenario: Scenario, logs: str | None, prefix: str) -> tuple[dict, Pa
     if not LAWS[scenario.controller.law].robot_process:
         raise ConfigError(f"{scenario.path}: controller.law: {scenario.controller.law!r} needs neighbours' "
                           "velocities, which robot processes cannot sense; use `swarm sim`")
-    stop = {"signal": None}
+    stop: dict[str, int | None] = {"signal": None}
 
-    def on_signal(signum, _frame):
+    def on_signal(signum: int, _frame: FrameType | None) -> None:
         stop["signal"] = signum
 
     signal.signal(signal.SIGTERM, on_signal)
@@ -174,11 +176,11 @@ def _left(early: tuple[str, int], children: Children, log_dir: Path) -> int:
     return 1
 
 
-def role_argvs(spec: RunSpec, client) -> dict[str, list[str]]:
+def role_argvs(spec: RunSpec, client: Callable[[str], list[str]]) -> dict[str, list[str]]:
     """The `swarm` argv of every process but the router, by name, in start order;
     client(name) gives the zenoh options of that process."""
     scenario = str(spec.scenario)
-    argvs = {}
+    argvs: dict[str, list[str]] = {}
     world = ["world", scenario, "--mode", spec.mode, "--timeout", str(spec.timeout),
              "--metrics", str(spec.metrics), *client("world")]
     if spec.out:
@@ -213,14 +215,14 @@ def supervise(children: Children, scenario: Scenario, endpoint: str, stop: dict,
     the network can forge a file (a forged announcement can make them leave early)."""
     world = children.procs["world"]
     open_ended = scenario.world.open_ended
-    latest = Latest()
+    latest: Latest[WorldState] = Latest()
     options = client_args(endpoint)
     if config is not None:  # --secure: the observer's credentials and rights
         options.connect, options.zenoh_config = [], str(config)
     session = open_session(options)
     early = None
     try:
-        drops, runs = Drops("up"), Latest()
+        drops, runs = Drops("up"), Latest[Run]()
         session.declare_subscriber(Keys().state, decoding_callback(WorldState, drops, latest.put))
         session.declare_subscriber(Keys().run, decoding_callback(Run, drops, runs.put))
         bar = Progress(None if scenario.world.open_ended else scenario.world.ticks, "tick", "up")
