@@ -22,7 +22,7 @@ import numpy as np
 from swarm.config import ConfigError
 from swarm.drive import Drive, make_drive
 from swarm.keys import message_type
-from swarm.messages import MESSAGES, BadMessage, Command, Sense, WorldState
+from swarm.messages import MESSAGES, BadMessage, Command, Leader, Sense, WorldState
 from swarm.tools.record.mcap_file import RecordedMessage, Recording, read_header, stream_messages
 from swarm.world.engine import hamiltonian_of
 from swarm.world.model import WorldModel
@@ -74,7 +74,8 @@ class Collected:
         self.alive = np.ones((self.span, robots), dtype=np.uint8)
         self.q_gamma = np.full((self.span, 2), np.nan)
         self.p_gamma = np.full((self.span, 2), np.nan)
-        self.seen = {"sense": np.zeros((robots, self.span), dtype=bool), "cmd": np.zeros((robots, self.span), dtype=bool)}
+        self.seen = {"sense": np.zeros((robots, self.span), dtype=bool),
+                     "cmd": np.zeros((robots, self.span), dtype=bool)}
         # robot-ticks clipped per tick, by the names of the drive's own limits
         self.clipped = {name: np.zeros(self.span, dtype=np.int64) for name in drive.saturation}
         self.state_robots: tuple[int, int] | None = None   # (robots, tick) of the first state
@@ -100,12 +101,13 @@ class Collected:
         except BadMessage as e:
             self.bad[kind][e.reason] += 1
             return
-        if kind == "state":
+        # MESSAGES[kind] unpacks to that kind's class: the isinstance checks pick the branch kind would
+        if isinstance(message, WorldState):
             self._state(message, m.log_time)
-        elif kind == "leader":
+        elif isinstance(message, Leader):
             if 0 <= message.tick < self.span:
                 self.q_gamma[message.tick], self.p_gamma[message.tick] = message.q, message.p
-        elif kind in self.seen:
+        elif isinstance(message, Sense | Command) and kind in self.seen:
             self._robot_tick(kind, message)
 
     def _state(self, state: WorldState, log_time: int) -> None:
@@ -137,7 +139,7 @@ class Collected:
             return
         first = not self.seen[kind][message.robot, message.tick]
         self.seen[kind][message.robot, message.tick] = True
-        if kind != "cmd":
+        if not isinstance(message, Command):  # kind "cmd"
             return
         if first and self.clipped:
             for name, hits in self.drive.clipped(message.velocity.reshape(1, 2)).items():

@@ -8,6 +8,7 @@ robot's frame ``robot_i`` (heading along +x).
 from __future__ import annotations
 
 from collections import deque
+from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -67,11 +68,12 @@ def _yaw(heading: float) -> fm.Quaternion:
     return fm.Quaternion(x=0.0, y=0.0, z=float(np.sin(heading / 2)), w=float(np.cos(heading / 2)))
 
 
-def _points(xy) -> list[fm.Point3]:
+def _points(xy: Iterable[Sequence[float]]) -> list[fm.Point3]:
+    """xy: (M, 2) points in the world frame, m (an array's rows or (x, y) pairs)."""
     return [fm.Point3(x=float(x), y=float(y), z=0.0) for x, y in xy]
 
 
-def _outline(points, closed: bool) -> fm.LinePrimitive:
+def _outline(points: Iterable[Sequence[float]], closed: bool) -> fm.LinePrimitive:
     kind = fm.LinePrimitiveLineType.LineLoop if closed else fm.LinePrimitiveLineType.LineStrip
     return fm.LinePrimitive(type=kind, pose=_pose(0, 0), thickness=0.05, scale_invariant=False,
                             points=_points(points), color=OBSTACLE)

@@ -18,7 +18,7 @@ from dataclasses import dataclass, field
 from io import BytesIO
 from pathlib import Path
 
-import lz4.frame
+import lz4.frame  # type: ignore[import-untyped]  # lz4 ships neither stubs nor py.typed, nor does typeshed
 import msgpack
 import zstandard
 from mcap.data_stream import ReadDataStream

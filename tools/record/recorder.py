@@ -67,7 +67,8 @@ class Budget:
     def admit(self, key: str, size: int, now_s: int) -> bool:
         channel = self.keys.channel_of(key) if key.startswith(self.keys.prefix + "/") else None
         limit = MESSAGES[channel.message].MAX_BYTES if channel else Message.MAX_BYTES
-        per_s = RATE_FACTOR * (channel.hz if channel and channel.hz else HELLO_HZ if channel is None else PER_TICK_KEY_HZ)
+        hz = channel.hz if channel and channel.hz else HELLO_HZ if channel is None else PER_TICK_KEY_HZ
+        per_s = RATE_FACTOR * hz
         reason = "too large" if size > limit else None
         window = self.seen.get(key)
         if reason is None and window is None and len(self.seen) >= MAX_KEYS:

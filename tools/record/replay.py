@@ -134,15 +134,16 @@ def _wait_for_subscribers(session: zenoh.Session, publishers: dict[str, zenoh.Pu
             return
         publishers[topic] = session.declare_publisher(topic, congestion_control=zenoh.CongestionControl.BLOCK)
     deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline and not stop and not any(p.matching_status.matching
-                                                                for p in publishers.values()):
+    # zenoh's stub types matching_status as bool; it is a MatchingStatus (zenoh-python 1.x)
+    while time.monotonic() < deadline and not stop and not any(
+            p.matching_status.matching for p in publishers.values()):  # type: ignore[attr-defined]
         stop.wait(0.05)
 
 
 class _View:
     """`swarm view`'s server and drawing thread, fed from the file instead of zenoh."""
 
-    def __init__(self, args: argparse.Namespace, recording, stop: StopFlag) -> None:
+    def __init__(self, args: argparse.Namespace, recording: Recording, stop: StopFlag) -> None:
         import foxglove
 
         from swarm.tools.record.analyze import recorded_scenario
@@ -156,7 +157,8 @@ class _View:
         self.thread.start()
 
     def feed(self, key: str, payload: bytes) -> None:
-        handle = self.handlers.get(message_type(key))
+        kind = message_type(key)
+        handle = self.handlers.get(kind) if kind is not None else None
         if handle is not None:
             handle(key, payload)
 

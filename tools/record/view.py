@@ -18,12 +18,14 @@ import json
 import logging
 import sys
 import time
+from collections.abc import Callable
 from pathlib import Path
 
 import foxglove
+import zenoh
 
 from swarm.config import ConfigError
-from swarm.tools.record.view_feed import LiveView
+from swarm.tools.record.view_feed import Handle, LiveView
 from swarm.tools.record.view_layout import LAYOUT_ROBOTS, layout_text
 from swarm.transport import StopFlag, add_zenoh_arguments, open_session, setup_logging
 from swarm.world.scenario import Scenario, load_scenario
@@ -129,6 +131,13 @@ def run(args: argparse.Namespace) -> int:
     return main(args, scenario)
 
 
+def _forward(handle: Handle) -> Callable[[zenoh.Sample], None]:
+    """A subscriber callback that hands each sample's key and payload to handle."""
+    def callback(sample: zenoh.Sample) -> None:
+        handle(str(sample.key_expr), sample.payload)
+    return callback
+
+
 def main(args: argparse.Namespace, scenario: Scenario | None) -> int:
     stop = StopFlag()
     context = foxglove.Context()
@@ -137,7 +146,7 @@ def main(args: argparse.Namespace, scenario: Scenario | None) -> int:
     session = open_session(args)
     try:
         for key, handle in view.decoders().values():
-            session.declare_subscriber(key, lambda sample, h=handle: h(str(sample.key_expr), sample.payload))
+            session.declare_subscriber(key, _forward(handle))
         serve(view, stop)
     finally:
         session.close()

@@ -26,6 +26,7 @@ from collections.abc import Callable
 
 import foxglove
 import numpy as np
+import zenoh
 from foxglove import messages as fm
 from foxglove.channels import FrameTransformsChannel, LaserScanChannel, LogChannel, SceneUpdateChannel
 
@@ -36,6 +37,9 @@ from swarm.transport import Drops, decoder
 from swarm.world.engine import hamiltonian_of
 from swarm.world.model import WorldModel
 from swarm.world.scenario import Scenario
+
+# handle(key, payload): a payload from zenoh, or from a file when the view replays one
+Handle = Callable[[str, bytes | zenoh.ZBytes], None]
 
 # A scene of more spheres than this is no longer something a person watches,
 # and drawing it would cost the viewer more than a tick.
@@ -135,7 +139,7 @@ class LiveView:
     def _check_state(state: WorldState, _key: str) -> str | None:
         return "too many robots" if len(state.q) > MAX_VIEW_ROBOTS else None
 
-    def decoders(self) -> dict[str, tuple[str, Callable[[str, bytes], None]]]:
+    def decoders(self) -> dict[str, tuple[str, Handle]]:
         """(key expression, handle(key, payload)) per message type the view reads (swarm/keys.py)."""
         keys = self.keys
         return {"state": (keys.state, self._safe(decoder(WorldState, self.drops, self.put_state, self._check_state))),
@@ -143,9 +147,9 @@ class LiveView:
                 "sense": (keys.sense("*"), self._safe(decoder(Sense, self.drops, self.put_sense, self._check_sense))),
                 "event": (keys.events, self._safe(decoder(Event, self.drops, self.put_event)))}
 
-    def _safe(self, handle: Callable[[str, bytes], None]) -> Callable[[str, bytes], None]:
+    def _safe(self, handle: Handle) -> Handle:
         """handle, except that whatever it raises is a counted drop: one bad message never ends the view."""
-        def safe(key: str, payload: bytes) -> None:
+        def safe(key: str, payload: bytes | zenoh.ZBytes) -> None:
             try:
                 handle(key, payload)
             except Exception as e:
@@ -163,8 +167,9 @@ class LiveView:
             events = list(self._events)
             self._events.clear()
         state = self._state
-        fresh = state is not None and state is not self._shown_state
-        if fresh:
+        fresh = False
+        if state is not None and state is not self._shown_state:
+            fresh = True
             self._shown_state = state
             self._publish_state(state, senses, stamp, now)
         for robot, sense in senses.items():
@@ -213,6 +218,7 @@ class LiveView:
     def _metrics(self, state: WorldState, leader: Leader | None, watched: bool) -> dict:
         """The numbers of METRICS_SCHEMA; the sensed ones (nearest, H) only if watched."""
         alive = state.alive.astype(bool)
+        assert state.late is not None  # WorldState.__post_init__ fills an absent count with zeros
         late = int(state.late.sum())
         previous = self._previous
         fraction = None
@@ -227,7 +233,7 @@ class LiveView:
             det = self.model.sense()
             nearest = float(det.distance.min()) if len(det.distance) else None
             if leader is not None:
-                hamiltonian = hamiltonian_of(self.scenario, state.q, state.p, leader.q, leader.p, det)
+                hamiltonian = hamiltonian_of(self.model.scenario, state.q, state.p, leader.q, leader.p, det)
         return {"tick": state.tick, "time": state.time, "robots": int(alive.sum()),
                 "min_distance": state.min_distance if state.min_distance >= 0 else None, "nearest": nearest,
                 "velocity_error": velocity_error, "hamiltonian": hamiltonian, "late": late,
