@@ -131,7 +131,7 @@ def _row(table: str, k: Key) -> tuple[str, ...]:
 
 def scenario_table() -> str:
     """Every key of a scenario file (swarm/scenario_keys.py), one row each."""
-    rows = []
+    rows: list[tuple[str, ...]] = []
     for name, keys in TABLES.items():
         rows.extend(_row(f"`[{name}]`" if i == 0 else "", k) for i, k in enumerate(keys))
     rows.append(_row("`[[obstacles]]`", OBSTACLE_TYPE))

@@ -2,20 +2,28 @@
 
 from __future__ import annotations
 
+from collections.abc import Iterable
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import matplotlib
 
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
+from matplotlib.axes import Axes  # noqa: E402
 from matplotlib.patches import Circle as CirclePatch  # noqa: E402
 from matplotlib.patches import Polygon as PolygonPatch
 
-from swarm.world.scenario import Circle, Polygon, Scenario, Wall  # noqa: E402
+from swarm.world.engine import RunResult  # noqa: E402
+from swarm.world.scenario import Circle, Obstacle, Polygon, Scenario, Wall  # noqa: E402
+
+if TYPE_CHECKING:  # for the checker only: their modules import this one lazily, at the point of drawing
+    from swarm.tools.record.analyze import Trajectory
+    from swarm.tools.studies.experiment import Trial
 
 
-def draw_obstacles(ax, obstacles) -> None:
+def draw_obstacles(ax: Axes, obstacles: Iterable[Obstacle]) -> None:
     for o in obstacles:
         if isinstance(o, Circle):
             ax.add_patch(CirclePatch(o.center, o.radius, color="0.55"))
@@ -43,7 +51,7 @@ def paths(scenario: Scenario, q: np.ndarray, q_gamma: np.ndarray, path: Path, ti
     plt.close(fig)
 
 
-def experiment_figures(report: dict, example, out: Path) -> list[Path]:
+def experiment_figures(report: dict, example: tuple[Trial, Scenario, RunResult], out: Path) -> list[Path]:
     """Fig. 8 (pass rate), Fig. 9 (minimum distance) against delta, and Fig. 10 (paths).
 
     example: (trial, scenario, result) of the run whose paths Fig. 10 shows.
@@ -103,8 +111,9 @@ def escape_comparison(without: dict, with_escape: dict, out: Path) -> Path:
         ax.grid(alpha=0.3)
     axes[1].axhline(0.4, color="grey", lw=0.8)
     axes[0].legend(fontsize=7)
-    fig.suptitle(f"{with_escape['experiment']}: the paper's law ({without['results'][0]['trials']} trials per point) "
-                 f"and escape {with_escape['escape']['method']} ({with_escape['results'][0]['trials']} trials per point)")
+    trials_without, trials_with = without["results"][0]["trials"], with_escape["results"][0]["trials"]
+    fig.suptitle(f"{with_escape['experiment']}: the paper's law ({trials_without} trials per point) "
+                 f"and escape {with_escape['escape']['method']} ({trials_with} trials per point)")
     fig.tight_layout()
     path = out / f"{with_escape['experiment']}_escape_comparison.png"
     fig.savefig(path, dpi=130)
@@ -112,7 +121,7 @@ def escape_comparison(without: dict, with_escape: dict, out: Path) -> Path:
     return path
 
 
-def recording_figures(scenario: Scenario, traj, closest: np.ndarray, hamiltonian: np.ndarray,
+def recording_figures(scenario: Scenario, traj: Trajectory, closest: np.ndarray, hamiltonian: np.ndarray,
                       out: Path) -> list[Path]:
     """Fig. 4 (snapshots with interaction links), 5 (minimum distance), 6 (velocities),
     10 (paths) and the Hamiltonian, from a recorded or simulated trajectory."""
