@@ -16,9 +16,11 @@ import statistics
 import subprocess
 import tempfile
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from contextlib import contextmanager
+from functools import partial
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -31,7 +33,14 @@ from swarm.tools.studies.scaling import scaled
 from swarm.world.engine import Engine
 from swarm.world.engine_loop import step_loop
 from swarm.world.model import WorldModel
-from swarm.world.scenario import load_scenario
+from swarm.world.scenario import Scenario, load_scenario
+
+if TYPE_CHECKING:  # the benches import these inside, where they use them; the annotations need them here
+    import zenoh
+
+    from swarm.messages import WorldState
+    from swarm.transport import Latest
+    from swarm.world.lidar import LidarWorld
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -66,7 +75,7 @@ def _duration(p: argparse.ArgumentParser, default: float = 30.0) -> None:
                    help=f"simulated seconds per run (default {default:g})")
 
 
-def _rate(fn, min_seconds: float) -> float:
+def _rate(fn: Callable[[int], object], min_seconds: float) -> float:
     """Steps per second of fn(steps) -> None, growing steps until it runs min_seconds."""
     steps = 1
     while True:
@@ -79,7 +88,24 @@ def _rate(fn, min_seconds: float) -> float:
         steps = max(steps, int(steps * min_seconds / max(elapsed, 1e-9)))
 
 
-def bench_engine(args) -> list[dict]:
+def _engine_steps(sim: Engine, steps: int) -> None:
+    for _ in range(steps):
+        sim.step()
+
+
+def _loop_steps(scenario: Scenario, q_loop: list[tuple[float, float]], p_loop: list[tuple[float, float]],
+                sim: Engine, steps: int) -> None:
+    """steps of the per-robot loop twin from (q_loop, p_loop), at the engine's current time."""
+    for _ in range(steps):
+        step_loop(scenario, q_loop, p_loop, sim.world.time)
+
+
+def _scan_steps(lidar: LidarWorld, world: WorldModel, steps: int) -> None:
+    for _ in range(steps):
+        lidar.scan(world.q, world.headings, 0)
+
+
+def bench_engine(args: argparse.Namespace) -> list[dict]:
     base = load_scenario(args.scenario)
     rows = []
     for n in args.robots:
@@ -87,17 +113,12 @@ def bench_engine(args) -> list[dict]:
         sim = Engine(scenario)
         for _ in range(50):  # leave the initial transient out of the timing
             sim.step()
-        q_loop, p_loop = [tuple(x) for x in sim.world.q], [tuple(x) for x in sim.p]
-
-        def engine(steps):
-            for _ in range(steps):
-                sim.step()
-
-        def loop(steps):
-            for _ in range(steps):
-                step_loop(scenario, q_loop, p_loop, sim.world.time)
-
-        engine_rates, loop_rates = [], []
+        # (x, y) pairs of the array's own float64 scalars, as the twin's inputs always were
+        q_loop, p_loop = [(x[0], x[1]) for x in sim.world.q], [(x[0], x[1]) for x in sim.p]
+        engine = partial(_engine_steps, sim)
+        loop = partial(_loop_steps, scenario, q_loop, p_loop, sim)
+        engine_rates: list[float] = []
+        loop_rates: list[float] = []
         for _ in range(args.repeats):
             engine_rates.append(_rate(engine, 0.5))
             loop_rates.append(_rate(loop, 0.5))
@@ -107,7 +128,7 @@ def bench_engine(args) -> list[dict]:
     return rows
 
 
-def bench_soak(args) -> dict:
+def bench_soak(args: argparse.Namespace) -> dict:
     """An open-ended realtime `swarm up` for --minutes, the RSS of every process sampled
     every --interval s: each role's RSS after the first minute against its last."""
     with tempfile.TemporaryDirectory(prefix="swarm-soak-") as tmp:
@@ -131,8 +152,8 @@ def bench_soak(args) -> dict:
         runtime = json.loads((log_dir / "m.json").read_text())["runtime"]
     settled = next((rss for t, rss in samples if t >= 60.0), samples[0][1])
     last = samples[-1][1]
-    growth = {name: round(last[name] - settled[name], 2) for name in pids
-              if last.get(name) is not None and settled.get(name) is not None}
+    growth = {name: round(last_mb - settled_mb, 2) for name in pids
+              if (last_mb := last.get(name)) is not None and (settled_mb := settled.get(name)) is not None}
     robots_growth = [g for name, g in growth.items() if name.startswith("robot-")]
     return {"minutes": round(samples[-1][0] / 60, 1), "robots": robots, "samples": len(samples),
             "rss_mb_after_1_min": {k: v for k, v in settled.items() if not k.startswith("robot-")},
@@ -145,7 +166,8 @@ def bench_soak(args) -> dict:
 
 
 @contextmanager
-def watched_up(scenario: str, robots: int, seconds: float, prefix: str, *extra: str):
+def watched_up(scenario: str, robots: int, seconds: float, prefix: str,
+               *extra: str) -> Iterator[tuple[dict[str, int], zenoh.Session, Latest[WorldState]]]:
     """A realtime `swarm up` and an observer session on its state: yields (pids, session,
     the latest state); waits for the run at the end, and kills it if it hangs."""
     from swarm.messages import WorldState
@@ -160,15 +182,23 @@ def watched_up(scenario: str, robots: int, seconds: float, prefix: str, *extra: 
             if not pids:
                 raise RuntimeError(f"swarm up failed: {proc.communicate()[1].strip()[-2000:]}")
             with open_session(client_args(f"tcp/127.0.0.1:{port}")) as session:
-                latest = Latest()
+                latest: Latest[WorldState] = Latest()
                 session.declare_subscriber(Keys().state, decoding_callback(WorldState, Drops("bench"), latest.put))
                 yield pids, session, latest
             proc.communicate(timeout=120)
 
 
-def _until_tick(latest, tick: int) -> None:
-    while latest.get() is None or latest.get().tick < tick:
+def _until_tick(latest: Latest[WorldState], tick: int) -> WorldState:
+    """The first state of at least `tick` that latest holds, once it holds one."""
+    while (state := latest.get()) is None or state.tick < tick:
         time.sleep(0.05)
+    return state
+
+
+def _newest(latest: Latest[WorldState]) -> WorldState:
+    state = latest.get()
+    assert state is not None  # read only after _until_tick saw a state, and Latest never goes back to None
+    return state
 
 
 def flood_run(scenario: str, robots: int, flood: bool, seconds: float) -> dict:
@@ -181,23 +211,24 @@ def flood_run(scenario: str, robots: int, flood: bool, seconds: float) -> dict:
         _until_tick(latest, 50)
         publisher = session.declare_publisher(Keys().cmd(2), congestion_control=zenoh.CongestionControl.BLOCK)
         payload = Command(robot=2, tick=0, velocity=np.zeros(2)).pack()
-        first, cpu0, start, sent = latest.get(), cpu_s(pids["world"]), time.monotonic(), 0
+        first, cpu0, start, sent = _until_tick(latest, 50), cpu_s(pids["world"]), time.monotonic(), 0
         while time.monotonic() - start < seconds:
             if flood:
                 publisher.put(payload)
                 sent += 1
             else:
                 time.sleep(0.01)
-        last, cpu1, elapsed = latest.get(), cpu_s(pids["world"]), time.monotonic() - start
+        last, cpu1, elapsed = _newest(latest), cpu_s(pids["world"]), time.monotonic() - start
     others = np.arange(robots) != 2
     ticks = last.tick - first.tick
+    assert last.late is not None and first.late is not None  # WorldState.__post_init__ fills absent counts
     late = int((last.late.astype(np.int64) - first.late)[others].sum())
     return {"flood": flood, "robots": robots, "seconds": round(elapsed, 1), "sent_per_s": round(sent / elapsed),
             "ticks": ticks, "world_cpu_ms_per_tick": round(1000 * (cpu1 - cpu0) / max(ticks, 1), 2),
             "others_late_fraction": late / max(1, ticks * int(others.sum()))}
 
 
-def bench_flood(args) -> list[dict]:
+def bench_flood(args: argparse.Namespace) -> list[dict]:
     """The cost of a flood from one robot: the same run without and with it, alternated."""
     n = args.robots
     rows = []
@@ -222,19 +253,19 @@ def view_run(scenario: str, robots: int, case: str, seconds: float) -> dict:
         if case == "watched":
             from swarm.tools.studies.foxglove_client import watch
 
-            def client():
+            def client() -> None:
                 watched["seen"] = watch(f"ws://127.0.0.1:{view_port}", seconds + 5.0)
             thread = threading.Thread(target=client, daemon=True)
             thread.start()
-        _until_tick(latest, 50)
-        first, start = latest.get(), time.monotonic()
+        first, start = _until_tick(latest, 50), time.monotonic()
         cpu0 = {name: cpu_s(pids[name]) for name in ("world", "viewer") if name in pids}
         time.sleep(seconds)
-        last, elapsed = latest.get(), time.monotonic() - start
+        last, elapsed = _newest(latest), time.monotonic() - start
         cpu1 = {name: cpu_s(pids[name]) for name in cpu0}
         if case == "watched":
             thread.join(timeout=30)
     ticks = max(last.tick - first.tick, 1)
+    assert last.late is not None and first.late is not None  # WorldState.__post_init__ fills absent counts
     late = int((last.late.astype(np.int64) - first.late).sum())
     seen = watched.get("seen")
     return {"case": case, "robots": robots, "seconds": round(elapsed, 1), "ticks": ticks,
@@ -247,14 +278,14 @@ def view_run(scenario: str, robots: int, case: str, seconds: float) -> dict:
             if seen else None}
 
 
-def bench_view(args) -> list[dict]:
+def bench_view(args: argparse.Namespace) -> list[dict]:
     """The cost of a live view: the same run without a view, with an idle one and with a
     connected client, in turn, `--repeats` times."""
     n = args.robots
     return [view_run(args.scenario, n, case, args.duration) for _ in range(args.repeats) for case in VIEW_CASES]
 
 
-def bench_spawn(args) -> list[dict]:
+def bench_spawn(args: argparse.Namespace) -> list[dict]:
     """Placement time of N robots (grid) against the all-pairs twin (up to N = 4000, it is
     quadratic), and the engine's steps/s once placed, at the density of the scenario's box."""
     from swarm.world.obstacles import ObstacleArrays
@@ -268,20 +299,19 @@ def bench_spawn(args) -> list[dict]:
         start = time.perf_counter()
         spawn_positions(scenario, obstacles, np.random.default_rng(0))
         grid_s = time.perf_counter() - start
-        twin_s = None
+        twin_s: float | None = None
         if n <= 4000:
             start = time.perf_counter()
             spawn_twin(scenario, obstacles, np.random.default_rng(0))
             twin_s = time.perf_counter() - start
-        sim = Engine(scenario)
-        steps = _rate(lambda k: [sim.step() for _ in range(k)], 1.0)
+        steps = _rate(partial(_engine_steps, Engine(scenario)), 1.0)
         rows.append({"robots": n, "placement_s": round(grid_s, 3),
                      "twin_placement_s": round(twin_s, 3) if twin_s is not None else None,
                      "steps_per_s": round(steps, 1)})
     return rows
 
 
-def bench_tls(args) -> list[dict]:
+def bench_tls(args: argparse.Namespace) -> list[dict]:
     """The cost of encryption: `swarm up --secure` (mutual TLS, per-process ACL) against
     plain TCP, runs interleaved so that the machine's drift hits both alike."""
     rows = []
@@ -307,7 +337,7 @@ NEED_MESSAGES_PER_S = 100 * 10 * 2
 SCAN_BYTES = 1000 * 4
 
 
-def bench_recorder(args) -> list[dict]:
+def bench_recorder(args: argparse.Namespace) -> list[dict]:
     """Messages/s that `swarm record` writes without loss, against the bare MCAP writer."""
     import msgpack
 
@@ -356,9 +386,8 @@ def bench_recorder(args) -> list[dict]:
     return rows
 
 
-def bench_raycast(args) -> list[dict]:
+def bench_raycast(args: argparse.Namespace) -> list[dict]:
     """Rays/s of the world's raycaster (culling included) against the per-ray loop twin."""
-    from swarm.world.lidar import LidarWorld
     from swarm.world.raycast import Shapes
     from swarm.world.raycast_loop import cast_loop
 
@@ -367,10 +396,10 @@ def bench_raycast(args) -> list[dict]:
     for n in args.robots:
         scenario = scaled(base, n)
         world = WorldModel(scenario)
-        lidar: LidarWorld = world.lidar
+        lidar = world.lidar
+        assert lidar is not None  # diamond_lidar senses with a lidar, so its world model has one
         beams = scenario.sensing.beams
-        rate = statistics.median(_rate(lambda steps: [lidar.scan(world.q, world.headings, 0) for _ in range(steps)],
-                                       0.5) for _ in range(args.repeats))
+        rate = statistics.median(_rate(partial(_scan_steps, lidar, world), 0.5) for _ in range(args.repeats))
         # the twin casts every beam against every shape: time it on 2 robots only
         shapes = Shapes(disk_center=np.concatenate([world.q, lidar.circle_center]),
                         disk_radius=np.concatenate([np.full(n, scenario.robots.radius), lidar.circle_radius]),
@@ -394,7 +423,8 @@ def bench_raycast(args) -> list[dict]:
     return rows
 
 
-def _report(args, rows: list[dict], head: tuple[str, ...], align: str, cells) -> int:
+def _report(args: argparse.Namespace, rows: list[dict], head: tuple[str, ...], align: str,
+            cells: Callable[[dict], tuple]) -> int:
     """Rows as JSON (--json) or as the markdown table docs/benchmarks.md quotes."""
     print(json.dumps(rows) if args.json else markdown.table(head, (cells(r) for r in rows), align))
     return 0
@@ -405,7 +435,7 @@ RUNTIME_HEAD = ("robots", "mode", "system", "ticks/s", "late commands (median)",
 
 
 def runtime_cells(r: dict) -> tuple:
-    def ms(key):
+    def ms(key: str) -> str:
         return "" if r.get(key) is None else f"{r[key]:.2f}"
     return (r["robots"], r["mode"], r["system"], r["ticks_per_s"], f"{100 * r['late_fraction']:.2f}%",
             f"{r['p50_ms']} ms", f"{r['p99_ms']} ms", ms("robot_cpu_ms"), ms("world_cpu_ms"), ms("router_cpu_ms"),

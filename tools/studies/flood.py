@@ -59,10 +59,10 @@ def hello_flood_run(scenario: str, robots: int, mode: str, flood: bool, seconds:
             hosts = logs / "keys" / "hosts"
             with _session(hosts / "observer" / "zenoh.json5") as watcher, \
                     _session(hosts / "robot-2" / "zenoh.json5") as attacker:
-                latest = Latest()
+                latest: Latest[WorldState] = Latest()
                 watcher.declare_subscriber(keys.state, decoding_callback(WorldState, Drops("bench"), latest.put))
                 deadline = time.monotonic() + START_S
-                while latest.get() is None or latest.get().tick < WARM_TICKS:
+                while (state := latest.get()) is None or state.tick < WARM_TICKS:
                     if time.monotonic() > deadline or proc.poll() is not None:
                         raise RuntimeError("the run never reached its first ticks")
                     time.sleep(0.05)
@@ -88,6 +88,8 @@ def hello_flood_run(scenario: str, robots: int, mode: str, flood: bool, seconds:
             if proc.poll() is None:
                 proc.kill()
                 proc.wait()
+    # the wait above saw a state, and Latest never goes back to None; a state's absent counts are zeros
+    assert first is not None and last is not None and first.late is not None and last.late is not None
     others = np.arange(robots) != 2
     ticks = last.tick - first.tick
     late = int((last.late.astype(np.int64) - first.late)[others].sum())

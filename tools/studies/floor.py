@@ -22,11 +22,15 @@ import struct
 import sys
 import threading
 import time
+from typing import TYPE_CHECKING
 
 import zenoh
 
 from swarm.keys import Keys
 from swarm.transport import StopFlag, client_args, open_session, qos
+
+if TYPE_CHECKING:  # for the checker only: a robot does not import the world server (_counters)
+    from swarm.world.server import Counters
 
 HEADER = struct.Struct("<qqi")   # tick, sense stamp (ns), robot
 # The world waits this long for every robot's token before it gives up.
@@ -57,7 +61,7 @@ def robot_main(args: argparse.Namespace) -> int:
     return 0
 
 
-def _counters():
+def _counters() -> Counters:
     from swarm.world.server import Counters  # the world's own counting (a robot does not import it)
     return Counters()
 

@@ -33,10 +33,11 @@ class Watched:
 
 async def _watch(url: str, seconds: float, connect_timeout: float) -> Watched:
     from websockets.asyncio.client import connect
+    from websockets.typing import Subprotocol
     deadline = time.monotonic() + connect_timeout
     while True:
         try:
-            ws = await connect(url, subprotocols=[SUBPROTOCOL], max_size=None, open_timeout=5)
+            ws = await connect(url, subprotocols=[Subprotocol(SUBPROTOCOL)], max_size=None, open_timeout=5)
             break
         except OSError:
             if time.monotonic() > deadline:

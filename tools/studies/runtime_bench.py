@@ -10,6 +10,7 @@ CPU ms per tick of every process and their memory.
 
 from __future__ import annotations
 
+import argparse
 import json
 import statistics
 import subprocess
@@ -160,7 +161,7 @@ def median_row(runs: list[dict]) -> dict:
     return row
 
 
-def bench_runtime(args) -> list[dict]:
+def bench_runtime(args: argparse.Namespace) -> list[dict]:
     """Lockstep at the scenario's own N, then realtime at each N: `swarm up` and its
     floor alternated, --repeats times, so the machine's drift hits both alike."""
     n0 = load_scenario(args.scenario).robots.count
