@@ -14,6 +14,7 @@ import argparse
 import dataclasses
 import json
 import os
+from collections.abc import Iterable, Sequence
 from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 
@@ -23,9 +24,9 @@ from swarm.escape import METHODS as ESCAPE_METHODS
 from swarm.laws import LAWS
 from swarm.tools.markdown import table
 from swarm.tools.progress import Progress
-from swarm.world.engine import simulate
+from swarm.world.engine import RunResult, simulate
 from swarm.world.layouts import OBSTACLE_RADIUS, lattice, random_layout
-from swarm.world.scenario import Circle, Scenario, Wall, load_scenario
+from swarm.world.scenario import Circle, Obstacle, Scenario, Wall, load_scenario
 
 # The paper's durations: 300 s for the lattice, 500 s for random layouts; the
 # traps keep their scenario's own (pocket.toml 400 s, kobuki_box.toml 200 s).
@@ -65,7 +66,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 @dataclasses.dataclass(frozen=True)
 class Trial:
     name: str
-    delta: float
+    delta: float | None   # m; None: a trap, which has no gap to vary
     robots: int
     seed: int
     law: str
@@ -80,6 +81,7 @@ def trial_scenario(trial: Trial) -> Scenario:
     if trial.name in TRAPS:
         obstacles = base.obstacles
     else:
+        assert trial.delta is not None  # every study but a trap has its gaps (run_experiment)
         if trial.name == "lattice":
             centres = lattice(trial.delta)
         else:
@@ -102,7 +104,7 @@ def trial_scenario(trial: Trial) -> Scenario:
 
 def area_end(scenario: Scenario) -> float:
     """x beyond which a robot has passed the obstacle area (m)."""
-    def far_edge(o) -> float:
+    def far_edge(o: Obstacle) -> float:
         if isinstance(o, Circle):
             return o.center[0] + o.radius
         if isinstance(o, Wall):
@@ -128,16 +130,16 @@ def run_trial(trial: Trial) -> dict:
 
 
 def summarise(rows: list[dict]) -> dict:
-    def stat(values):
-        values = [v for v in values if v is not None]
-        return values
+    def stat(values: Iterable[float | None]) -> list[float]:
+        return [v for v in values if v is not None]
 
     pass_rate = [r["pass_rate"] for r in rows]
     min_distance = stat(r["min_distance"] for r in rows)
     velocity = stat(r["velocity_error"] for r in rows)
     position = stat(r["position_error"] for r in rows)
     return {"delta": rows[0]["delta"], "robots": rows[0]["robots"], "trials": len(rows),
-            "pass_rate_mean": float(np.mean(pass_rate)), "pass_rate_std": float(np.std(pass_rate, ddof=1)) if len(rows) > 1 else 0.0,
+            "pass_rate_mean": float(np.mean(pass_rate)),
+            "pass_rate_std": float(np.std(pass_rate, ddof=1)) if len(rows) > 1 else 0.0,
             "min_distance_mean": float(np.mean(min_distance)) if min_distance else None,
             "min_distance_std": float(np.std(min_distance, ddof=1)) if len(min_distance) > 1 else 0.0,
             "min_distance_min": float(np.min(min_distance)) if min_distance else None,
@@ -171,6 +173,7 @@ class Study:
 
 
 def run_experiment(study: Study) -> dict:
+    deltas: Sequence[float | None]
     if study.name in TRAPS:
         deltas = [None]   # a trap has no gap to vary
     else:
@@ -199,7 +202,7 @@ def run_experiment(study: Study) -> dict:
             "results": [summarise(groups[key]) for key in sorted(groups)]}
 
 
-def example_paths(report: dict, base: str):
+def example_paths(report: dict, base: str) -> tuple[Trial, Scenario, RunResult]:
     """The run that Fig. 10 shows: delta 1.4 m (or the first delta studied), the
     largest swarm, the first seed. (scenario, RunResult)."""
     rows = report["results"]
@@ -227,10 +230,12 @@ def run(args: argparse.Namespace) -> int:
     print(f"{report['experiment']}, law {report['law']}{escape}, {report['duration']:.0f} s")
     cells = []
     for r in report["results"]:
-        md = f"{r['min_distance_mean']:.3f} ± {r['min_distance_std']:.3f}" if r["min_distance_mean"] is not None else "-"
+        md = (f"{r['min_distance_mean']:.3f} ± {r['min_distance_std']:.3f}" if r["min_distance_mean"] is not None
+              else "-")
         ve = f"{r['velocity_error_max']:.2e}" if r["velocity_error_max"] is not None else "-"
         pe = f"{r['position_error_max']:.2f}" if r["position_error_max"] is not None else "-"
-        cells.append(("-" if r["delta"] is None else r["delta"], r["robots"], r["trials"], f"{r['pass_rate_mean']:.2f} ± {r['pass_rate_std']:.2f}",
+        pass_rate = f"{r['pass_rate_mean']:.2f} ± {r['pass_rate_std']:.2f}"
+        cells.append(("-" if r["delta"] is None else r["delta"], r["robots"], r["trials"], pass_rate,
                       md, r["collisions"], ve, pe))
     print(table(("delta", "n", "trials", "pass rate", "min distance (m)", "collisions", "max vel. error (m/s)",
                  "max pos. error (m)"), cells, "rrrrrrrr"))
