@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from collections.abc import Iterable
 from pathlib import Path
-from typing import TYPE_CHECKING
+from typing import Protocol
 
 import matplotlib
 
@@ -18,9 +18,33 @@ from matplotlib.patches import Polygon as PolygonPatch
 from swarm.world.engine import RunResult  # noqa: E402
 from swarm.world.scenario import Circle, Obstacle, Polygon, Scenario, Wall  # noqa: E402
 
-if TYPE_CHECKING:  # for the checker only: their modules import this one lazily, at the point of drawing
-    from swarm.tools.record.analyze import Trajectory
-    from swarm.tools.studies.experiment import Trial
+
+# What the figures read of their callers' records, as protocols: the modules that
+# define them (tools/record/analyze.py, tools/studies/experiment.py) import this one.
+class Recorded(Protocol):
+    """A trajectory (analyze's Trajectory): t (T,) s; q, p (T, N, 2) m, m/s; q_gamma, p_gamma (T, 2)."""
+
+    @property
+    def t(self) -> np.ndarray: ...
+    @property
+    def q(self) -> np.ndarray: ...
+    @property
+    def p(self) -> np.ndarray: ...
+    @property
+    def q_gamma(self) -> np.ndarray: ...
+    @property
+    def p_gamma(self) -> np.ndarray: ...
+
+
+class ExampleTrial(Protocol):
+    """The trial whose paths Fig. 10 shows (experiment's Trial); delta in m, None for a trap."""
+
+    @property
+    def delta(self) -> float | None: ...
+    @property
+    def robots(self) -> int: ...
+    @property
+    def seed(self) -> int: ...
 
 
 def draw_obstacles(ax: Axes, obstacles: Iterable[Obstacle]) -> None:
@@ -51,7 +75,7 @@ def paths(scenario: Scenario, q: np.ndarray, q_gamma: np.ndarray, path: Path, ti
     plt.close(fig)
 
 
-def experiment_figures(report: dict, example: tuple[Trial, Scenario, RunResult], out: Path) -> list[Path]:
+def experiment_figures(report: dict, example: tuple[ExampleTrial, Scenario, RunResult], out: Path) -> list[Path]:
     """Fig. 8 (pass rate), Fig. 9 (minimum distance) against delta, and Fig. 10 (paths).
 
     example: (trial, scenario, result) of the run whose paths Fig. 10 shows.
@@ -121,7 +145,7 @@ def escape_comparison(without: dict, with_escape: dict, out: Path) -> Path:
     return path
 
 
-def recording_figures(scenario: Scenario, traj: Trajectory, closest: np.ndarray, hamiltonian: np.ndarray,
+def recording_figures(scenario: Scenario, traj: Recorded, closest: np.ndarray, hamiltonian: np.ndarray,
                       out: Path) -> list[Path]:
     """Fig. 4 (snapshots with interaction links), 5 (minimum distance), 6 (velocities),
     10 (paths) and the Hamiltonian, from a recorded or simulated trajectory."""
