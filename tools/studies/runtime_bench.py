@@ -1,6 +1,6 @@
 """`swarm bench runtime`: `swarm up` beside its floor, in the same run.
 
-The floor (swarm/tools/studies/floor.py) is the runtime's topology on bare
+The floor (tools/studies/floor.py) is the runtime's topology on bare
 zenoh: the same router (and its rate limits), keys, QoS, lease and message
 sizes, with nothing of ours in the loop. Each row is measured the same way
 for both: late commands and sense->command latency as the world counts
