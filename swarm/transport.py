@@ -7,6 +7,7 @@ examples/common/common.py does) and added to every process's parser.
 from __future__ import annotations
 
 import argparse
+import atexit
 import json
 import logging
 import os
@@ -232,7 +233,9 @@ class SlowLane(Generic[M]):
     ring drained by its own thread, which decodes at most per_s messages a second
     and counts the rest it sees as "over budget", so a flood on such a key never
     runs Python on the thread that delivers sense messages and commands. The thread
-    ends when the session closes."""
+    ends when the session closes, or at the latest before the interpreter finalizes:
+    a daemon thread still blocked in zenoh's recv then would be unwound through Rust
+    frames by CPython and abort the process ("FATAL: exception not rethrown")."""
 
     def __init__(self, session: zenoh.Session, key: str, kind: type[M], drops: Drops,
                  deliver: Callable[[M, str], None], per_s: float,
@@ -245,6 +248,15 @@ class SlowLane(Generic[M]):
         self._thread = threading.Thread(target=self._drain, args=(self.subscriber.handler,), daemon=True,
                                         name=f"slow {key}")
         self._thread.start()
+        atexit.register(self.close)
+
+    def close(self) -> None:
+        """Undeclare the subscriber, which ends the thread's recv, and wait for it."""
+        try:
+            self.subscriber.undeclare()
+        except Exception:  # noqa: BLE001 - the session may be closed already; the thread then ends by itself
+            pass
+        self._thread.join(timeout=2.0)
 
     def _drain(self, ring: zenoh.handlers.Handler[zenoh.Sample]) -> None:
         second, taken = -1, 0
