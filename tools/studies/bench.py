@@ -27,6 +27,7 @@ import numpy as np
 from swarm.keys import Keys
 from swarm.tools import markdown
 from swarm.tools.run.children import Children, free_port, read_pids, router_argv, started, swarm_command
+from swarm.tools.studies.flood import put_for
 from swarm.tools.studies.procstat import cpu_s, rss_mb
 from swarm.tools.studies.runtime_bench import bench_runtime, run_up
 from swarm.tools.studies.scaling import scaled
@@ -211,13 +212,8 @@ def flood_run(scenario: str, robots: int, flood: bool, seconds: float) -> dict:
         _until_tick(latest, 50)
         publisher = session.declare_publisher(Keys().cmd(2), congestion_control=zenoh.CongestionControl.BLOCK)
         payload = Command(robot=2, tick=0, velocity=np.zeros(2)).pack()
-        first, cpu0, start, sent = _until_tick(latest, 50), cpu_s(pids["world"]), time.monotonic(), 0
-        while time.monotonic() - start < seconds:
-            if flood:
-                publisher.put(payload)
-                sent += 1
-            else:
-                time.sleep(0.01)
+        first, cpu0, start = _until_tick(latest, 50), cpu_s(pids["world"]), time.monotonic()
+        sent = put_for(publisher, payload, seconds, flood)
         last, cpu1, elapsed = _newest(latest), cpu_s(pids["world"]), time.monotonic() - start
     others = np.arange(robots) != 2
     ticks = last.tick - first.tick

@@ -71,14 +71,9 @@ def hello_flood_run(scenario: str, robots: int, mode: str, flood: bool, seconds:
                 payload = Hello(robot=2, run=0, mode=mode, digest="", host="flood", pid=1, version="x",
                                 role="robot").pack()
                 pids = json.loads((logs / "pids.json").read_text())
-                first, start, sent = latest.get(), time.monotonic(), 0
+                first, start = latest.get(), time.monotonic()
                 mine0, router0 = time.process_time(), cpu_s(pids["router"])
-                while time.monotonic() - start < seconds:
-                    if flood:
-                        publisher.put(payload)
-                        sent += 1
-                    else:
-                        time.sleep(0.01)
+                sent = put_for(publisher, payload, seconds, flood)
                 last, elapsed = latest.get(), time.monotonic() - start
                 mine, router = time.process_time() - mine0, cpu_s(pids["router"]) - router0
             proc.send_signal(signal.SIGTERM)
@@ -118,3 +113,15 @@ def cells(r: dict) -> tuple:
     return (r["mode"], r["robots"], "yes" if r["flood"] else "no", r["sent_per_s"], r["ticks_per_s"],
             f"{100 * r['others_late_fraction']:.2f}%", r["exit"], json.dumps(r["world_drops"]),
             f"{100 * r['attacker_cpu']:.0f}%", f"{100 * r['router_cpu']:.0f}%")
+
+
+def put_for(publisher: zenoh.Publisher, payload: bytes, seconds: float, flood: bool) -> int:
+    """Put payload back to back for seconds (or, without a flood, idle as long); how many were put."""
+    start, sent = time.monotonic(), 0
+    while time.monotonic() - start < seconds:
+        if flood:
+            publisher.put(payload)
+            sent += 1
+        else:
+            time.sleep(0.01)
+    return sent
