@@ -14,7 +14,8 @@ from swarm.escape_loop import escape_one, initial_memory
 from swarm.law import LawParams
 from swarm.laws import Seen
 from swarm.step import control_points, escaping_step
-from swarm.tools.studies.experiment import Trial, area_end, run_trial, trial_scenario
+from swarm.tools.studies.experiment import Trial, run_trial, trial_scenario
+from swarm.tools.studies.trial_metrics import area_end
 from swarm.world.engine import Engine, simulate
 from swarm.world.scenario import Polygon, load_scenario
 

@@ -24,9 +24,10 @@ from swarm.escape import METHODS as ESCAPE_METHODS
 from swarm.laws import LAWS
 from swarm.tools.markdown import table
 from swarm.tools.progress import Progress
+from swarm.tools.studies.trial_metrics import trial_metrics
 from swarm.world.engine import RunResult, simulate
 from swarm.world.layouts import OBSTACLE_RADIUS, lattice, random_layout
-from swarm.world.scenario import Circle, Obstacle, Scenario, Wall, load_scenario
+from swarm.world.scenario import Circle, Scenario, load_scenario
 
 # The paper's durations: 300 s for the lattice, 500 s for random layouts; the
 # traps keep their scenario's own (pocket.toml 400 s, kobuki_box.toml 200 s).
@@ -102,31 +103,10 @@ def trial_scenario(trial: Trial) -> Scenario:
         controller=dataclasses.replace(base.controller, law=trial.law))
 
 
-def area_end(scenario: Scenario) -> float:
-    """x beyond which a robot has passed the obstacle area (m)."""
-    def far_edge(o: Obstacle) -> float:
-        if isinstance(o, Circle):
-            return o.center[0] + o.radius
-        if isinstance(o, Wall):
-            return max(o.start[0], o.end[0])
-        return max(x for x, _ in o.vertices)
-    return max(far_edge(o) for o in scenario.obstacles)
-
-
 def run_trial(trial: Trial) -> dict:
     scenario = trial_scenario(trial)
-    result = simulate(scenario)
-    q, p = result.q[-1], result.p[-1]
-    passed = q[:, 0] > area_end(scenario)
-    velocity = np.linalg.norm(p - result.p_gamma[-1], axis=1)[passed]
-    position = np.linalg.norm(q - result.q_gamma[-1], axis=1)[passed]
     return {"delta": trial.delta, "robots": trial.robots, "seed": trial.seed,
-            "pass_rate": float(passed.mean()), "min_distance": result.metrics["min_distance"],
-            "collisions": result.metrics["collisions"],
-            "velocity_error": float(velocity.max()) if len(velocity) else None,
-            # robots that escaped at least once (None: the layer was off)
-            "escaped": None if result.escape_ticks is None else int((result.escape_ticks > 0).sum()),
-            "position_error": float(position.max()) if len(position) else None}
+            **trial_metrics(scenario, simulate(scenario))}
 
 
 def summarise(rows: list[dict]) -> dict:
