@@ -95,10 +95,16 @@ async def _flood(url: str, subscriptions: int) -> None:
             if time.monotonic() > deadline:
                 raise
             await asyncio.sleep(0.2)
+    from websockets.exceptions import ConnectionClosed
     async with ws:
-        for i in range(subscriptions):
-            await ws.send(json.dumps({"op": "subscribe", "subscriptions": [{"id": i, "channelId": 10**6 + i}]}))
-        await asyncio.sleep(1.0)
+        try:
+            for i in range(subscriptions):
+                await ws.send(json.dumps({"op": "subscribe", "subscriptions": [{"id": i, "channelId": 10**6 + i}]}))
+            await asyncio.sleep(1.0)
+        except ConnectionClosed:
+            # the server cut the flooding client off (its send queue full of error statuses the client does
+            # not read, seen on a loaded machine): a defence, not a failure; the log is what is checked
+            pass
 
 
 def test_a_client_subscribing_to_unknown_channels_cannot_flood_the_log(tmp_path):
