@@ -38,6 +38,8 @@ MAX_LENGTH = 1e4          # m, ranges, radii, spacings, d and r
 MAX_GAIN = 1e6            # the law's gains and epsilons
 MAX_SPEED = 1e3           # m/s or rad/s
 MAX_DT = 10.0             # s
+# a shorter tick than a microsecond is a typo; a denormal one made duration / dt overflow
+MIN_DT = 1e-6             # s
 # More robots than this, or a longer run, is a typo, not an experiment.
 MAX_ROBOTS = 100_000
 MAX_DURATION = 1e7        # s, about 116 days; inf is an open-ended run
@@ -142,7 +144,7 @@ _SPEC = RobotSpec(law="sakai", gains=_LAW)
 
 WORLD_KEYS = (
     _number("world", "dt", _ESCAPE.dt, "the tick; must divide duration; a robot counts its escape durations in it",
-            "s", positive=True, maximum=MAX_DT, readers=EVERYONE),
+            "s", minimum=MIN_DT, maximum=MAX_DT, readers=EVERYONE),
     _number("world", "duration", 300.0, "run length; inf is an open-ended run (swarm up, swarm world)", "s",
             positive=True, maximum=MAX_DURATION, open_ended=True),
     Key("world", "seed", "integer", 0, "seeds the spawn (numpy.random.default_rng(seed))", minimum=0,

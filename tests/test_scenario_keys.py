@@ -199,6 +199,13 @@ def test_an_obstacle_radius_is_a_length_as_the_contract_says():
     assert _refusal(_load, data).startswith("mutant.toml: obstacles[0].radius: must be at most 10000")
 
 
+def test_a_denormal_tick_is_refused_in_one_line():
+    """hypothesis found world.dt = 2.2e-309: duration / dt overflowed to inf and int() of it raised
+    OverflowError from the loader; the tick now has a declared minimum."""
+    message = _refusal(_load, _with(MINIMAL, "world", "dt", 2.2e-309))
+    assert message.startswith("mutant.toml: world.dt: must be at least 1e-06"), message
+
+
 def test_d_is_a_bounded_length_and_fov_a_bounded_angle():
     """controller.d had no bound of its own (only d < r) and sensing.fov_deg was capped by a
     separate check; both are bounds of the declaration now, which the schema states."""
