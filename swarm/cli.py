@@ -35,6 +35,8 @@ VERBS = {
     "ros2": ("swarm.tools.ros2.bridge", "a running swarm as ROS 2 robots over rmw_zenoh (the [ros2] extra)"),
     "experiment": ("swarm.tools.studies.experiment",
                    "Monte-Carlo experiments of the paper's Sec. VI (Fig. 7-10) and of the escape layer's traps"),
+    "sweep": ("swarm.tools.studies.sweep",
+              "any scenario key swept over a product of values and seeds: a tidy table, resumable, local or on Dask"),
     "faults": ("swarm.tools.faults.run", "run a scenario under a fault plan and report what each fault did"),
     "bench": ("swarm.tools.studies.bench", "benchmarks quoted in docs/benchmarks.md"),
     "contract": ("swarm.tools.contract", "the key space and every message's fields (docs/contract.md)"),

@@ -1,0 +1,52 @@
+"""What a sweep's task runs, on this machine or on a Dask worker: a batch of trials.
+
+Nothing here imports dask: a worker unpickles run_task by this module's
+name, so a worker needs the package installed, not the cluster's client code.
+"""
+
+from __future__ import annotations
+
+import multiprocessing
+import signal
+from collections.abc import Callable, Iterable, Sequence
+from typing import Any
+
+from swarm.tools.studies.trial_metrics import trial_metrics
+from swarm.world.engine import RunResult, simulate
+from swarm.world.scenario import Scenario
+
+# A task: (trial key, scenario) pairs; its result: (trial key, metrics) pairs.
+Task = Sequence[tuple[str, Scenario]]
+Rows = list[tuple[str, dict[str, Any]]]
+
+
+def run_batch(scenarios: Sequence[Scenario]) -> list[RunResult]:
+    """Every scenario run to its end; the one place a sweep's trials are simulated
+    (a batched engine that gives each the same result can stand in here)."""
+    return [simulate(scenario) for scenario in scenarios]
+
+
+def run_task(task: Task) -> Rows:
+    """One task's trials, run as one batch, reduced to their metrics where they ran
+    (a trial's trajectory is megabytes; its row is a few hundred bytes)."""
+    results = run_batch([scenario for _, scenario in task])
+    return [(key, trial_metrics(scenario, result)) for (key, scenario), result in zip(task, results, strict=True)]
+
+
+def _ignore_sigint() -> None:
+    # Ctrl-C on a terminal reaches the whole process group: the parent stops the
+    # pool; a worker unwinding its own KeyboardInterrupt would only print tracebacks.
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+
+
+def run_local(tasks: Iterable[Task], workers: int, done: Callable[[Rows], None]) -> None:
+    """Every task, in a pool of this many processes (1: in this process); done(rows)
+    as each task finishes, in the order they finish."""
+    if workers <= 1:
+        for task in tasks:
+            done(run_task(task))
+        return
+    # forkserver: the pool's processes are not forks of a parent that may hold a tqdm thread
+    with multiprocessing.get_context("forkserver").Pool(workers, initializer=_ignore_sigint) as pool:
+        for rows in pool.imap_unordered(run_task, tasks):
+            done(rows)
