@@ -116,6 +116,7 @@ def run(args: argparse.Namespace) -> int:
 def finish(plan: Plan, finished: dict[str, dict[str, Any]], out: Path, figures: bool = True) -> dict[str, Any]:
     """The tables (and figures) of the trials finished so far; the report."""
     rows = sweep_store.table(plan, finished)
+    out.mkdir(parents=True, exist_ok=True)
     columns = ("trial", *plan.columns, "seed", *METRICS)
     sweep_store.write_csv(out / "trials.csv", rows, columns)
     cells = sweep_store.summary(plan, rows)
