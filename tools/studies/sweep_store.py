@@ -14,6 +14,7 @@ import csv
 import json
 import math
 import os
+import signal
 from collections.abc import Iterable, Sequence
 from pathlib import Path
 from typing import Any
@@ -87,10 +88,16 @@ class TrialLog:
         return len(lines)
 
     def _write_lines(self, lines: Sequence[str]) -> None:
-        with open(self.path, "ab") as f:
-            f.write("".join(line + "\n" for line in lines).encode())
-            f.flush()
-            os.fsync(f.fileno())
+        # Ctrl-C waits until the lines are on disk (the handler runs when it is unblocked):
+        # an interrupted sweep never leaves a finished trial half written.
+        blocked = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT})
+        try:
+            with open(self.path, "ab") as f:
+                f.write("".join(line + "\n" for line in lines).encode())
+                f.flush()
+                os.fsync(f.fileno())
+        finally:
+            signal.pthread_sigmask(signal.SIG_SETMASK, blocked)
 
 
 def _parse(line: bytes) -> dict[str, Any] | None:
