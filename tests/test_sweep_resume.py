@@ -10,8 +10,8 @@ import time
 from pathlib import Path
 
 import pytest
-
 from processes import spawn, stop, swarm_command
+
 from swarm.tools.studies.sweep_store import LOG
 
 TRIALS = 24

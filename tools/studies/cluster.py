@@ -11,11 +11,12 @@ from __future__ import annotations
 import hashlib
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
+from typing import Any
 
 from swarm.config import ConfigError
 from swarm.tools.studies.sweep_run import Rows, Task, run_task
 
-# How long to wait for the scheduler before giving up, s.
+# How long to wait for the scheduler before giving up, s (--scheduler-timeout).
 CONNECT_TIMEOUT_S = 30.0
 
 
@@ -25,6 +26,7 @@ class Cluster:
     ca: str | None = None         # tls: the CA that signed the scheduler's and workers' certificates
     cert: str | None = None       # tls: this client's certificate …
     key: str | None = None        # … and its key
+    timeout: float = CONNECT_TIMEOUT_S
 
     def check(self) -> None:
         scheme = self.address.split("://", 1)[0] if "://" in self.address else ""
@@ -33,6 +35,8 @@ class Cluster:
         given = [v is not None for v in (self.ca, self.cert, self.key)]
         if scheme == "tls" and not all(given):
             raise ConfigError("--scheduler tls://…: needs --tls-ca, --tls-cert and --tls-key")
+        if not 0.0 < self.timeout <= 3600.0:
+            raise ConfigError(f"--scheduler-timeout: must be in (0, 3600] s, got {self.timeout}")
         if scheme == "tcp" and any(given):
             raise ConfigError("--tls-ca, --tls-cert, --tls-key: need a tls:// scheduler")
 
@@ -43,21 +47,24 @@ def task_key(fingerprint: str, task: Task) -> str:
     return f"swarm-sweep-{fingerprint[:12]}-{digest}"
 
 
-def run_cluster(cluster: Cluster, fingerprint: str, tasks: Sequence[Task], done: Callable[[Rows], None]) -> int:
-    """Every task on the cluster; done(rows) as each finishes. Returns the workers seen at the start."""
+def connect(cluster: Cluster) -> Any:
+    """A dask.distributed.Client of the scheduler (close it when done); ConfigError if there is none."""
     cluster.check()
-    from dask.distributed import Client, Security, as_completed
+    from dask.distributed import Client, Security
 
     security = (Security(tls_ca_file=cluster.ca, tls_client_cert=cluster.cert, tls_client_key=cluster.key,
                          require_encryption=True) if cluster.ca else None)
     try:
-        client = Client(cluster.address, security=security, timeout=CONNECT_TIMEOUT_S)
+        return Client(cluster.address, security=security, timeout=cluster.timeout)
     except (OSError, TimeoutError) as e:
         raise ConfigError(f"--scheduler {cluster.address}: cannot connect: {e}") from None
-    with client:
-        workers = len(client.nthreads())
-        futures = [client.submit(run_task, task, key=task_key(fingerprint, task), pure=False) for task in tasks]
-        for future in as_completed(futures):
-            done(future.result())
-            future.release()
-    return workers
+
+
+def run_cluster(client: Any, fingerprint: str, tasks: Sequence[Task], done: Callable[[Rows], None]) -> None:
+    """Every task on the client's cluster; done(rows) as each finishes, in the order they finish."""
+    from dask.distributed import as_completed
+
+    futures = [client.submit(run_task, task, key=task_key(fingerprint, task), pure=False) for task in tasks]
+    for future in as_completed(futures):
+        done(future.result())
+        future.release()

@@ -11,6 +11,7 @@ The trials run in a local process pool, or with --scheduler on a Dask cluster.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import os
 import sys
@@ -44,6 +45,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--scheduler", metavar="ADDRESS",
                         help="run the tasks on a Dask cluster: tcp://HOST:8786 or tls://HOST:8786 "
                              "(the [cluster] extra; docs/experiments.md, \"A cluster\")")
+    parser.add_argument("--scheduler-timeout", type=float, default=30.0, metavar="S",
+                        help="how long to wait for the scheduler (s)")
     parser.add_argument("--tls-ca", help="tls://: the CA certificate of the cluster")
     parser.add_argument("--tls-cert", help="tls://: this client's certificate")
     parser.add_argument("--tls-key", help="tls://: this client's key")
@@ -66,13 +69,22 @@ def run(args: argparse.Namespace) -> int:
         if not args.scheduler:
             raise ConfigError("--tls-ca, --tls-cert, --tls-key: need --scheduler tls://HOST:PORT")
         from swarm.tools.studies.cluster import Cluster
-        cluster = Cluster(args.scheduler, args.tls_ca, args.tls_cert, args.tls_key)
+        cluster = Cluster(args.scheduler, args.tls_ca, args.tls_cert, args.tls_key, args.scheduler_timeout)
         cluster.check()
     if args.check:
         print(f"{plan.source}: {plan.name}: {len(plan.trials)} trials ({len(plan.trials) // len(plan.seeds)} "
               f"cells × {len(plan.seeds)} seeds), {len(_tasks(plan.trials, plan.batch))} tasks of up to "
               f"{plan.batch}; axes: {', '.join(plan.columns) or '(none)'}")
         return 0
+    with contextlib.ExitStack() as stack:
+        client = None
+        if cluster is not None:   # before the log: an unreachable cluster leaves nothing behind
+            from swarm.tools.studies.cluster import connect
+            client = stack.enter_context(connect(cluster))
+        return _sweep(args, plan, client)
+
+
+def _sweep(args: argparse.Namespace, plan: Plan, client: Any) -> int:
     out = Path(args.out or f"sweep-{plan.name}")
     log = sweep_store.TrialLog(out, plan, args.resume)
     pending = [t for t in plan.trials if t.key not in log.rows]
@@ -94,9 +106,11 @@ def run(args: argparse.Namespace) -> int:
     try:
         if pending:
             tasks = _tasks(pending, plan.batch)
-            if cluster is not None:
+            if client is not None:
                 from swarm.tools.studies.cluster import run_cluster
-                run_cluster(cluster, plan.fingerprint, tasks, done)
+                progress.write(f"sweep {plan.name}: {len(tasks)} tasks to {args.scheduler}, "
+                               f"{len(client.nthreads())} workers now")
+                run_cluster(client, plan.fingerprint, tasks, done)
             else:
                 run_local(tasks, args.workers, done)
     except KeyboardInterrupt:
