@@ -3,6 +3,8 @@ the installed distribution has one import package and no import cycle among the 
 
 import ast
 import importlib.util
+import subprocess
+import sys
 from pathlib import Path
 
 import pytest
@@ -105,3 +107,34 @@ def test_only_the_ros2_room_imports_rosbags_and_only_when_used():
                 continue
             assert not any(n.startswith("rosbags") for n in _imports(path)), module
             assert not any(n.startswith("swarm.tools.ros2") for n in _top_level_imports(path)), module
+
+
+CLUSTER = "swarm.tools.studies.cluster"
+
+
+def test_only_the_cluster_module_imports_dask_and_only_when_used():
+    """The `[cluster]` extra is optional: nothing but tools/studies/cluster.py imports dask or
+    distributed, it does so inside the functions that talk to a scheduler, and nothing imports
+    it at module level (`swarm sweep` imports it only for --scheduler)."""
+    def dask(names):
+        return [n for n in names if n.split(".")[0] in ("dask", "distributed")]
+
+    for folder, package in (("swarm", "swarm"), ("world", "swarm.world"), ("tools", "swarm.tools")):
+        for module, path in _modules(folder, package):
+            assert not dask(_top_level_imports(path)), module
+            if module != CLUSTER:
+                assert not dask(_imports(path)), module
+                assert CLUSTER not in _top_level_imports(path), module
+
+
+def test_a_local_sweep_loads_nothing_of_dask(tmp_path):
+    """Not only the imports as written: a sweep run to its end, in a fresh interpreter."""
+    sweep = tmp_path / "s.toml"
+    sweep.write_text('[sweep]\nbase = "diamond"\n[set]\nworld.duration = 1.0\nrobots.count = 2\n')
+    code = ("import sys\nfrom swarm.cli import main\n"
+            f"assert main(['sweep', {str(sweep)!r}, '--out', {str(tmp_path / 'out')!r}, '--workers', '1']) == 0\n"
+            "loaded = sorted(m for m in sys.modules if m.split('.')[0] in ('dask', 'distributed'))\n"
+            "assert not loaded, loaded\n")
+    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+    assert done.returncode == 0, done.stderr
+    assert (tmp_path / "out" / "trials.csv").read_text().count("\n") == 2

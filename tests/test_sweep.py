@@ -127,6 +127,7 @@ def test_a_bad_sweep_file_is_one_line_and_nothing_runs(tmp_path, capsys, extra, 
     ("[sweep]\nbase = \"diamond\"\nseeds = 100000\n[axes]\nrobots.count = "
      + str(list(range(1, 12))) + "\n", "axes: 1100000 trials; at most 1000000"),
     ("[sweep\nbase = 1", "not valid TOML"),
+    ("[sweep]\nbase = \"free\"", "obstacles: the base scenario has none"),
 ])
 def test_a_bad_sweep_table_is_one_line(tmp_path, capsys, text, words):
     path = _file(tmp_path, text)

@@ -214,6 +214,10 @@ def _cell_scenario(base: dict, assignments: list[tuple[str, Any]], seed: int,
     check_history(scenario.world, scenario.robots.count, file)
     if obstacles is not None:
         scenario = dataclasses.replace(scenario, obstacles=obstacles)
+    if not scenario.obstacles:
+        # tools/studies/trial_metrics.py: "passed" is beyond the far edge of the obstacles
+        raise ConfigError(f"{file}: obstacles: the base scenario has none, and a trial's pass rate is measured "
+                          "past them; set obstacles.layout = \"lattice\" or \"random\", or another base")
     return scenario, layout
 
 
