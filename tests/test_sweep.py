@@ -277,3 +277,8 @@ def test_dataclass_scenarios_of_a_plan_are_picklable_for_the_pool_and_the_cluste
     import pickle
     trial = load_plan(_file(tmp_path)).trials[0]
     assert dataclasses.asdict(pickle.loads(pickle.dumps(trial.scenario))) == dataclasses.asdict(trial.scenario)
+
+
+def test_the_docs_show_the_sweep_files_keys_as_declared():
+    from swarm.tools.studies.sweep_keys import docs_table
+    assert docs_table() in (Path(__file__).resolve().parent.parent / "docs" / "experiments.md").read_text()

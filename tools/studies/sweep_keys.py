@@ -67,3 +67,26 @@ def layout_key(name: str) -> Key:
     if not found:
         raise KeyError(f"obstacles.{name}")
     return found[0]
+
+
+def _bounds(k: Key) -> str:
+    if k.choices:
+        return ", ".join(f"`{c}`" for c in k.choices)
+    def number(x: float) -> str:
+        return str(int(x)) if float(x).is_integer() else f"{x:g}"
+
+    low = "> 0" if k.positive else f"≥ {number(k.minimum)}" if k.minimum is not None else ""
+    high = f"≤ {number(k.maximum)}" if k.maximum is not None else ""
+    return ", ".join(b for b in (low, high) if b) or "-"
+
+
+def docs_table() -> str:
+    """The keys of a sweep file as docs/experiments.md shows them (a test keeps the two equal)."""
+    from swarm.tools.markdown import table
+
+    def default(k: Key) -> str:
+        return "required" if k.default is REQUIRED else f"`{k.default!r}`".replace("'", '"')
+
+    rows = [(f"`{k.path}`", k.kind, default(k), _bounds(k), k.doc + (f" ({k.unit})" if k.unit else ""))
+            for k in (*SWEEP_KEYS, *OBSTACLE_LAYOUT_KEYS, *FIGURE_KEYS)]
+    return table(("key", "type", "default", "bounds", "what it is"), rows)
