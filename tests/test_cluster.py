@@ -122,3 +122,68 @@ def test_an_unreachable_scheduler_is_one_line(tmp_path):
     assert done.returncode == 2 and done.stderr.count("\n") == 1, done.stderr
     assert done.stderr.startswith("swarm sweep: error: --scheduler tcp://127.0.0.1:"), done.stderr
     assert "cannot connect" in done.stderr and not (tmp_path / "o").exists()
+
+
+def _tls_files(folder: Path) -> dict[str, str]:
+    """A CA and one certificate for 127.0.0.1 that every process of the test cluster uses
+    (dask's processes are servers and clients both)."""
+    import datetime as dt
+    import ipaddress
+
+    from cryptography import x509
+    from cryptography.hazmat.primitives import hashes, serialization
+    from cryptography.hazmat.primitives.asymmetric import ec
+    from cryptography.x509.oid import ExtendedKeyUsageOID, NameOID
+
+    now = dt.datetime.now(dt.UTC)
+
+    def builder(subject: str, issuer: str, key) -> x509.CertificateBuilder:
+        return (x509.CertificateBuilder().subject_name(x509.Name([x509.NameAttribute(NameOID.COMMON_NAME, subject)]))
+                .issuer_name(x509.Name([x509.NameAttribute(NameOID.COMMON_NAME, issuer)]))
+                .public_key(key.public_key()).serial_number(x509.random_serial_number())
+                .not_valid_before(now - dt.timedelta(minutes=5)).not_valid_after(now + dt.timedelta(days=1)))
+
+    ca_key, key = ec.generate_private_key(ec.SECP256R1()), ec.generate_private_key(ec.SECP256R1())
+    ca = builder("test CA", "test CA", ca_key).add_extension(
+        x509.BasicConstraints(ca=True, path_length=0), critical=True).sign(ca_key, hashes.SHA256())
+    cert = (builder("127.0.0.1", "test CA", key)
+            .add_extension(x509.SubjectAlternativeName([x509.IPAddress(ipaddress.ip_address("127.0.0.1"))]),
+                           critical=False)
+            .add_extension(x509.ExtendedKeyUsage([ExtendedKeyUsageOID.SERVER_AUTH, ExtendedKeyUsageOID.CLIENT_AUTH]),
+                           critical=False)
+            .sign(ca_key, hashes.SHA256()))
+    files = {"ca": folder / "ca.pem", "cert": folder / "cert.pem", "key": folder / "key.pem"}
+    files["ca"].write_bytes(ca.public_bytes(serialization.Encoding.PEM))
+    files["cert"].write_bytes(cert.public_bytes(serialization.Encoding.PEM))
+    files["key"].write_bytes(key.private_bytes(serialization.Encoding.PEM, serialization.PrivateFormat.PKCS8,
+                                               serialization.NoEncryption()))
+    return {name: str(path) for name, path in files.items()}
+
+
+@pytest.mark.integration
+def test_a_sweep_over_tls_equals_the_local_run(tmp_path, local):
+    path, local_out = local
+    tls = _tls_files(tmp_path)
+    flags = ["--tls-ca-file", tls["ca"], "--tls-cert", tls["cert"], "--tls-key", tls["key"]]
+    port = free_port()
+    procs = [spawn(_dask("scheduler", "--protocol", "tls", "--host", "127.0.0.1", "--port", str(port),
+                         "--no-dashboard", *flags), log=tmp_path / "scheduler.log")]
+    try:
+        procs.append(spawn(_dask("worker", f"tls://127.0.0.1:{port}", "--nthreads", "1", "--no-nanny",
+                                 "--no-dashboard", "--host", "127.0.0.1", "--local-directory", str(tmp_path / "w"),
+                                 *flags), log=tmp_path / "worker.log"))
+        out = tmp_path / "tls"
+        done = subprocess.run(swarm_command(["sweep", str(path), "--out", str(out), "--no-figures",
+                                             "--scheduler", f"tls://127.0.0.1:{port}", "--scheduler-timeout", "60",
+                                             "--tls-ca", tls["ca"], "--tls-cert", tls["cert"],
+                                             "--tls-key", tls["key"]]),
+                              capture_output=True, text=True, timeout=300)
+        assert done.returncode == 0, done.stderr + (tmp_path / "scheduler.log").read_text()[-2000:]
+        assert (out / "trials.csv").read_text() == (local_out / "trials.csv").read_text()
+        plain = subprocess.run(swarm_command(["sweep", str(path), "--out", str(tmp_path / "plain"),
+                                              "--scheduler", f"tcp://127.0.0.1:{port}", "--scheduler-timeout", "3"]),
+                               capture_output=True, text=True, timeout=120)
+        assert plain.returncode == 2 and "cannot connect" in plain.stderr, plain.stderr   # the cluster wants TLS
+        assert plain.stderr.count("\n") == 1 and not (tmp_path / "plain").exists(), plain.stderr
+    finally:
+        stop(procs)
