@@ -221,15 +221,17 @@ def test_a_line_cut_short_by_a_kill_is_dropped_and_a_trial_is_never_written_twic
     first = plan.trials[0].key
     metrics = dict.fromkeys(METRICS, 0)
     assert log.append([(first, metrics), (first, metrics)]) == 1
-    with open(log.path, "ab") as f:
+    with open(log.path, "ab") as f:   # lines not of ours: counted and skipped
+        f.write(json.dumps({"key": plan.trials[2].key, "metrics": {**metrics, "pass_rate": "all"}}).encode() + b"\n")
+        f.write(b"[1, 2]\n" + b"x" * 70_000 + b"\n")
         f.write(b'{"key": "[[\\"obstacles.gap\\", 1.2')   # the kill came mid-line
     with pytest.raises(Exception, match="a sweep was begun here"):
         TrialLog(out, plan, resume=False)
     again = TrialLog(out, plan, resume=True)
-    assert list(again.rows) == [first] and again.dropped == 0
+    assert list(again.rows) == [first] and again.dropped == 3
     assert again.append([(first, metrics), (plan.trials[1].key, metrics)]) == 1
     lines = log.path.read_text().splitlines()
-    assert len(lines) == 3 and all(json.loads(line) for line in lines)
+    assert len(lines) == 6 and json.loads(lines[-1])["key"] == plan.trials[1].key
     changed = load_plan(_file(tmp_path), ["set.world.duration=30.0"])
     with pytest.raises(Exception, match="was begun by another sweep"):
         TrialLog(out, changed, resume=True)

@@ -66,5 +66,11 @@ def run_cluster(client: Any, fingerprint: str, tasks: Sequence[Task], done: Call
 
     futures = [client.submit(run_task, task, key=task_key(fingerprint, task), pure=False) for task in tasks]
     for future in as_completed(futures):
-        done(future.result())
+        try:
+            rows = future.result()
+        except Exception as e:   # whatever a worker raised, or KilledWorker: one line, not a traceback
+            raise ConfigError(f"--scheduler {client.scheduler.address}: a task failed on the cluster: "
+                              f"{type(e).__name__}: {e} (does every worker have this version of "
+                              "swarm-flocking[cluster]? the finished trials are kept: --resume)") from None
+        done(rows)
         future.release()

@@ -29,6 +29,8 @@ LOG = "trials.jsonl"
 LOG_FORMAT = "swarm-sweep-log/1"
 # A trial's line is a few hundred bytes; a longer one was not written by us.
 MAX_LINE_BYTES = 64 * 1024
+# The log of the largest sweep (MAX_TRIALS) is about 300 MB; past this it is not a log of ours.
+MAX_LOG_BYTES = 2**30
 
 
 class TrialLog:
@@ -51,6 +53,8 @@ class TrialLog:
             _fsync_dir(out)
 
     def _read(self, plan: Plan) -> None:
+        if self.path.stat().st_size > MAX_LOG_BYTES:
+            raise ConfigError(f"{self.path}: larger than {MAX_LOG_BYTES // 2**20} MiB: not a sweep's log")
         data = self.path.read_bytes()
         end = data.rfind(b"\n") + 1
         if end < len(data):   # the last line was being written when the sweep was killed
@@ -67,8 +71,7 @@ class TrialLog:
         keys = {t.key for t in plan.trials}
         for line in lines[1:]:
             row = _parse(line)
-            if (row is None or not isinstance(row.get("key"), str) or not isinstance(row.get("metrics"), dict)
-                    or set(row["metrics"]) != set(METRICS)):
+            if row is None or not isinstance(row.get("key"), str) or not _metrics(row.get("metrics")):
                 self.dropped += 1
                 continue
             # a trial of a value no longer swept stays in the log, out of the table
@@ -98,6 +101,12 @@ class TrialLog:
                 os.fsync(f.fileno())
         finally:
             signal.pthread_sigmask(signal.SIG_SETMASK, blocked)
+
+
+def _metrics(value: Any) -> bool:
+    """Whether this is a trial's metrics: every metric, each a number or none."""
+    return (isinstance(value, dict) and set(value) == set(METRICS)
+            and all(v is None or (isinstance(v, (int, float)) and not isinstance(v, bool)) for v in value.values()))
 
 
 def _parse(line: bytes) -> dict[str, Any] | None:
