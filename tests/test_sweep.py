@@ -284,3 +284,23 @@ def test_dataclass_scenarios_of_a_plan_are_picklable_for_the_pool_and_the_cluste
 def test_the_docs_show_the_sweep_files_keys_as_declared():
     from swarm.tools.studies.sweep_keys import docs_table
     assert docs_table() in (Path(__file__).resolve().parent.parent / "docs" / "experiments.md").read_text()
+
+
+def test_the_built_in_sweep_files_and_the_tests_own_validate_against_the_schema(tmp_path):
+    import tomllib
+
+    import jsonschema
+
+    from swarm.config import builtins
+    from swarm.tools.studies.sweep_keys import json_schema
+    from swarm.tools.studies.sweep_plan import SWEEPS
+
+    validator = jsonschema.Draft202012Validator(json_schema())
+    validator.check_schema(json_schema())
+    files = [f.read_text() for f in builtins(SWEEPS).values()] + [SMALL]
+    assert len(files) == 5
+    for text in files:
+        validator.validate(tomllib.loads(text))
+    bad = tomllib.loads(SMALL.replace("robots.count = [1, 4]", "robots.count = [0]"))
+    assert not validator.is_valid(bad)
+    assert not validator.is_valid(tomllib.loads(SMALL.replace("seeds = 2", "seed = 2")))

@@ -32,7 +32,8 @@ MAX_WORKERS = 1024
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("file", help="a sweep file, or a built-in one: lattice, random-layout, pocket, box")
+    parser.add_argument("file", nargs="?", help="a sweep file, or a built-in one: lattice, random-layout, pocket, box")
+    parser.add_argument("--schema", action="store_true", help="print the JSON Schema of a sweep file and exit")
     parser.add_argument("--out", help="the sweep's folder (default: ./sweep-NAME)")
     parser.add_argument("--resume", action="store_true",
                         help="continue the sweep begun in --out: run only the trials not yet written")
@@ -60,6 +61,12 @@ def _tasks(trials: Sequence[Trial], batch: int) -> list[Task]:
 
 
 def run(args: argparse.Namespace) -> int:
+    if args.schema:
+        from swarm.tools.studies.sweep_keys import json_schema
+        print(json.dumps(json_schema(), indent=1))
+        return 0
+    if args.file is None:
+        raise ConfigError("give a sweep file (or a built-in one: lattice, random-layout, pocket, box)")
     if not 1 <= args.workers <= MAX_WORKERS:
         raise ConfigError(f"--workers: must be 1 … {MAX_WORKERS}, got {args.workers}")
     sets = list(args.set) + ([f"sweep.batch={args.batch}"] if args.batch is not None else [])
@@ -116,7 +123,7 @@ def _sweep(args: argparse.Namespace, plan: Plan, client: Any) -> int:
     except KeyboardInterrupt:
         progress.close()
         print(f"swarm sweep: interrupted: {len(log.rows)} of {len(plan.trials)} trials are in {log.path}; "
-              f"swarm sweep {args.file} --out {out} --resume runs the rest", file=sys.stderr)
+              "the same command with --resume runs the rest", file=sys.stderr)
         return 130
     progress.close()
     report = finish(plan, log.rows, out, figures=not args.no_figures)

@@ -13,7 +13,10 @@ docs/experiments.md's table comes from here.
 
 from __future__ import annotations
 
-from swarm.scenario_keys import MAX_LENGTH, MAX_SEED, REQUIRED, Key
+from collections.abc import Callable
+from typing import Any
+
+from swarm.scenario_keys import MAX_LENGTH, MAX_SEED, REQUIRED, SCHEMA_DIALECT, TABLES, Key, key_schema
 
 # More than this is a typo, not a study: the paper's whole Fig. 8/9 is 3300.
 MAX_TRIALS = 1_000_000
@@ -90,3 +93,40 @@ def docs_table() -> str:
     rows = [(f"`{k.path}`", k.kind, default(k), _bounds(k), k.doc + (f" ({k.unit})" if k.unit else ""))
             for k in (*SWEEP_KEYS, *OBSTACLE_LAYOUT_KEYS, *FIGURE_KEYS)]
     return table(("key", "type", "default", "bounds", "what it is"), rows)
+
+
+def json_schema() -> dict[str, Any]:
+    """The JSON Schema (draft 2020-12) of a sweep file, for TOML editors (`swarm sweep --schema`).
+    [set] and [axes] take the scenario's keys as swarm/scenario_keys.py declares them."""
+    scenario = {**TABLES, "obstacles": OBSTACLE_LAYOUT_KEYS}
+
+    def tables(value: Callable[[Key], dict[str, Any]], table_axis: bool) -> dict[str, Any]:
+        properties: dict[str, Any] = {}
+        for name, keys in scenario.items():
+            one = {"type": "object", "additionalProperties": False,
+                   "properties": {k.name: value(k) for k in keys}}
+            if table_axis and name != "obstacles":
+                properties[name] = {"anyOf": [one, {"type": "array", "minItems": 1, "items": {
+                    "type": "object", "minProperties": 1, "additionalProperties": False,
+                    "properties": {k.name: key_schema(k) for k in keys}}}]}
+            else:
+                properties[name] = one
+        return {"type": "object", "additionalProperties": False, "properties": properties}
+
+    def axis(k: Key) -> dict[str, Any]:
+        return {"type": "array", "minItems": 1, "maxItems": MAX_AXIS_VALUES, "items": key_schema(k)}
+
+    def table(keys: tuple[Key, ...], doc: str) -> dict[str, Any]:
+        return {"type": "object", "description": doc, "additionalProperties": False,
+                "properties": {k.name: key_schema(k) for k in keys},
+                "required": [k.name for k in keys if k.default is REQUIRED]}
+
+    return {"$schema": SCHEMA_DIALECT, "title": "swarm sweep file",
+            "description": "A sweep of `swarm sweep` (docs/experiments.md, \"Sweeps\"); generated from "
+                           "tools/studies/sweep_keys.py.",
+            "type": "object", "additionalProperties": False, "required": ["sweep"],
+            "properties": {"sweep": table(SWEEP_KEYS, TABLE_DOCS["sweep"]),
+                           "set": {**tables(key_schema, False), "description": TABLE_DOCS["set"]},
+                           "axes": {**tables(axis, True), "description": TABLE_DOCS["axes"]},
+                           "figures": {"type": "array", "maxItems": MAX_FIGURES, "description": TABLE_DOCS["figures"],
+                                       "items": table(FIGURE_KEYS, "a figure")}}}
