@@ -91,6 +91,7 @@ BAD = [
     ("[axes]\ncontroller.c1_gamma = 0.1", "axes.controller.c1_gamma: expected a non-empty array"),
     ("[axes]\ncontroller.c1_gamma = []", "axes.controller.c1_gamma: expected a non-empty array"),
     ("[axes]\nrobots.count = [1, 1]", "axes.robots.count: the value 1 is given twice"),
+    ("[axes]\ncontroller.c1_gamma = [1, 1.0]", "axes.controller.c1_gamma: the value 1.0 is given twice"),
     ("[axes]\nrobots.count = [1.5]", "robots.count: expected an integer, got 1.5"),
     ("[axes]\nworld.seed = [1, 2]", "world.seed: is the trial's seed"),
     ("[axes]\ncontroller.d = [0.8, 1.2]", "controller.d: must be smaller than r = 1.0, got 1.2"),

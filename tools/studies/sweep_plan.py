@@ -158,11 +158,20 @@ def _axis(t: Table, name: str, values: Any) -> Axis:
         columns = tuple(f"{name}.{k}" for k in keys)
     seen: set[str] = set()
     for v in values:
-        text = json.dumps(v, sort_keys=True)
+        text = json.dumps(_same(v), sort_keys=True)
         if text in seen:
             raise t.error(name, f"the value {v!r} is given twice")
         seen.add(text)
     return Axis(name, tuple(values), columns)
+
+
+def _same(value: Any) -> Any:
+    """A value as equality sees it: 1 and 1.0 are one value (and one cell of the summary)."""
+    if isinstance(value, dict):
+        return {k: _same(v) for k, v in value.items()}
+    if isinstance(value, list):
+        return [_same(v) for v in value]
+    return float(value) if isinstance(value, int) and not isinstance(value, bool) else value
 
 
 def _assignments(name: str, value: Any) -> list[tuple[str, Any]]:
