@@ -35,6 +35,7 @@ from swarm.limits import clip_to_bounds
 from swarm.step import control_points, escaping_step, half_step, seen_in_scans
 from swarm.world.engine import RunResult
 from swarm.world.geometry import closest_on_disk
+from swarm.world.lidar import LidarWorld
 from swarm.world.metrics import PARTICLE_CONTACT, MetricsTracker
 from swarm.world.model import WorldModel
 from swarm.world.obstacles import ObstacleArrays
@@ -110,8 +111,13 @@ class _Obstacles:
 
     def near(self, q: np.ndarray, reach: float) -> np.ndarray:
         """Flat rows of q (T, N, 2) within reach (m) of one of their own trial's bounding circles."""
-        gap = q[:, :, None, :] - self.bound_centers[:, None]
-        close = np.einsum("tnmi,tnmi->tnm", gap, gap) < (self.bound_radii[:, None] + reach) ** 2
+        # a cheap superset of ObstacleArrays.near's test: it only chooses whose closest points are computed
+        gx = q[:, :, None, 0] - self.bound_centers[:, None, :, 0]
+        gy = q[:, :, None, 1] - self.bound_centers[:, None, :, 1]
+        gx *= gx
+        gy *= gy
+        gx += gy
+        close = gx < (self.bound_radii[:, None] + reach) ** 2
         return np.nonzero(close.any(axis=2).reshape(-1))[0]
 
     def closest(self, q: np.ndarray, trial: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -165,8 +171,13 @@ def _pairs(q: np.ndarray, reach: float) -> tuple[np.ndarray, np.ndarray]:
     sorted by (i, j); q (T, N, 2). world.sensing.robot_pairs, trial by trial."""
     t, n, _ = q.shape
     if n <= ALL_PAIRS_MAX:
-        diff = q[:, :, None, :] - q[:, None, :, :]
-        close = np.einsum("tijk,tijk->tij", diff, diff) < reach * reach
+        x, y = q[:, :, 0], q[:, :, 1]
+        dx = x[:, :, None] - x[:, None, :]
+        dy = y[:, :, None] - y[:, None, :]
+        dx *= dx
+        dy *= dy
+        dx += dy
+        close = dx < reach * reach
         close[:, np.arange(n), np.arange(n)] = False
         trial, i, j = np.nonzero(close)
         return trial * n + i, trial * n + j
@@ -201,7 +212,7 @@ class _Batch:
         self.velocity = np.stack([w.p for w in worlds])        # (T, N, 2) the world's velocities, m/s
         self.p = self.velocity.copy()                          # each robot's own p_i, which it integrates
         self.obstacles = _Obstacles([w.obstacles for w in worlds])
-        self.lidar = [w.lidar for w in worlds] if worlds[0].lidar is not None else None
+        self.lidar = _Lidar([w.lidar for w in worlds if w.lidar is not None]) if worlds[0].lidar else None
         t = len(scenarios)
         self.escape = (EscapeState.initial(t * self.n, self.spec.escape) if self.spec.escape.enabled else None)
         self.escaping = np.zeros((t, self.n), dtype=np.int64)
@@ -302,26 +313,23 @@ class _Batch:
     def scan(self, k: int) -> np.ndarray:
         """LidarWorld.scan of every trial at tick k: float32 ranges (T*N, beams), m."""
         assert self.lidar is not None
-        lidar = [self.lidar[s] for s in self.rows]
-        scanner, n, t = lidar[0].scanner, self.n, len(self.rows)
+        lidar, n = self.lidar, self.n
+        scanner = lidar.scanner
         flat, headings = self.q.reshape(-1, 2), self.heading.reshape(-1)
-        circles = np.stack([w.circle_center for w in lidar])                # (T, C, 2)
-        circle_radius = np.stack([w.circle_radius for w in lidar])         # (T, C)
-        seg_a, seg_b = np.stack([w.seg_a for w in lidar]), np.stack([w.seg_b for w in lidar])   # (T, S, 2)
         i, j = _pairs(self.q, scanner.range_max + self.radius)
-        ci, cj = _near_shapes(self.q, circles, circle_radius, scanner.range_max)
-        si, sj = _near_shapes(self.q, np.stack([w.seg_mid for w in lidar]), np.stack([w.seg_half for w in lidar]),
-                              scanner.range_max)
-        shapes = Shapes(disk_center=np.concatenate([flat, circles.reshape(-1, 2)]),
-                        disk_radius=np.concatenate([np.full(len(flat), self.radius), circle_radius.reshape(-1)]),
-                        seg_a=seg_a.reshape(-1, 2), seg_b=seg_b.reshape(-1, 2))
+        ci, cj = _near_shapes(self.q, lidar.circle_center, lidar.circle_radius, scanner.range_max)
+        si, sj = _near_shapes(self.q, lidar.seg_mid, lidar.seg_half, scanner.range_max)
+        shapes = Shapes(disk_center=np.concatenate([flat, lidar.circle_center.reshape(-1, 2)]),
+                        disk_radius=np.concatenate([np.full(len(flat), self.radius),
+                                                    lidar.circle_radius.reshape(-1)]),
+                        seg_a=lidar.seg_a.reshape(-1, 2), seg_b=lidar.seg_b.reshape(-1, 2))
         disks = (np.concatenate([i, ci]), np.concatenate([j, len(flat) + cj]))
         ranges = cast(flat, headings, scanner, shapes, disks, (si, sj))
-        noise_std = lidar[0].noise_std
-        if noise_std > 0.0:
-            for row in range(t * n):
-                noise = np.random.default_rng([lidar[row // n].seed, row % n, k]).normal(0.0, noise_std,
-                                                                                        scanner.beams)
+        if lidar.noise_std > 0.0:
+            # LidarWorld.scan's noise: each robot's own generator, seeded by its trial's seed, its index and the tick
+            for row in range(len(flat)):
+                noise = np.random.default_rng([int(lidar.seeds[row // n]), row % n, k]).normal(
+                    0.0, lidar.noise_std, scanner.beams)
                 hit = ranges[row] < scanner.range_max
                 ranges[row] = np.where(hit, np.clip(ranges[row] + noise, scanner.range_min, scanner.range_max),
                                        ranges[row])
@@ -383,10 +391,30 @@ class _Batch:
         self.observed, self.min_distance, self.collisions = (self.observed[trials], self.min_distance[trials],
                                                              self.collisions[trials])
         self.obstacles.keep(trials)
+        if self.lidar is not None:
+            self.lidar.keep(trials)
         if self.escape is not None:
             robots = np.repeat(trials, self.n)
             self.escape = EscapeState(*(getattr(self.escape, f.name)[robots]
                                         for f in dataclasses.fields(EscapeState)))
+
+
+class _Lidar:
+    """Every trial's LidarWorld shapes stacked (T, S, ...): the same counts in every trial of a batch."""
+
+    def __init__(self, worlds: list[LidarWorld]) -> None:
+        self.scanner, self.noise_std = worlds[0].scanner, worlds[0].noise_std
+        self.seeds = np.array([w.seed for w in worlds])
+        self.circle_center = np.stack([w.circle_center for w in worlds])   # (T, C, 2) m
+        self.circle_radius = np.stack([w.circle_radius for w in worlds])   # (T, C) m
+        self.seg_a = np.stack([w.seg_a for w in worlds])                   # (T, S, 2) m
+        self.seg_b = np.stack([w.seg_b for w in worlds])
+        self.seg_mid = np.stack([w.seg_mid for w in worlds])
+        self.seg_half = np.stack([w.seg_half for w in worlds])             # (T, S) m
+
+    def keep(self, rows: np.ndarray) -> None:
+        for name in ("seeds", "circle_center", "circle_radius", "seg_a", "seg_b", "seg_mid", "seg_half"):
+            setattr(self, name, getattr(self, name)[rows])
 
 
 def _near_shapes(q: np.ndarray, centers: np.ndarray, reach: np.ndarray,

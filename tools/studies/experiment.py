@@ -5,7 +5,9 @@ For each obstacle gap delta and swarm size n, K seeded trials of the
 in-process engine; reports the rate of robots that pass the obstacle area,
 the minimum distance between objects and, for the robots that passed, the
 velocity and position error to the leader at the final time. Trials run in
-a process pool; the same seeds give the same numbers whatever the pool size.
+a process pool, each task a batch of up to ``--batch`` trials stepped
+together (world/batch.py); the same seeds give the same numbers whatever the
+pool size and the batch size.
 """
 
 from __future__ import annotations
@@ -16,6 +18,7 @@ import json
 import os
 from collections.abc import Iterable, Sequence
 from concurrent.futures import ProcessPoolExecutor
+from contextlib import ExitStack
 from pathlib import Path
 
 import numpy as np
@@ -25,6 +28,7 @@ from swarm.laws import LAWS
 from swarm.tools.markdown import table
 from swarm.tools.progress import Progress
 from swarm.tools.studies.trial_metrics import trial_metrics
+from swarm.world.batch import simulate_batch
 from swarm.world.engine import RunResult, simulate
 from swarm.world.layouts import OBSTACLE_RADIUS, lattice, random_layout
 from swarm.world.scenario import Circle, Scenario, load_scenario
@@ -36,6 +40,9 @@ DURATION = {"lattice": 300.0, "random-layout": 500.0, "pocket": 400.0, "box": 20
 # a trap is its own scenario, obstacles included, with only count and seed changed.
 BASE = "diamond"
 TRAPS = {"pocket": "pocket", "box": "kobuki_box"}
+# Trials per batch: past about 64 trials of 20 robots a tick's arrays no longer
+# fit the cache and trials/min stops growing (docs/benchmarks.md, "Experiments").
+BATCH = 64
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -48,6 +55,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--law", choices=tuple(LAWS), default="sakai")
     parser.add_argument("--workers", type=int, default=os.cpu_count() or 1)
     parser.add_argument("--seed", type=int, default=0, help="first trial seed")
+    parser.add_argument("--batch", type=_positive, default=BATCH, metavar="T",
+                        help=f"trials stepped together in one engine, per pool task (default {BATCH}; fewer "
+                             "when the study is too small to keep every worker busy); 1: one trial per task, "
+                             "each its own engine")
     parser.add_argument("--duration", type=float, help="override the paper's duration (s)")
     parser.add_argument("--json", action="store_true", help="print one JSON object on stdout")
     parser.add_argument("--plots", metavar="DIR", help="write Fig. 8-10 style PNGs here")
@@ -77,6 +88,16 @@ class Trial:
     escape: str | None = None
 
 
+def _positive(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"not a whole number: {text!r}") from None
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"must be at least 1, got {value}")
+    return value
+
+
 def trial_scenario(trial: Trial) -> Scenario:
     base = load_scenario(trial.base)
     if trial.name in TRAPS:
@@ -103,10 +124,20 @@ def trial_scenario(trial: Trial) -> Scenario:
         controller=dataclasses.replace(base.controller, law=trial.law))
 
 
+def _row(trial: Trial, scenario: Scenario, result: RunResult) -> dict:
+    return {"delta": trial.delta, "robots": trial.robots, "seed": trial.seed, **trial_metrics(scenario, result)}
+
+
 def run_trial(trial: Trial) -> dict:
     scenario = trial_scenario(trial)
-    return {"delta": trial.delta, "robots": trial.robots, "seed": trial.seed,
-            **trial_metrics(scenario, simulate(scenario))}
+    return _row(trial, scenario, simulate(scenario))
+
+
+def run_batch(trials: Sequence[Trial]) -> list[dict]:
+    """The rows of run_trial for every trial, the trials stepped together (world/batch.py)."""
+    scenarios = [trial_scenario(trial) for trial in trials]
+    results = simulate_batch(scenarios, paths=False)
+    return [_row(trial, scenario, result) for trial, scenario, result in zip(trials, scenarios, results, strict=True)]
 
 
 def summarise(rows: list[dict]) -> dict:
@@ -144,12 +175,13 @@ class Study:
     duration: float | None = None             # None: the paper's
     base: str = BASE
     escape: str | None = None                 # see Trial.escape
+    batch: int = BATCH                        # trials per pool task, stepped together; 1: run_trial each
 
     @classmethod
     def from_args(cls, args: argparse.Namespace) -> Study:
         base = TRAPS[args.name] if args.name in TRAPS and args.scenario == BASE else args.scenario
         return cls(args.name, tuple(args.robots), args.trials, tuple(args.delta) if args.delta else None,
-                   args.law, args.workers, args.seed, args.duration, base, args.escape)
+                   args.law, args.workers, args.seed, args.duration, base, args.escape, args.batch)
 
 
 def run_experiment(study: Study) -> dict:
@@ -161,18 +193,7 @@ def run_experiment(study: Study) -> dict:
     duration = study.duration or DURATION[study.name]
     trials = [Trial(study.name, d, n, study.seed + k, study.law, duration, study.base, study.escape)
               for d in deltas for n in study.robots for k in range(study.trials)]
-    bar = Progress(len(trials), "trial", study.name)
-    rows = []
-    if study.workers > 1:
-        with ProcessPoolExecutor(study.workers) as pool:
-            for row in pool.map(run_trial, trials, chunksize=max(1, len(trials) // (study.workers * 16))):
-                rows.append(row)
-                bar.update(1)
-    else:
-        for trial in trials:
-            rows.append(run_trial(trial))
-            bar.update(1)
-    bar.close()
+    rows = run_trials(trials, study.workers, study.batch, study.name)
     groups: dict[tuple, list] = {}
     for row in rows:
         groups.setdefault((row["delta"], row["robots"]), []).append(row)
@@ -180,6 +201,47 @@ def run_experiment(study: Study) -> dict:
     return {"experiment": study.name, "law": study.law, "duration": duration, "seed": study.seed,
             "escape": dataclasses.asdict(escape) if escape.enabled else None,
             "results": [summarise(groups[key]) for key in sorted(groups)]}
+
+
+def batches(trials: Sequence[Trial], size: int, workers: int) -> list[list[int]]:
+    """The indices of trials in batches of at most size, each of one swarm size (trials of
+    different sizes cannot step together, world.batch.batch_key), and small enough that
+    every worker gets some."""
+    size = max(1, min(size, -(-len(trials) // max(1, workers))))
+    by_robots: dict[int, list[int]] = {}
+    for i, trial in enumerate(trials):
+        by_robots.setdefault(trial.robots, []).append(i)
+    return [members[k:k + size] for members in by_robots.values() for k in range(0, len(members), size)]
+
+
+def run_trials(trials: Sequence[Trial], workers: int, batch: int, name: str = "") -> list[dict]:
+    """Every trial's row, in the order of trials: one trial per pool task (batch 1), or
+    batches of up to ``batch`` trials stepped together; the rows are the same either way."""
+    groups = ([[i] for i in range(len(trials))] if batch == 1 else batches(trials, batch, workers))
+    parts = [[trials[i] for i in group] for group in groups]
+    task = run_batch if batch > 1 else _one
+    bar = Progress(len(trials), "trial", name)
+    rows: list[dict] = []
+    with ExitStack() as stack:
+        if workers > 1:
+            pool = stack.enter_context(ProcessPoolExecutor(workers))
+            chunks = max(1, len(parts) // (workers * 16))
+            done: Iterable[list[dict]] = pool.map(task, parts, chunksize=chunks)
+        else:
+            done = map(task, parts)
+        for part in done:
+            rows += part
+            bar.update(len(part))
+    bar.close()
+    ordered: list[dict] = [{}] * len(trials)
+    for i, row in zip((i for group in groups for i in group), rows, strict=True):
+        ordered[i] = row
+    return ordered
+
+
+def _one(trials: Sequence[Trial]) -> list[dict]:
+    """run_trial as a pool task of one trial (today's path, `--batch 1`)."""
+    return [run_trial(trial) for trial in trials]
 
 
 def example_paths(report: dict, base: str) -> tuple[Trial, Scenario, RunResult]:
