@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import dataclasses
+from typing import Any
 
 import numpy as np
 import pytest
@@ -77,7 +78,7 @@ def check(scenarios: list[Scenario]) -> list[RunResult]:
     return want
 
 
-CASES = {
+CASES: dict[str, tuple[str, dict[str, Any], tuple[int, ...], tuple[float, ...]]] = {
     # name: (base scenario, options, seeds, durations (s))
     "ideal point sakai, durations differ": ("diamond", {}, (0, 1, 2, 3, 4), (20.0, 12.0, 20.0, 25.0, 0.5)),
     "ideal point olfati-saber": ("diamond", {"law": "olfati-saber"}, (5, 6, 7), (20.0,) * 3),
