@@ -95,7 +95,7 @@ class _Obstacles:
     def __init__(self, arrays: list[ObstacleArrays]) -> None:
         first = arrays[0]
         self.count = first.count
-        self.back = np.argsort(first.order)
+        self.grouped = np.argsort(first.order)   # scenario column -> index in kind order (circles, walls, polygons)
         self.circle_centers = np.stack([a.circle_centers for a in arrays])   # (T, C, 2)
         self.circle_radii = np.stack([a.circle_radii for a in arrays])       # (T, C)
         self.wall_from = np.stack([a.wall_from for a in arrays])             # (T, W, 2)
@@ -109,36 +109,41 @@ class _Obstacles:
                      "bound_radii"):
             setattr(self, name, getattr(self, name)[rows])
 
-    def near(self, q: np.ndarray, reach: float) -> np.ndarray:
-        """Flat rows of q (T, N, 2) within reach (m) of one of their own trial's bounding circles."""
-        # a cheap superset of ObstacleArrays.near's test: it only chooses whose closest points are computed
+    def near(self, q: np.ndarray, reach: float) -> tuple[np.ndarray, np.ndarray]:
+        """(flat row, obstacle column in scenario order) of the robots q (T, N, 2) within reach (m)
+        of one of their own trial's obstacles' bounding circles, sorted. The closest point of an
+        obstacle lies within its bounding circle, so no other pair can be closer than reach."""
         gx = q[:, :, None, 0] - self.bound_centers[:, None, :, 0]
         gy = q[:, :, None, 1] - self.bound_centers[:, None, :, 1]
         gx *= gx
         gy *= gy
         gx += gy
-        close = gx < (self.bound_radii[:, None] + reach) ** 2
-        return np.nonzero(close.any(axis=2).reshape(-1))[0]
+        trial, robot, column = np.nonzero(gx < (self.bound_radii[:, None] + reach) ** 2)
+        return trial * q.shape[1] + robot, column
 
-    def closest(self, q: np.ndarray, trial: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """ObstacleArrays.closest of points q (K, 2), each against its own trial's obstacles (trial (K,))."""
-        k = q.shape[0]
-        parts, insides = [], []
-        if self.circle_radii.shape[1]:
-            centers, radii = self.circle_centers[trial], self.circle_radii[trial]
-            parts.append(closest_on_disk(q[:, None, :], centers, radii))
-            gap = q[:, None, :] - centers
-            insides.append(np.einsum("nmi,nmi->nm", gap, gap) < radii ** 2)
-        if self.wall_from.shape[1]:
-            parts.append(_closest_on_segments(q, self.wall_from[trial], self.wall_to[trial]))
-            insides.append(np.zeros((k, self.wall_from.shape[1]), dtype=bool))
-        if self.polygons.shape[1]:
-            points, inside = _closest_on_polygons(q, self.polygons[trial])
-            parts.append(points)
-            insides.append(inside)
-        points = np.concatenate(parts, axis=1)
-        inside = np.concatenate(insides, axis=1)
-        return points[:, self.back], inside[:, self.back]
+    def closest(self, q: np.ndarray, trial: np.ndarray, column: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """ObstacleArrays.closest of each point q (K, 2) to one obstacle of its own trial (trial (K,)),
+        column (K,) in scenario order: points (K, 2) and inside (K,)."""
+        points, inside = np.empty((len(q), 2)), np.zeros(len(q), dtype=bool)
+        grouped = self.grouped[column]
+        circles, walls = self.circle_radii.shape[1], self.wall_from.shape[1]
+        kind = np.nonzero(grouped < circles)[0]
+        if len(kind):
+            t, c = trial[kind], grouped[kind]
+            centers, radii = self.circle_centers[t, c], self.circle_radii[t, c]
+            points[kind] = closest_on_disk(q[kind], centers, radii)
+            gap = q[kind] - centers
+            inside[kind] = np.einsum("ki,ki->k", gap, gap) < radii ** 2
+        kind = np.nonzero((grouped >= circles) & (grouped < circles + walls))[0]
+        if len(kind):
+            t, w = trial[kind], grouped[kind] - circles
+            ends = self.wall_from[t, w][:, None], self.wall_to[t, w][:, None]
+            points[kind] = _closest_on_segments(q[kind], *ends)[:, 0]
+        kind = np.nonzero(grouped >= circles + walls)[0]
+        if len(kind):
+            t, g = trial[kind], grouped[kind] - circles - walls
+            points[kind], inside[kind] = _closest_on_polygon(q[kind], self.polygons[t, g])
+        return points, inside
 
 
 def _closest_on_segments(q: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.ndarray:
@@ -151,24 +156,26 @@ def _closest_on_segments(q: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.ndar
     return a + t[..., None] * edge
 
 
-def _closest_on_polygons(q: np.ndarray, vertices: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """world.geometry.closest_on_polygons with every point's own polygons: vertices (K, M, V, 2)."""
-    k, m, v, _ = vertices.shape
-    a = vertices.reshape(k, m * v, 2)
-    b = np.roll(vertices, -1, axis=2).reshape(k, m * v, 2)
-    candidates = _closest_on_segments(q, a, b).reshape(k, m, v, 2)
-    gap = candidates - q[:, None, None, :]
-    best = np.argmin(np.einsum("nmvi,nmvi->nmv", gap, gap), axis=2)
-    points = np.take_along_axis(candidates, best[:, :, None, None], axis=2)[:, :, 0, :]
-    edge = (b - a).reshape(k, m, v, 2)
-    rel = q[:, None, None, :] - vertices
+def _closest_on_polygon(q: np.ndarray, vertices: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """world.geometry.closest_on_polygons of every point q (K, 2) to its own polygon, vertices (K, V, 2):
+    points (K, 2) and inside (K,)."""
+    k, v, _ = vertices.shape
+    a = vertices
+    b = np.roll(vertices, -1, axis=1)
+    candidates = _closest_on_segments(q, a, b)
+    gap = candidates - q[:, None, :]
+    best = np.argmin(np.einsum("kvi,kvi->kv", gap, gap), axis=1)
+    points = candidates[np.arange(k), best]
+    edge = b - a
+    rel = q[:, None, :] - vertices
     cross = edge[..., 0] * rel[..., 1] - edge[..., 1] * rel[..., 0]
-    return points, np.all(cross >= 0.0, axis=2)
+    return points, np.all(cross >= 0.0, axis=1)
 
 
-def _pairs(q: np.ndarray, reach: float) -> tuple[np.ndarray, np.ndarray]:
+def _pairs(q: np.ndarray, reach: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Ordered pairs (row i, row j), i != j, of robots of the same trial closer than reach (m),
-    sorted by (i, j); q (T, N, 2). world.sensing.robot_pairs, trial by trial."""
+    sorted by (i, j), and |q_i - q_j|^2 of each (the bits of einsum's sum, x then y); q (T, N, 2).
+    world.sensing.robot_pairs, trial by trial."""
     t, n, _ = q.shape
     if n <= ALL_PAIRS_MAX:
         x, y = q[:, :, 0], q[:, :, 1]
@@ -180,7 +187,7 @@ def _pairs(q: np.ndarray, reach: float) -> tuple[np.ndarray, np.ndarray]:
         close = dx < reach * reach
         close[:, np.arange(n), np.arange(n)] = False
         trial, i, j = np.nonzero(close)
-        return trial * n + i, trial * n + j
+        return trial * n + i, trial * n + j, dx[trial, i, j]
     rows_i, rows_j = [], []
     for k in range(t):
         pairs = cKDTree(q[k]).query_pairs(reach, output_type="ndarray").astype(np.int64)
@@ -188,7 +195,10 @@ def _pairs(q: np.ndarray, reach: float) -> tuple[np.ndarray, np.ndarray]:
         rows_j += [k * n + pairs[:, 1], k * n + pairs[:, 0]]
     i, j = np.concatenate(rows_i), np.concatenate(rows_j)
     order = np.lexsort((j, i))
-    return i[order], j[order]
+    i, j = i[order], j[order]
+    flat = q.reshape(-1, 2)
+    offset = flat[i] - flat[j]
+    return i, j, np.einsum("ki,ki->k", offset, offset)
 
 
 class _Batch:
@@ -256,29 +266,31 @@ class _Batch:
         """world.sensing.sense_ideal of every trial at once (rows t*N + i)."""
         n, r, radius = self.n, self.r, self.radius
         flat = self.q.reshape(-1, 2)
-        i, j = _pairs(self.q, r + radius)
-        offset = flat[i] - flat[j]
-        centre = np.sqrt(np.einsum("ki,ki->k", offset, offset))
-        points = closest_on_disk(flat[i], flat[j], np.full(len(j), radius)) if radius > 0.0 else flat[j]
-        gap = points - flat[i]
-        dist = np.sqrt(np.einsum("ki,ki->k", gap, gap))
+        i, j, square = _pairs(self.q, r + radius)
+        centre = np.sqrt(square)
+        if radius > 0.0:
+            points = closest_on_disk(flat[i], flat[j], np.full(len(j), radius))
+            gap = points - flat[i]
+            dist = np.sqrt(np.einsum("ki,ki->k", gap, gap))
+        else:   # the gap to a particle is -offset: the same squares, the same distance
+            points, dist = flat[j], centre
         keep = dist < r
         owner, obj, pts, dst, ins = i[keep], j[keep] % n, points[keep], dist[keep], (centre < radius)[keep]
-        near = self.obstacles.near(self.q, r) if self.obstacles.count else np.zeros(0, dtype=np.int64)
-        if len(near):
-            closest, inside = self.obstacles.closest(flat[near], near // n)
-            gap = closest - flat[near][:, None, :]
-            odist = np.sqrt(np.einsum("nmi,nmi->nm", gap, gap))
-            local, cols = np.nonzero(odist < r)
-            rows = near[local]
-            owner = np.concatenate([owner, rows])
-            obj = np.concatenate([obj, n + cols])
-            pts = np.concatenate([pts, closest[local, cols]])
-            dst = np.concatenate([dst, odist[local, cols]])
-            ins = np.concatenate([ins, inside[local, cols]])
-            # both parts are sorted already: a stable sort merges them in one pass
-            order = np.argsort(owner * (n + self.obstacles.count) + obj, kind="stable")
-            owner, obj, pts, dst, ins = owner[order], obj[order], pts[order], dst[order], ins[order]
+        if self.obstacles.count:
+            rows, cols = self.obstacles.near(self.q, r)
+            closest, inside = self.obstacles.closest(flat[rows], rows // n, cols)
+            gap = closest - flat[rows]
+            odist = np.sqrt(np.einsum("ki,ki->k", gap, gap))
+            seen = odist < r
+            if seen.any():
+                owner = np.concatenate([owner, rows[seen]])
+                obj = np.concatenate([obj, n + cols[seen]])
+                pts = np.concatenate([pts, closest[seen]])
+                dst = np.concatenate([dst, odist[seen]])
+                ins = np.concatenate([ins, inside[seen]])
+                # both parts are sorted already: a stable sort merges them in one pass
+                order = np.argsort(owner * (n + self.obstacles.count) + obj, kind="stable")
+                owner, obj, pts, dst, ins = owner[order], obj[order], pts[order], dst[order], ins[order]
         return _Sensed(owner, obj, pts.reshape(-1, 2), dst, ins)
 
     def observe(self, sensed: _Sensed) -> None:
@@ -316,7 +328,7 @@ class _Batch:
         lidar, n = self.lidar, self.n
         scanner = lidar.scanner
         flat, headings = self.q.reshape(-1, 2), self.heading.reshape(-1)
-        i, j = _pairs(self.q, scanner.range_max + self.radius)
+        i, j, _ = _pairs(self.q, scanner.range_max + self.radius)
         ci, cj = _near_shapes(self.q, lidar.circle_center, lidar.circle_radius, scanner.range_max)
         si, sj = _near_shapes(self.q, lidar.seg_mid, lidar.seg_half, scanner.range_max)
         shapes = Shapes(disk_center=np.concatenate([flat, lidar.circle_center.reshape(-1, 2)]),

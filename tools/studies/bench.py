@@ -27,6 +27,7 @@ import numpy as np
 from swarm.keys import Keys
 from swarm.tools import markdown
 from swarm.tools.run.children import Children, free_port, read_pids, router_argv, started, swarm_command
+from swarm.tools.studies import study_bench
 from swarm.tools.studies.flood import put_for
 from swarm.tools.studies.procstat import cpu_s, rss_mb
 from swarm.tools.studies.runtime_bench import bench_runtime, run_up
@@ -610,4 +611,5 @@ BENCHES: dict[str, tuple[Callable[[argparse.ArgumentParser], None], Callable[[ar
     "view": (_run_args, run_view),
     "soak": (_soak_args, run_soak),
     "footprint": (_no_args, run_footprint),
+    "study": (study_bench.add_arguments, study_bench.run),
 }

@@ -214,12 +214,15 @@ def batches(trials: Sequence[Trial], size: int, workers: int) -> list[list[int]]
     return [members[k:k + size] for members in by_robots.values() for k in range(0, len(members), size)]
 
 
-def run_trials(trials: Sequence[Trial], workers: int, batch: int, name: str = "") -> list[dict]:
+def run_trials(trials: Sequence[Trial], workers: int, batch: int, name: str = "", *,
+               batched: bool | None = None) -> list[dict]:
     """Every trial's row, in the order of trials: one trial per pool task (batch 1), or
-    batches of up to ``batch`` trials stepped together; the rows are the same either way."""
-    groups = ([[i] for i in range(len(trials))] if batch == 1 else batches(trials, batch, workers))
+    batches of up to ``batch`` trials stepped together; the rows are the same either way.
+    batched=True steps even batches of one through world/batch.py (`swarm bench study`)."""
+    batched = batch > 1 if batched is None else batched
+    groups = batches(trials, batch, workers) if batched else [[i] for i in range(len(trials))]
     parts = [[trials[i] for i in group] for group in groups]
-    task = run_batch if batch > 1 else _one
+    task = run_batch if batched else _one
     bar = Progress(len(trials), "trial", name)
     rows: list[dict] = []
     with ExitStack() as stack:
