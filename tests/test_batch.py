@@ -9,10 +9,12 @@ import numpy as np
 import pytest
 
 from swarm.escape import EscapeParams
-from swarm.world.batch import ALL_PAIRS_MAX, batch_key, simulate_batch
+from swarm.world.batch import batch_key, simulate_batch
 from swarm.world.engine import RunResult, simulate
+from swarm.world.geometry import closest_on_disk
 from swarm.world.obstacles import ObstacleArrays
 from swarm.world.scenario import Circle, Obstacle, Polygon, Scenario, Wall, load_scenario
+from swarm.world.sensing import ALL_PAIRS_MAX, Detections, robot_pairs, sense_ideal
 
 # Distances and errors may differ from simulate()'s in the last bits at most;
 # in practice the batch reproduces them exactly.
@@ -137,3 +139,40 @@ def test_without_paths_only_the_last_state_is_kept() -> None:
         for name in ("q", "p", "q_gamma", "p_gamma"):
             assert np.array_equal(getattr(short, name)[0], getattr(full, name)[-1])
         assert short.metrics == full.metrics
+
+
+def twin_sense(q: np.ndarray, radius: float, obstacles: ObstacleArrays, r: float) -> Detections:
+    """sense_ideal the obvious way: a KD-tree's pairs, every obstacle of every robot near one, one sort."""
+    n = len(q)
+    i, j = robot_pairs(q, r + radius)
+    centre = np.linalg.norm(q[i] - q[j], axis=1)
+    points = closest_on_disk(q[i], q[j], np.full(len(j), radius)) if radius > 0.0 else q[j]
+    dist = np.linalg.norm(points - q[i], axis=1)
+    keep = dist < r
+    parts = [(i[keep], j[keep], points[keep], dist[keep], (centre < radius)[keep])]
+    near = obstacles.near(q, r)
+    if len(near):
+        closest, inside = obstacles.closest(q[near])
+        odist = np.linalg.norm(closest - q[near][:, None, :], axis=2)
+        local, cols = np.nonzero(odist < r)
+        parts.append((near[local], n + cols, closest[local, cols], odist[local, cols], inside[local, cols]))
+    owner, obj, points, dist, inside = (np.concatenate(x) for x in zip(*parts, strict=True))
+    order = np.lexsort((obj, owner))
+    return Detections(owner[order], obj[order], points[order].reshape(-1, 2), dist[order], inside[order])
+
+
+@pytest.mark.parametrize("n", [1, 7, 30, ALL_PAIRS_MAX + 20])
+@pytest.mark.parametrize("radius", [0.0, 0.2])
+def test_sensing_finds_what_the_obvious_twin_finds(n: int, radius: float) -> None:
+    rng = np.random.default_rng(n)
+    obstacles = ObstacleArrays.from_scenario(MIX)
+    seen_obstacles = 0
+    for _ in range(10):
+        q = rng.uniform((0.0, -2.0), (3.0, 1.5), (n, 2)) * max(1.0, np.sqrt(n / 7))
+        got, want = sense_ideal(q, radius, obstacles, 1.0), twin_sense(q, radius, obstacles, 1.0)
+        for name in ("owner", "obj", "inside"):
+            assert np.array_equal(getattr(got, name), getattr(want, name)), name
+        assert np.allclose(got.points, want.points, rtol=0.0, atol=1e-12)
+        assert np.allclose(got.distance, want.distance, rtol=0.0, atol=1e-12)
+        seen_obstacles += int((want.obj >= n).sum())
+    assert seen_obstacles > 0

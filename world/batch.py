@@ -25,7 +25,6 @@ import dataclasses
 from collections.abc import Hashable, Sequence
 
 import numpy as np
-from scipy.spatial import cKDTree
 
 from swarm.escape import EscapeState
 from swarm.gamma import leader_state
@@ -34,17 +33,13 @@ from swarm.laws import LAWS, Seen
 from swarm.limits import clip_to_bounds
 from swarm.step import control_points, escaping_step, half_step, seen_in_scans
 from swarm.world.engine import RunResult
-from swarm.world.geometry import closest_on_disk
 from swarm.world.lidar import LidarWorld
 from swarm.world.metrics import PARTICLE_CONTACT, MetricsTracker
 from swarm.world.model import WorldModel
 from swarm.world.obstacles import ObstacleArrays
 from swarm.world.raycast import Shapes, cast
 from swarm.world.scenario import Polygon, Scenario, check_history
-
-# Up to this many robots per trial the neighbours are found from every pair of
-# the trial at once ((T, N, N) arrays); beyond, a KD-tree per trial costs less.
-ALL_PAIRS_MAX = 64
+from swarm.world.sensing import Detections, close_pairs, sense_trials
 
 
 def batch_key(scenario: Scenario) -> Hashable:
@@ -76,129 +71,13 @@ def simulate_batch(scenarios: Sequence[Scenario], *, paths: bool = True) -> list
     return [r for r in results if r is not None]
 
 
-@dataclasses.dataclass
-class _Sensed:
-    """The batch's detections, sorted by (owner row, object): owner (P,) row t*N + i;
-    obj (P,) the object within the owner's trial (0..N-1 robots, N.. obstacles);
-    points (P, 2) m; distance (P,) m; inside (P,) bool."""
-
-    owner: np.ndarray
-    obj: np.ndarray
-    points: np.ndarray
-    distance: np.ndarray
-    inside: np.ndarray
-
-
-class _Obstacles:
-    """Every trial's obstacles stacked (T, M, ...): trials of a batch have the same kinds in the same order."""
-
-    def __init__(self, arrays: list[ObstacleArrays]) -> None:
-        first = arrays[0]
-        self.count = first.count
-        self.grouped = np.argsort(first.order)   # scenario column -> index in kind order (circles, walls, polygons)
-        self.circle_centers = np.stack([a.circle_centers for a in arrays])   # (T, C, 2)
-        self.circle_radii = np.stack([a.circle_radii for a in arrays])       # (T, C)
-        self.wall_from = np.stack([a.wall_from for a in arrays])             # (T, W, 2)
-        self.wall_to = np.stack([a.wall_to for a in arrays])
-        self.polygons = np.stack([a.polygons for a in arrays])               # (T, G, V, 2)
-        self.bound_centers = np.stack([a.bound_centers for a in arrays])     # (T, M, 2)
-        self.bound_radii = np.stack([a.bound_radii for a in arrays])         # (T, M)
-
-    def keep(self, rows: np.ndarray) -> None:
-        for name in ("circle_centers", "circle_radii", "wall_from", "wall_to", "polygons", "bound_centers",
-                     "bound_radii"):
-            setattr(self, name, getattr(self, name)[rows])
-
-    def near(self, q: np.ndarray, reach: float) -> tuple[np.ndarray, np.ndarray]:
-        """(flat row, obstacle column in scenario order) of the robots q (T, N, 2) within reach (m)
-        of one of their own trial's obstacles' bounding circles, sorted. The closest point of an
-        obstacle lies within its bounding circle, so no other pair can be closer than reach."""
-        gx = q[:, :, None, 0] - self.bound_centers[:, None, :, 0]
-        gy = q[:, :, None, 1] - self.bound_centers[:, None, :, 1]
-        gx *= gx
-        gy *= gy
-        gx += gy
-        trial, robot, column = np.nonzero(gx < (self.bound_radii[:, None] + reach) ** 2)
-        return trial * q.shape[1] + robot, column
-
-    def closest(self, q: np.ndarray, trial: np.ndarray, column: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """ObstacleArrays.closest of each point q (K, 2) to one obstacle of its own trial (trial (K,)),
-        column (K,) in scenario order: points (K, 2) and inside (K,)."""
-        points, inside = np.empty((len(q), 2)), np.zeros(len(q), dtype=bool)
-        grouped = self.grouped[column]
-        circles, walls = self.circle_radii.shape[1], self.wall_from.shape[1]
-        kind = np.nonzero(grouped < circles)[0]
-        if len(kind):
-            t, c = trial[kind], grouped[kind]
-            centers, radii = self.circle_centers[t, c], self.circle_radii[t, c]
-            points[kind] = closest_on_disk(q[kind], centers, radii)
-            gap = q[kind] - centers
-            inside[kind] = np.einsum("ki,ki->k", gap, gap) < radii ** 2
-        kind = np.nonzero((grouped >= circles) & (grouped < circles + walls))[0]
-        if len(kind):
-            t, w = trial[kind], grouped[kind] - circles
-            ends = self.wall_from[t, w][:, None], self.wall_to[t, w][:, None]
-            points[kind] = _closest_on_segments(q[kind], *ends)[:, 0]
-        kind = np.nonzero(grouped >= circles + walls)[0]
-        if len(kind):
-            t, g = trial[kind], grouped[kind] - circles - walls
-            points[kind], inside[kind] = _closest_on_polygon(q[kind], self.polygons[t, g])
-        return points, inside
-
-
-def _closest_on_segments(q: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """world.geometry.closest_on_segments with every point's own segments: q (K, 2), a, b (K, M, 2) -> (K, M, 2)."""
-    edge = b - a
-    length2 = np.einsum("nmi,nmi->nm", edge, edge)
-    rel = q[:, None, :] - a
-    t = np.einsum("nmi,nmi->nm", rel, edge) / np.where(length2 > 0.0, length2, 1.0)
-    t = np.clip(t, 0.0, 1.0)
-    return a + t[..., None] * edge
-
-
-def _closest_on_polygon(q: np.ndarray, vertices: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """world.geometry.closest_on_polygons of every point q (K, 2) to its own polygon, vertices (K, V, 2):
-    points (K, 2) and inside (K,)."""
-    k, v, _ = vertices.shape
-    a = vertices
-    b = np.roll(vertices, -1, axis=1)
-    candidates = _closest_on_segments(q, a, b)
-    gap = candidates - q[:, None, :]
-    best = np.argmin(np.einsum("kvi,kvi->kv", gap, gap), axis=1)
-    points = candidates[np.arange(k), best]
-    edge = b - a
-    rel = q[:, None, :] - vertices
-    cross = edge[..., 0] * rel[..., 1] - edge[..., 1] * rel[..., 0]
-    return points, np.all(cross >= 0.0, axis=1)
-
-
-def _pairs(q: np.ndarray, reach: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Ordered pairs (row i, row j), i != j, of robots of the same trial closer than reach (m),
-    sorted by (i, j), and |q_i - q_j|^2 of each (the bits of einsum's sum, x then y); q (T, N, 2).
-    world.sensing.robot_pairs, trial by trial."""
-    t, n, _ = q.shape
-    if n <= ALL_PAIRS_MAX:
-        x, y = q[:, :, 0], q[:, :, 1]
-        dx = x[:, :, None] - x[:, None, :]
-        dy = y[:, :, None] - y[:, None, :]
-        dx *= dx
-        dy *= dy
-        dx += dy
-        close = dx < reach * reach
-        close[:, np.arange(n), np.arange(n)] = False
-        trial, i, j = np.nonzero(close)
-        return trial * n + i, trial * n + j, dx[trial, i, j]
-    rows_i, rows_j = [], []
-    for k in range(t):
-        pairs = cKDTree(q[k]).query_pairs(reach, output_type="ndarray").astype(np.int64)
-        rows_i += [k * n + pairs[:, 0], k * n + pairs[:, 1]]
-        rows_j += [k * n + pairs[:, 1], k * n + pairs[:, 0]]
-    i, j = np.concatenate(rows_i), np.concatenate(rows_j)
-    order = np.lexsort((j, i))
-    i, j = i[order], j[order]
-    flat = q.reshape(-1, 2)
-    offset = flat[i] - flat[j]
-    return i, j, np.einsum("ki,ki->k", offset, offset)
+def _stacked(arrays: list[ObstacleArrays]) -> ObstacleArrays:
+    """Every trial's obstacles stacked (T, M, ...), as world.sensing.sense_trials takes them:
+    trials of a batch have the same kinds in the same order (batch_key)."""
+    first = arrays[0]
+    return ObstacleArrays(**{f.name: first.order if f.name == "order"
+                             else np.stack([getattr(a, f.name) for a in arrays])
+                             for f in dataclasses.fields(ObstacleArrays)})
 
 
 class _Batch:
@@ -221,7 +100,7 @@ class _Batch:
         self.heading = np.stack([w.heading for w in worlds])   # (T, N) rad
         self.velocity = np.stack([w.p for w in worlds])        # (T, N, 2) the world's velocities, m/s
         self.p = self.velocity.copy()                          # each robot's own p_i, which it integrates
-        self.obstacles = _Obstacles([w.obstacles for w in worlds])
+        self.obstacles = _stacked([w.obstacles for w in worlds])
         self.lidar = _Lidar([w.lidar for w in worlds if w.lidar is not None]) if worlds[0].lidar else None
         t = len(scenarios)
         self.escape = (EscapeState.initial(t * self.n, self.spec.escape) if self.spec.escape.enabled else None)
@@ -262,38 +141,11 @@ class _Batch:
             k += 1
         return [r for r in self.results if r is not None]
 
-    def sense(self) -> _Sensed:
-        """world.sensing.sense_ideal of every trial at once (rows t*N + i)."""
-        n, r, radius = self.n, self.r, self.radius
-        flat = self.q.reshape(-1, 2)
-        i, j, square = _pairs(self.q, r + radius)
-        centre = np.sqrt(square)
-        if radius > 0.0:
-            points = closest_on_disk(flat[i], flat[j], np.full(len(j), radius))
-            gap = points - flat[i]
-            dist = np.sqrt(np.einsum("ki,ki->k", gap, gap))
-        else:   # the gap to a particle is -offset: the same squares, the same distance
-            points, dist = flat[j], centre
-        keep = dist < r
-        owner, obj, pts, dst, ins = i[keep], j[keep] % n, points[keep], dist[keep], (centre < radius)[keep]
-        if self.obstacles.count:
-            rows, cols = self.obstacles.near(self.q, r)
-            closest, inside = self.obstacles.closest(flat[rows], rows // n, cols)
-            gap = closest - flat[rows]
-            odist = np.sqrt(np.einsum("ki,ki->k", gap, gap))
-            seen = odist < r
-            if seen.any():
-                owner = np.concatenate([owner, rows[seen]])
-                obj = np.concatenate([obj, n + cols[seen]])
-                pts = np.concatenate([pts, closest[seen]])
-                dst = np.concatenate([dst, odist[seen]])
-                ins = np.concatenate([ins, inside[seen]])
-                # both parts are sorted already: a stable sort merges them in one pass
-                order = np.argsort(owner * (n + self.obstacles.count) + obj, kind="stable")
-                owner, obj, pts, dst, ins = owner[order], obj[order], pts[order], dst[order], ins[order]
-        return _Sensed(owner, obj, pts.reshape(-1, 2), dst, ins)
+    def sense(self) -> Detections:
+        """world.sensing.sense_ideal of every trial at once (owner: row t*N + i)."""
+        return sense_trials(self.q, self.radius, self.obstacles, self.r, stacked=True)
 
-    def observe(self, sensed: _Sensed) -> None:
+    def observe(self, sensed: Detections) -> None:
         """MetricsTracker.observe of every trial: the minimum distance and the contacts that began."""
         self.observed += 1
         trial = sensed.owner // self.n
@@ -313,7 +165,7 @@ class _Batch:
                 self.collisions[where[s]] += 1
         self.contacts = contacts
 
-    def seen(self, sensed: _Sensed, q: np.ndarray, k: int) -> Seen:
+    def seen(self, sensed: Detections, q: np.ndarray, k: int) -> Seen:
         """Engine.seen of every trial: the true closest points, or each robot's beta points of its own scan."""
         if self.lidar is None:
             robot = np.where(sensed.obj < self.n, sensed.owner - sensed.owner % self.n + sensed.obj, -1)
@@ -328,7 +180,7 @@ class _Batch:
         lidar, n = self.lidar, self.n
         scanner = lidar.scanner
         flat, headings = self.q.reshape(-1, 2), self.heading.reshape(-1)
-        i, j, _ = _pairs(self.q, scanner.range_max + self.radius)
+        i, j, _ = close_pairs(self.q, scanner.range_max + self.radius)
         ci, cj = _near_shapes(self.q, lidar.circle_center, lidar.circle_radius, scanner.range_max)
         si, sj = _near_shapes(self.q, lidar.seg_mid, lidar.seg_half, scanner.range_max)
         shapes = Shapes(disk_center=np.concatenate([flat, lidar.circle_center.reshape(-1, 2)]),
@@ -347,7 +199,7 @@ class _Batch:
                                        ranges[row])
         return ranges.astype(np.float32)
 
-    def step(self, sensed: _Sensed, q_gamma: np.ndarray, p_gamma: np.ndarray, k: int) -> None:
+    def step(self, sensed: Detections, q_gamma: np.ndarray, p_gamma: np.ndarray, k: int) -> None:
         """Engine.act and WorldModel.step of every trial: one law call, one integration."""
         t, n = len(self.rows), self.n
         centres, headings = self.q.reshape(-1, 2), self.heading.reshape(-1)
@@ -402,7 +254,9 @@ class _Batch:
         self.escaping, self.saturated = self.escaping[trials], self.saturated[trials]
         self.observed, self.min_distance, self.collisions = (self.observed[trials], self.min_distance[trials],
                                                              self.collisions[trials])
-        self.obstacles.keep(trials)
+        self.obstacles = dataclasses.replace(self.obstacles, **{
+            f.name: getattr(self.obstacles, f.name)[trials] for f in dataclasses.fields(ObstacleArrays)
+            if f.name != "order"})
         if self.lidar is not None:
             self.lidar.keep(trials)
         if self.escape is not None:

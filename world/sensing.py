@@ -38,6 +38,11 @@ class Detections:
         return [slice(lo, hi) for lo, hi in zip(bounds[:-1], bounds[1:], strict=False)]
 
 
+# Up to this many robots the neighbours are found from every pair at once, already in
+# order; beyond, a KD-tree (its cost grows with what a robot sees, not with N squared).
+ALL_PAIRS_MAX = 64
+
+
 def robot_pairs(q: np.ndarray, reach: float) -> tuple[np.ndarray, np.ndarray]:
     """All ordered pairs (i, j), i != j, with |q_i - q_j| < reach (m)."""
     pairs = cKDTree(q).query_pairs(reach, output_type="ndarray")
@@ -46,33 +51,133 @@ def robot_pairs(q: np.ndarray, reach: float) -> tuple[np.ndarray, np.ndarray]:
     return i.astype(np.int64), j.astype(np.int64)
 
 
+def close_pairs(q: np.ndarray, reach: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """robot_pairs of the robots of each of T trials, q (T, N, 2), sorted by (i, j), rows
+    i = t N + robot; and |q_i - q_j|^2 of each, as einsum sums it (x^2, then + y^2)."""
+    t, n, _ = q.shape
+    if n <= ALL_PAIRS_MAX:
+        x, y = q[:, :, 0], q[:, :, 1]
+        square = x[:, :, None] - x[:, None, :]
+        dy = y[:, :, None] - y[:, None, :]
+        square *= square
+        dy *= dy
+        square += dy
+        close = square < reach * reach
+        close[:, np.arange(n), np.arange(n)] = False
+        trial, i, j = np.nonzero(close)
+        return trial * n + i, trial * n + j, square[trial, i, j]
+    parts = [robot_pairs(q[k], reach) for k in range(t)]
+    i = np.concatenate([k * n + a for k, (a, _) in enumerate(parts)])
+    j = np.concatenate([k * n + b for k, (_, b) in enumerate(parts)])
+    order = np.argsort(i * n + j)   # unique keys: any sort gives the one order
+    i, j = i[order], j[order]
+    flat = q.reshape(-1, 2)
+    offset = flat[i] - flat[j]
+    return i, j, np.einsum("ki,ki->k", offset, offset)
+
+
+def near_obstacles(q: np.ndarray, centers: np.ndarray, radii: np.ndarray,
+                   reach: float) -> tuple[np.ndarray, np.ndarray]:
+    """(row t N + robot, obstacle column) of robots q (T, N, 2) within reach (m) of the bounding
+    circles (T, M, 2), radii (T, M) of their own trial's obstacles, sorted. An obstacle's closest
+    point lies within its bounding circle, so no other pair is closer than reach."""
+    gx = q[:, :, None, 0] - centers[:, None, :, 0]
+    gy = q[:, :, None, 1] - centers[:, None, :, 1]
+    gx *= gx
+    gy *= gy
+    gx += gy
+    trial, robot, column = np.nonzero(gx < (radii[:, None] + reach) ** 2)
+    return trial * q.shape[1] + robot, column
+
+
+def closest_of_pairs(q: np.ndarray, obstacles: ObstacleArrays, column: np.ndarray,
+                     trial: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """ObstacleArrays.closest of each point q (K, 2) to one obstacle, column (K,) in scenario
+    order: points (K, 2) and inside (K,). With trial (K,), the obstacles' arrays are stacked
+    per trial ((T, C, 2), ...) and each point takes its own trial's (world/batch.py)."""
+    def pick(values: np.ndarray, index: np.ndarray, rows: np.ndarray) -> np.ndarray:
+        return values[index] if trial is None else values[trial[rows], index]
+
+    points, inside = np.empty((len(q), 2)), np.zeros(len(q), dtype=bool)
+    grouped = np.argsort(obstacles.order)[column]   # index in kind order: circles, walls, polygons
+    circles, walls = obstacles.circle_radii.shape[-1], obstacles.wall_from.shape[-2]
+    rows = np.nonzero(grouped < circles)[0]
+    if len(rows):
+        centers, radii = pick(obstacles.circle_centers, grouped[rows], rows), pick(obstacles.circle_radii,
+                                                                                 grouped[rows], rows)
+        points[rows] = closest_on_disk(q[rows], centers, radii)
+        gap = q[rows] - centers
+        inside[rows] = np.einsum("ki,ki->k", gap, gap) < radii ** 2
+    rows = np.nonzero((grouped >= circles) & (grouped < circles + walls))[0]
+    if len(rows):
+        wall = grouped[rows] - circles
+        a, b = pick(obstacles.wall_from, wall, rows), pick(obstacles.wall_to, wall, rows)
+        points[rows] = _closest_on_own_segments(q[rows], a[:, None], b[:, None])[:, 0]
+    rows = np.nonzero(grouped >= circles + walls)[0]
+    if len(rows):
+        points[rows], inside[rows] = _closest_on_own_polygon(q[rows], pick(obstacles.polygons,
+                                                                           grouped[rows] - circles - walls, rows))
+    return points, inside
+
+
+def _closest_on_own_segments(q: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """world.geometry.closest_on_segments with every point's own segments: q (K, 2), a, b (K, M, 2) -> (K, M, 2)."""
+    edge = b - a
+    length2 = np.einsum("nmi,nmi->nm", edge, edge)
+    rel = q[:, None, :] - a
+    t = np.einsum("nmi,nmi->nm", rel, edge) / np.where(length2 > 0.0, length2, 1.0)
+    t = np.clip(t, 0.0, 1.0)
+    return a + t[..., None] * edge
+
+
+def _closest_on_own_polygon(q: np.ndarray, vertices: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """world.geometry.closest_on_polygons of every point q (K, 2) to its own polygon, vertices (K, V, 2):
+    points (K, 2) and inside (K,)."""
+    b = np.roll(vertices, -1, axis=1)
+    candidates = _closest_on_own_segments(q, vertices, b)
+    gap = candidates - q[:, None, :]
+    best = np.argmin(np.einsum("kvi,kvi->kv", gap, gap), axis=1)
+    edge = b - vertices
+    rel = q[:, None, :] - vertices
+    cross = edge[..., 0] * rel[..., 1] - edge[..., 1] * rel[..., 0]
+    return candidates[np.arange(len(q)), best], np.all(cross >= 0.0, axis=1)
+
+
 def sense_ideal(q: np.ndarray, radius: float, obstacles: ObstacleArrays, r: float) -> Detections:
     """Closest points within r of every robot at q (N, 2) with body radius R (m)."""
-    n = q.shape[0]
-    i, j = robot_pairs(q, r + radius)
-    offset = q[i] - q[j]
-    centre = np.sqrt(np.einsum("ki,ki->k", offset, offset))
-    points = closest_on_disk(q[i], q[j], np.full(len(j), radius)) if radius > 0.0 else q[j]
-    gap = points - q[i]
-    dist = np.sqrt(np.einsum("ki,ki->k", gap, gap))
+    return sense_trials(q[None], radius, obstacles, r)
+
+
+def sense_trials(q: np.ndarray, radius: float, obstacles: ObstacleArrays, r: float,
+                 stacked: bool = False) -> Detections:
+    """sense_ideal of T trials at once, q (T, N, 2): owner is the row t N + i, obj the object
+    within the owner's trial (0..N-1 robots, N.. obstacles). stacked: the obstacles' arrays
+    are per trial ((T, C, 2), ..., world/batch.py); otherwise every trial has the same."""
+    n = q.shape[1]
+    flat = q.reshape(-1, 2)
+    i, j, square = close_pairs(q, r + radius)
+    centre = np.sqrt(square)
+    if radius > 0.0:
+        points = closest_on_disk(flat[i], flat[j], np.full(len(j), radius))
+        gap = points - flat[i]
+        dist = np.sqrt(np.einsum("ki,ki->k", gap, gap))
+    else:   # the gap to a particle is -offset: the same squares, the same distance
+        points, dist = flat[j], centre
     keep = dist < r
-    owner, obj, pts, dst, ins = i[keep], j[keep], points[keep], dist[keep], (centre < radius)[keep]
-
-    # Only robots near some obstacle's bounding circle can see it.
-    near = obstacles.near(q, r) if obstacles.count else np.zeros(0, dtype=np.int64)
-    if len(near):
-        closest, inside = obstacles.closest(q[near])
-        gap = closest - q[near][:, None, :]
-        odist = np.sqrt(np.einsum("nmi,nmi->nm", gap, gap))
-        local, cols = np.nonzero(odist < r)
-        rows = near[local]
-        closest, inside, odist = closest[local, cols], inside[local, cols], odist[local, cols]
-        owner = np.concatenate([owner, rows])
-        obj = np.concatenate([obj, n + cols])
-        pts = np.concatenate([pts, closest])
-        dst = np.concatenate([dst, odist])
-        ins = np.concatenate([ins, inside])
-
-    order = np.argsort(owner * (n + obstacles.count) + obj, kind="stable")
-    return Detections(owner=owner[order], obj=obj[order], points=pts[order].reshape(-1, 2),
-                      distance=dst[order], inside=ins[order])
+    owner, obj, pts, dst, ins = i[keep], j[keep] % n, points[keep], dist[keep], (centre < radius)[keep]
+    if obstacles.count:
+        centers, radii = obstacles.bound_centers, obstacles.bound_radii
+        rows, cols = near_obstacles(q, centers if stacked else centers[None], radii if stacked else radii[None], r)
+        closest, inside = closest_of_pairs(flat[rows], obstacles, cols, rows // n if stacked else None)
+        gap = closest - flat[rows]
+        odist = np.sqrt(np.einsum("ki,ki->k", gap, gap))
+        seen = odist < r
+        if seen.any():
+            owner = np.concatenate([owner, rows[seen]])
+            obj = np.concatenate([obj, n + cols[seen]])
+            pts = np.concatenate([pts, closest[seen]])
+            dst = np.concatenate([dst, odist[seen]])
+            ins = np.concatenate([ins, inside[seen]])
+            order = np.argsort(owner * (n + obstacles.count) + obj)   # unique keys: any sort gives the one order
+            owner, obj, pts, dst, ins = owner[order], obj[order], pts[order], dst[order], ins[order]
+    return Detections(owner=owner, obj=obj, points=pts.reshape(-1, 2), distance=dst, inside=ins)

@@ -14,6 +14,7 @@ import json
 import signal
 import statistics
 import subprocess
+import sys
 import tempfile
 import time
 from collections.abc import Callable, Iterator
@@ -444,14 +445,82 @@ def run(args: argparse.Namespace) -> int:
     return args.bench(args)
 
 
+# Run a tree's `swarm` from its sources whatever its layout: this one maps swarm.world to world/ and
+# swarm.tools to tools/ ([tool.setuptools.package-dir]); an older one has world and tools beside swarm.
+_TREE_MAIN = """import importlib.util, runpy, sys, tomllib
+tree = sys.argv.pop(1)
+sys.path.insert(0, tree)
+dirs = tomllib.load(open(tree + '/pyproject.toml', 'rb'))['tool']['setuptools'].get('package-dir', {})
+for name, folder in sorted(dirs.items()):
+    if '.' in name:
+        spec = importlib.util.spec_from_file_location(name, f'{tree}/{folder}/__init__.py',
+                                                      submodule_search_locations=[f'{tree}/{folder}'])
+        module = importlib.util.module_from_spec(spec)
+        sys.modules[name] = module
+        spec.loader.exec_module(module)
+sys.argv[0] = 'swarm'
+runpy.run_module('swarm.cli', run_name='__main__')
+"""
+
+
+def baseline_tree(commit: str) -> Path:
+    """A git worktree of commit under /tmp (made once, reused), to run its engine beside this one's."""
+    repo = Path(__file__).resolve().parents[2]
+    sha = subprocess.run(["git", "-C", str(repo), "rev-parse", "--verify", f"{commit}^{{commit}}"],
+                         capture_output=True, text=True, check=True).stdout.strip()
+    tree = Path(tempfile.gettempdir()) / f"swarm-bench-{sha[:12]}"
+    if not (tree / "pyproject.toml").exists():
+        subprocess.run(["git", "-C", str(repo), "worktree", "add", "--detach", str(tree), sha],
+                       capture_output=True, text=True, check=True)
+    return tree
+
+
+def _engine_rate(tree: Path | None, n: int, scenario: str) -> float:
+    """One `swarm bench engine --robots n --repeats 1` in a fresh interpreter: this tree's
+    (tree None) or a baseline worktree's; its engine steps/s."""
+    argv = ["bench", "engine", "--robots", str(n), "--repeats", "1", "--json"]
+    if scenario != "diamond":
+        argv += ["--scenario", str(Path(scenario).resolve()) if Path(scenario).exists() else scenario]
+    command = ([sys.executable, "-c", _TREE_MAIN, str(tree), *argv] if tree is not None
+               else [sys.executable, "-m", "swarm.cli", *argv])
+    out = subprocess.run(command, cwd=tree or tempfile.gettempdir(), capture_output=True, text=True, check=True)
+    return float(json.loads(out.stdout.splitlines()[-1])[0]["engine_steps_per_s"])
+
+
+def bench_engine_against(args: argparse.Namespace) -> list[dict]:
+    """This engine's steps/s beside a pinned commit's, alternating run by run, medians of --repeats."""
+    tree = baseline_tree(args.against)
+    rows = []
+    for n in args.robots:
+        base: list[float] = []
+        this: list[float] = []
+        for _ in range(args.repeats):
+            base.append(_engine_rate(tree, n, args.scenario))
+            this.append(_engine_rate(None, n, args.scenario))
+        b, t = statistics.median(base), statistics.median(this)
+        rows.append({"robots": n, "against": args.against, "baseline_steps_per_s": round(b, 1),
+                     "steps_per_s": round(t, 1), "ratio": round(t / b, 2), "baseline_runs": base, "runs": this})
+    return rows
+
+
 def _engine_args(p: argparse.ArgumentParser) -> None:
     _robot_counts(p, [20, 100, 1000])
     _repeats(p)
     _scenario(p)
+    p.add_argument("--against", metavar="COMMIT",
+                   help="time this engine beside COMMIT's instead (a git worktree of it under /tmp, made "
+                        "once), alternating, each run in its own interpreter; e.g. 762d4fd")
 
 
 def run_engine(args: argparse.Namespace) -> int:
-    """Engine steps/s against the per-robot loop twin."""
+    """Engine steps/s against the per-robot loop twin, or against a pinned commit's engine (--against)."""
+    if args.against:
+        against = bench_engine_against(args)
+        return _report(args, against, ("robots", f"{args.against} steps/s", "this steps/s", "this / baseline",
+                                       f"{args.against} runs", "this runs"), "rrrrll",
+                       lambda r: (r["robots"], r["baseline_steps_per_s"], r["steps_per_s"], f"{r['ratio']}x",
+                                  ", ".join(f"{x:.0f}" for x in r["baseline_runs"]),
+                                  ", ".join(f"{x:.0f}" for x in r["runs"])))
     rows = bench_engine(args)
     if args.json:
         print(json.dumps(rows))
