@@ -494,9 +494,10 @@ def bench_engine_against(args: argparse.Namespace) -> list[dict]:
     for n in args.robots:
         base: list[float] = []
         this: list[float] = []
-        for _ in range(args.repeats):
-            base.append(_engine_rate(tree, n, args.scenario))
-            this.append(_engine_rate(None, n, args.scenario))
+        for k in range(args.repeats):
+            # ABBA: whichever runs second in a pair is not always the same one
+            for which in ((tree, None) if k % 2 == 0 else (None, tree)):
+                (base if which is tree else this).append(_engine_rate(which, n, args.scenario))
         b, t = statistics.median(base), statistics.median(this)
         rows.append({"robots": n, "against": args.against, "baseline_steps_per_s": round(b, 1),
                      "steps_per_s": round(t, 1), "ratio": round(t / b, 2), "baseline_runs": base, "runs": this})
