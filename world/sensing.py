@@ -165,9 +165,11 @@ def sense_trials(q: np.ndarray, radius: float, obstacles: ObstacleArrays, r: flo
         points, dist = flat[j], centre
     keep = dist < r
     owner, obj, pts, dst, ins = i[keep], j[keep] % n, points[keep], dist[keep], (centre < radius)[keep]
+    rows = np.zeros(0, dtype=np.int64)
     if obstacles.count:
         centers, radii = obstacles.bound_centers, obstacles.bound_radii
         rows, cols = near_obstacles(q, centers if stacked else centers[None], radii if stacked else radii[None], r)
+    if len(rows):
         closest, inside = closest_of_pairs(flat[rows], obstacles, cols, rows // n if stacked else None)
         gap = closest - flat[rows]
         odist = np.sqrt(np.einsum("ki,ki->k", gap, gap))

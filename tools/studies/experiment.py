@@ -40,9 +40,10 @@ DURATION = {"lattice": 300.0, "random-layout": 500.0, "pocket": 400.0, "box": 20
 # a trap is its own scenario, obstacles included, with only count and seed changed.
 BASE = "diamond"
 TRAPS = {"pocket": "pocket", "box": "kobuki_box"}
-# Trials per batch: past about 64 trials of 20 robots a tick's arrays no longer
-# fit the cache and trials/min stops growing (docs/benchmarks.md, "Experiments").
-BATCH = 64
+# Trials per batch: numpy's per-call cost is shared by more trials up to a few
+# hundred (docs/benchmarks.md, "Experiments"); a batch of 256 trials of 20
+# robots without paths (world/batch.py) holds a few MB.
+BATCH = 256
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
