@@ -47,9 +47,11 @@ def run_case(case: dict) -> dict:
     start = time.perf_counter()
     run_trials(trials, case["workers"], case["batch"], batched=case["batched"])
     seconds = time.perf_counter() - start
-    own = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024      # kB on Linux
-    workers = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss / 1024
-    return {"seconds": seconds, "rss_mb": own, "worker_rss_mb": workers if case["workers"] > 1 else own}
+    own, children = resource.getrusage(resource.RUSAGE_SELF), resource.getrusage(resource.RUSAGE_CHILDREN)
+    cpu = own.ru_utime + own.ru_stime + children.ru_utime + children.ru_stime
+    # ru_maxrss is in kB on Linux
+    return {"seconds": seconds, "cpu_s": cpu, "rss_mb": own.ru_maxrss / 1024,
+            "worker_rss_mb": (children if case["workers"] > 1 else own).ru_maxrss / 1024}
 
 
 def bench_study(args: argparse.Namespace) -> list[dict]:
@@ -62,10 +64,14 @@ def bench_study(args: argparse.Namespace) -> list[dict]:
                              capture_output=True, text=True, check=True)
         measured = json.loads(out.stdout.splitlines()[-1])
         rate = 60.0 * trials / measured["seconds"]
+        # per CPU-minute too: on a machine others share, the wall clock counts their work as well
+        cpu_rate = 60.0 * trials / measured["cpu_s"]
+        first = rows[0] if rows else {"trials_per_min": rate, "trials_per_cpu_min": cpu_rate}
         rows.append({"case": label, "batch": batch, "trials": trials, "seconds": round(measured["seconds"], 2),
-                     "trials_per_min": round(rate, 1), "speedup": round(rate / rows[0]["trials_per_min"], 1)
-                     if rows else 1.0, "rss_mb": round(measured["rss_mb"], 1),
-                     "worker_rss_mb": round(measured["worker_rss_mb"], 1)})
+                     "trials_per_min": round(rate, 1), "speedup": round(rate / first["trials_per_min"], 1),
+                     "trials_per_cpu_min": round(cpu_rate, 1),
+                     "cpu_speedup": round(cpu_rate / first["trials_per_cpu_min"], 1),
+                     "rss_mb": round(measured["rss_mb"], 1), "worker_rss_mb": round(measured["worker_rss_mb"], 1)})
     return rows
 
 
@@ -76,10 +82,11 @@ def run(args: argparse.Namespace) -> int:
         print(json.dumps(rows))
         return 0
     print(f"lattice study, n = {args.robots}, {args.duration:g} s, delta {args.delta}, {args.workers} workers")
-    print(markdown.table(("case", "T", "trials", "wall (s)", "trials/min", "vs --batch 1", "main RSS",
-                          "worker RSS"),
+    print(markdown.table(("case", "T", "trials", "wall (s)", "trials/min", "vs --batch 1", "trials/CPU-min",
+                          "vs --batch 1", "main RSS", "worker RSS"),
                          ((r["case"], r["batch"], r["trials"], r["seconds"], r["trials_per_min"], f"{r['speedup']}x",
-                           f"{r['rss_mb']} MB", f"{r['worker_rss_mb']} MB") for r in rows), "lrrrrrrr"))
+                           r["trials_per_cpu_min"], f"{r['cpu_speedup']}x", f"{r['rss_mb']} MB",
+                           f"{r['worker_rss_mb']} MB") for r in rows), "lrrrrrrrrr"))
     return 0
 
 
