@@ -19,6 +19,15 @@ Every message from the swarm is hostile, checked as the view checks it: a
 state of more than MAX_ROS2_ROBOTS robots (tools/ros2/cdr.py; or more than --scenario's),
 and a sense whose robot is not its key's or not one of the latest state's, are
 dropped and counted.
+
+With ``--ros2-drive I,J,...`` (tools/ros2/drive.py) robots I, J take their
+commands from ``/robot_<i>/cmd_vel`` (geometry_msgs/Twist): the bridge holds
+their liveliness tokens (so the world counts them present), subscribes to
+cmd_vel with rmw_zenoh's subscription token and puts the first good Twist
+after each of the robot's sense messages on the robot's command key, echoing
+that sense message's tick. A Twist without rmw_zenoh's attachment, of another
+size, not finite, faster than the scenario allows, or beyond CMD_VEL_PER_TICK
+in one tick is dropped and counted.
 """
 
 from __future__ import annotations
@@ -38,10 +47,11 @@ import zenoh
 
 from swarm.config import ConfigError
 from swarm.keys import Keys
-from swarm.messages import Leader, Sense, WorldState
+from swarm.messages import Command, Leader, Sense, WorldState
 from swarm.tools.ros2 import cdr
-from swarm.tools.ros2.rmw import MAX_DOMAIN, Node, Publisher, Qos
-from swarm.transport import Drops, StopFlag, add_zenoh_arguments, decoder, open_session, setup_logging
+from swarm.tools.ros2.drive import CMD_VEL_PER_TICK, CommandLimits, parse_ranges, read_twist
+from swarm.tools.ros2.rmw import MAX_DOMAIN, SUBSCRIPTION, Attachment, Node, Publisher, Qos, WireError, topic_key
+from swarm.transport import Drops, StopFlag, add_zenoh_arguments, decoder, open_session, qos, setup_logging
 from swarm.world.scenario import load_scenario
 
 log = logging.getLogger("swarm")
@@ -67,11 +77,16 @@ class BridgeConfig:
     domain: int
     max_robots: int
     prefix: str
+    drive: frozenset[int] = frozenset()   # robots driven from ROS 2's cmd_vel
+    limits: CommandLimits | None = None    # their commands' bounds (from the scenario); set with drive
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--scenario", help="the scenario that runs (file or built-in name): bounds the robots "
                                            "to its count")
+    parser.add_argument("--ros2-drive", metavar="I,J,...", dest="ros2_drive",
+                        help="robots (ids, or ranges as 0..7) that take their commands from /robot_<i>/cmd_vel "
+                             "(geometry_msgs/Twist) instead of a robot process; needs --scenario")
     parser.add_argument("--ros-domain", type=int, metavar="D",
                         help=f"ROS 2 domain id, 0 … {MAX_DOMAIN} (default: $ROS_DOMAIN_ID, else 0)")
     add_zenoh_arguments(parser)
@@ -99,8 +114,19 @@ def run(args: argparse.Namespace) -> int:
     setup_logging("ros2")
     scenario = load_scenario(args.scenario) if args.scenario else None
     robots = scenario.robots.count if scenario else cdr.MAX_ROS2_ROBOTS
+    drive, limits = frozenset[int](), None
+    if args.ros2_drive is not None:
+        if scenario is None:
+            raise ConfigError("--ros2-drive needs --scenario (the robots' model and speed limits)")
+        try:
+            drive = parse_ranges(args.ros2_drive, scenario.robots.count)
+        except ValueError as e:
+            raise ConfigError(f"--ros2-drive: {e}") from None
+        limits = CommandLimits(model=scenario.robots.model, max_speed=scenario.robots.max_speed,
+                               offset=scenario.robots.offset)
     config = BridgeConfig(domain=domain_of(args.ros_domain, dict(os.environ)),
-                          max_robots=min(cdr.MAX_ROS2_ROBOTS, robots), prefix=args.prefix)
+                          max_robots=min(cdr.MAX_ROS2_ROBOTS, robots), prefix=args.prefix, drive=drive,
+                          limits=limits)
     cdr.typestore()   # without the [ros2] extra: one line now, before any session
     stop = StopFlag()
     session = open_session(args, stop)
@@ -110,8 +136,11 @@ def run(args: argparse.Namespace) -> int:
         bridge.serve(stop)
     finally:
         session.close()
-    log.info("%s", json.dumps({"published": bridge.published, "drops": bridge.drops.as_dict()}))
-    print(f"swarm ros2: stopped; published {bridge.published}", file=sys.stderr)
+    log.info("%s", json.dumps({"published": bridge.published, "driven": bridge.driven,
+                               "drops": bridge.drops.as_dict()}))
+    print(f"swarm ros2: stopped; published {bridge.published}"
+          + (f"; commands from cmd_vel {bridge.driven}" if config.drive else "")
+          + f"; dropped {bridge.drops.as_dict()}", file=sys.stderr)
     return 0
 
 
@@ -124,6 +153,17 @@ class _Robot:
         self.odom = bridge.publisher(self.node, f"/robot_{robot}/odom", cdr.ODOMETRY)
         self.scan: Publisher | None = None   # declared with the robot's first scan: not every run has a laser
         self.last: Sense | None = None
+
+
+class _Driven:
+    """A robot driven from ROS 2: the sense message its next command answers, and how many
+    Twists came since it (under the bridge's drive lock)."""
+
+    def __init__(self, publisher: zenoh.Publisher) -> None:
+        self.publisher = publisher
+        self.sense: Sense | None = None
+        self.answered = -1     # the tick of the last command put
+        self.taken = 0         # Twists admitted since the last sense message
 
 
 class Bridge:
@@ -151,6 +191,9 @@ class Bridge:
         self.tf = self.publisher(self.main, "/tf", cdr.TF_MESSAGE, TF_QOS)
         self.leader = self.publisher(self.main, "/swarm/leader", cdr.ODOMETRY)
         self.clock = self.publisher(self.main, "/clock", cdr.CLOCK)
+        self._drive_lock = threading.Lock()
+        self._driven: dict[int, _Driven] = {}
+        self.driven: dict[str, int] = {"commands": 0}
 
     # ---- the ROS 2 graph ----
 
@@ -171,6 +214,14 @@ class Bridge:
         self._tokens.append(self.session.liveliness().declare_token(pub.token))
         return pub
 
+    def subscription(self, node: Node, topic: str, ros_type: str, callback: Callable[[zenoh.Sample], None],
+                     qos: Qos = DEFAULT_QOS) -> None:
+        """A ROS 2 subscription: rmw_zenoh's MS token and a subscriber on the topic's key."""
+        type_hash = cdr.type_hash(ros_type)
+        self.session.declare_subscriber(topic_key(node.domain, topic, ros_type, type_hash), callback)
+        self._tokens.append(self.session.liveliness().declare_token(
+            node.endpoint_token(SUBSCRIPTION, self._entity_id(), topic, ros_type, type_hash, qos)))
+
     def put(self, pub: Publisher, payload: bytes) -> None:
         self._publishers[pub.key].put(payload, attachment=pub.attachment(time.time_ns()))
         self.published[pub.topic.rsplit("/", 1)[-1]] += 1
@@ -188,7 +239,49 @@ class Bridge:
     def put_sense(self, sense: Sense, _key: str = "") -> None:
         with self._lock:
             self._senses[sense.robot] = sense
+        driven = self._driven.get(sense.robot)
+        if driven is not None:
+            with self._drive_lock:
+                if driven.sense is None or sense.tick > driven.sense.tick:
+                    driven.sense, driven.taken = sense, 0
         self.wake.set()
+
+    def on_cmd_vel(self, robot: int, sample: zenoh.Sample) -> None:
+        """A Twist for a driven robot (zenoh's thread): bounded, then its command for the
+        tick of the robot's newest sense message, the first of each tick only."""
+        key, driven, limits = str(sample.key_expr), self._driven[robot], self.config.limits
+        assert limits is not None   # set whenever robots are driven
+        with self._drive_lock:
+            driven.taken += 1
+            if driven.taken > CMD_VEL_PER_TICK:
+                self.drops.add("over budget", key)
+                return
+        attachment = sample.attachment
+        try:
+            if attachment is None:
+                raise WireError("no attachment")
+            Attachment.unpack(attachment.to_bytes())
+        except WireError:
+            self.drops.add("no attachment", key)   # as rmw_zenoh's own subscribers drop it
+            return
+        try:
+            twist = read_twist(sample.payload.to_bytes())
+        except ValueError as e:
+            self.drops.add(str(e), key)
+            return
+        velocity, why = limits.command(twist)
+        if velocity is None:
+            self.drops.add(why, key)
+            return
+        with self._drive_lock:
+            sense = driven.sense
+            if sense is None or sense.tick <= driven.answered:
+                self.drops.add("no tick to answer" if sense is None else "tick answered", key)
+                return
+            driven.answered = sense.tick
+            driven.publisher.put(Command(robot=robot, tick=sense.tick, velocity=velocity,
+                                         sense_stamp_ns=sense.stamp_ns, model=limits.model).pack())
+            self.driven["commands"] += 1
 
     def _check_state(self, state: WorldState, _key: str) -> str | None:
         if len(state.q) > self.config.max_robots:
@@ -214,6 +307,19 @@ class Bridge:
                             (keys.leader, decoder(Leader, self.drops, self.put_leader, self._check_leader)),
                             (keys.sense("*"), decoder(Sense, self.drops, self.put_sense, self._check_sense))):
             self.session.declare_subscriber(key, _on_sample(handle))
+        for robot in sorted(self.config.drive):
+            self.drive(robot)
+
+    def drive(self, robot: int) -> None:
+        """Take robot's commands from /robot_<robot>/cmd_vel: its command publisher, its
+        liveliness token (the world moves only robots that are present) and the subscription."""
+        # a flood of commands must not block the bridge: a newer one supersedes a queued one
+        self._driven[robot] = _Driven(self.session.declare_publisher(self.keys.cmd(robot), **qos(False)))
+        self._tokens.append(self.session.liveliness().declare_token(self.keys.alive("robot", robot)))
+
+        def on_cmd_vel(sample: zenoh.Sample) -> None:
+            self.on_cmd_vel(robot, sample)
+        self.subscription(self._robot(robot).node, f"/robot_{robot}/cmd_vel", cdr.TWIST, on_cmd_vel)
 
     # ---- publishing: the bridge's own thread ----
 

@@ -51,6 +51,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--view", type=int, nargs="?", const=8765, metavar="PORT",
                         help="also serve the run live to Foxglove on ws://127.0.0.1:PORT (`swarm view`; default 8765)")
     add_scenario_overrides(parser)
+    from swarm.tools.ros2 import launch   # --ros2's flags; the room is imported only by the verbs that use it
+    launch.add_arguments(parser)
 
 
 MAX_PORT = 65535
@@ -128,6 +130,8 @@ def run(args: argparse.Namespace) -> int:
     spec = RunSpec(scenario_file, scenario.robots.count, metrics_path, args.mode, args.timeout, args.record, args.out,
                    args.view)
     argvs = role_argvs(spec, client)
+    from swarm.tools.ros2 import launch
+    launch.extend(argvs, args, str(scenario_file), scenario.robots.count, client)
     with Children(log_dir) as children:
         children.start_router(router, port)
         view = f"; view ws://127.0.0.1:{args.view}" if args.view is not None else ""
