@@ -74,8 +74,16 @@ def main(argv: list[str] | None = None) -> int:
         if module is not None:
             module.add_arguments(sub)
             modules[verb] = module
+            if verb == "robot":   # `swarm robot --ros2` (tools/ros2/robot.py): its flags, nothing more loaded
+                from swarm.tools.ros2 import flags
+                flags.add_robot_arguments(sub)
     args = parser.parse_args(argv)
     try:
+        if args.verb == "robot":
+            from swarm.tools.ros2 import flags
+            flags.check_flags(args)
+            if args.ros2:
+                modules["robot"] = importlib.import_module(flags.ROBOT_MODULE)
         code = int(modules[args.verb].run(args) or 0)
         sys.stdout.flush()   # inside the try: a reader that left shows up here, not at exit
         return code

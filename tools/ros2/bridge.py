@@ -22,7 +22,8 @@ dropped and counted.
 
 With ``--ros2-drive I,J,...`` (tools/ros2/drive.py) robots I, J take their
 commands from ``/robot_<i>/cmd_vel`` (geometry_msgs/Twist): the bridge holds
-their liveliness tokens (so the world counts them present), subscribes to
+their liveliness tokens from their first good Twist on (so the world counts
+them present once something drives them), subscribes to
 cmd_vel with rmw_zenoh's subscription token and puts the first good Twist
 after each of the robot's sense messages on the robot's command key, echoing
 that sense message's tick. A Twist without rmw_zenoh's attachment, of another
@@ -39,7 +40,6 @@ import math
 import os
 import sys
 import threading
-import time
 from collections.abc import Callable
 from dataclasses import dataclass
 
@@ -50,7 +50,8 @@ from swarm.keys import Keys
 from swarm.messages import Command, Leader, Sense, WorldState
 from swarm.tools.ros2 import cdr
 from swarm.tools.ros2.drive import CMD_VEL_PER_TICK, CommandLimits, parse_ranges, read_twist
-from swarm.tools.ros2.rmw import MAX_DOMAIN, SUBSCRIPTION, Attachment, Node, Publisher, Qos, WireError, topic_key
+from swarm.tools.ros2.graph import DEFAULT_QOS, Graph, attached
+from swarm.tools.ros2.rmw import MAX_DOMAIN, Node, Publisher, Qos
 from swarm.transport import Drops, StopFlag, add_zenoh_arguments, decoder, open_session, qos, setup_logging
 from swarm.world.scenario import load_scenario
 
@@ -61,8 +62,6 @@ IDLE_S = 0.05
 BRIDGE_NODE = "swarm_bridge"
 # /tf carries every robot each tick: a deeper queue, as tf2's own broadcasters use.
 TF_QOS = Qos(depth=100)
-# rmw's default QoS, one instance (Qos is frozen) rather than a call in a parameter default
-DEFAULT_QOS = Qos()
 
 
 def _on_sample(handle: Callable[[str, bytes | zenoh.ZBytes], None]) -> Callable[[zenoh.Sample], None]:
@@ -163,6 +162,8 @@ class _Driven:
         self.publisher = publisher
         self.sense: Sense | None = None
         self.answered = -1     # the tick of the last command put
+        self.heard = False     # a good Twist came: its token is due (the serving thread declares it)
+        self.token: zenoh.LivelinessToken | None = None
         self.taken = 0         # Twists admitted since the last sense message
 
 
@@ -174,15 +175,12 @@ class Bridge:
         self.config = config
         self.keys = Keys(config.prefix)
         self.drops = Drops("ros2")
-        self.zid = str(session.info.zid())
+        self.graph = Graph(session, config.domain)
         self.wake = threading.Event()
         self._lock = threading.Lock()
         self._state: WorldState | None = None
         self._leader: Leader | None = None
         self._senses: dict[int, Sense] = {}
-        self._next_id = 0
-        self._tokens: list[zenoh.LivelinessToken] = []
-        self._publishers: dict[str, zenoh.Publisher] = {}
         self.robots: dict[int, _Robot] = {}
         self.published: dict[str, int] = {"scan": 0, "odom": 0, "tf": 0, "leader": 0, "clock": 0}
         self._shown_state: WorldState | None = None
@@ -197,33 +195,14 @@ class Bridge:
 
     # ---- the ROS 2 graph ----
 
-    def _entity_id(self) -> int:
-        # rmw_zenoh numbers nodes and their endpoints from one counter per session
-        self._next_id += 1
-        return self._next_id
-
     def node(self, name: str) -> Node:
-        node = Node(domain=self.config.domain, zid=self.zid, node_id=self._entity_id(), name=name)
-        self._tokens.append(self.session.liveliness().declare_token(node.token()))
-        return node
+        return self.graph.node(name)
 
     def publisher(self, node: Node, topic: str, ros_type: str, qos: Qos = DEFAULT_QOS) -> Publisher:
-        pub = Publisher(node, self._entity_id(), topic, ros_type, cdr.type_hash(ros_type), qos)
-        self._publishers[pub.key] = self.session.declare_publisher(
-            pub.key, congestion_control=zenoh.CongestionControl.DROP, reliability=zenoh.Reliability.RELIABLE)
-        self._tokens.append(self.session.liveliness().declare_token(pub.token))
-        return pub
-
-    def subscription(self, node: Node, topic: str, ros_type: str, callback: Callable[[zenoh.Sample], None],
-                     qos: Qos = DEFAULT_QOS) -> None:
-        """A ROS 2 subscription: rmw_zenoh's MS token and a subscriber on the topic's key."""
-        type_hash = cdr.type_hash(ros_type)
-        self.session.declare_subscriber(topic_key(node.domain, topic, ros_type, type_hash), callback)
-        self._tokens.append(self.session.liveliness().declare_token(
-            node.endpoint_token(SUBSCRIPTION, self._entity_id(), topic, ros_type, type_hash, qos)))
+        return self.graph.publisher(node, topic, ros_type, qos)
 
     def put(self, pub: Publisher, payload: bytes) -> None:
-        self._publishers[pub.key].put(payload, attachment=pub.attachment(time.time_ns()))
+        self.graph.put(pub, payload)
         self.published[pub.topic.rsplit("/", 1)[-1]] += 1
 
     # ---- hand-over: zenoh's threads, no work ----
@@ -256,12 +235,7 @@ class Bridge:
             if driven.taken > CMD_VEL_PER_TICK:
                 self.drops.add("over budget", key)
                 return
-        attachment = sample.attachment
-        try:
-            if attachment is None:
-                raise WireError("no attachment")
-            Attachment.unpack(attachment.to_bytes())
-        except WireError:
+        if not attached(sample):
             self.drops.add("no attachment", key)   # as rmw_zenoh's own subscribers drop it
             return
         try:
@@ -274,6 +248,9 @@ class Bridge:
             self.drops.add(why, key)
             return
         with self._drive_lock:
+            if not driven.heard:
+                driven.heard = True
+                self.wake.set()
             sense = driven.sense
             if sense is None or sense.tick <= driven.answered:
                 self.drops.add("no tick to answer" if sense is None else "tick answered", key)
@@ -312,14 +289,14 @@ class Bridge:
 
     def drive(self, robot: int) -> None:
         """Take robot's commands from /robot_<robot>/cmd_vel: its command publisher, its
-        liveliness token (the world moves only robots that are present) and the subscription."""
+        subscription. Its liveliness token (the world moves only robots that are present, and
+        waits for them to start) is declared once its first good Twist came (`join`)."""
         # a flood of commands must not block the bridge: a newer one supersedes a queued one
         self._driven[robot] = _Driven(self.session.declare_publisher(self.keys.cmd(robot), **qos(False)))
-        self._tokens.append(self.session.liveliness().declare_token(self.keys.alive("robot", robot)))
 
         def on_cmd_vel(sample: zenoh.Sample) -> None:
             self.on_cmd_vel(robot, sample)
-        self.subscription(self._robot(robot).node, f"/robot_{robot}/cmd_vel", cdr.TWIST, on_cmd_vel)
+        self.graph.subscription(self._robot(robot).node, f"/robot_{robot}/cmd_vel", cdr.TWIST, on_cmd_vel)
 
     # ---- publishing: the bridge's own thread ----
 
@@ -334,8 +311,17 @@ class Bridge:
             self.robots[robot] = _Robot(self, robot)
         return self.robots[robot]
 
+    def join(self) -> None:
+        """Declare the token of each driven robot whose first good Twist came: it is present."""
+        for robot, driven in self._driven.items():
+            if driven.heard and driven.token is None:
+                driven.token = self.session.liveliness().declare_token(self.keys.alive("robot", robot))
+                self.graph.hold(driven.token)
+                log.info("robot %d: driven from ROS 2 (its first Twist came); present", robot)
+
     def publish(self) -> None:
         """Publish what arrived since the last call."""
+        self.join()
         with self._lock:
             senses = self._senses
             self._senses = {}

@@ -51,7 +51,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--view", type=int, nargs="?", const=8765, metavar="PORT",
                         help="also serve the run live to Foxglove on ws://127.0.0.1:PORT (`swarm view`; default 8765)")
     add_scenario_overrides(parser)
-    from swarm.tools.ros2 import launch   # --ros2's flags; the room is imported only by the verbs that use it
+    from swarm.tools.ros2 import launch  # --ros2's flags; the room is imported only by the verbs that use it
     launch.add_arguments(parser)
 
 
