@@ -18,6 +18,7 @@ pytest.importorskip("rosbags")
 
 from processes import Started, observer, swarm_up  # noqa: E402
 from rosbags.typesys import Stores, get_typestore  # noqa: E402
+from rosbags.typesys.stores.ros2_jazzy import geometry_msgs__msg__Twist as Twist  # noqa: E402
 
 from swarm.keys import Keys  # noqa: E402
 from swarm.messages import Command  # noqa: E402
@@ -97,8 +98,14 @@ def _subscribed(session, topic: str) -> bool:
     return any(r.ok is not None for r in replies)
 
 
+def _read_twist(payload: bytes) -> Twist:
+    message = WRITER.deserialize_cdr(payload, Twist.__msgtype__)
+    assert isinstance(message, Twist)
+    return message
+
+
 def _moving(payload: bytes) -> bool:
-    message = WRITER.deserialize_cdr(payload, "geometry_msgs/msg/Twist")
+    message = _read_twist(payload)
     return message.linear.x != 0.0 or message.angular.z != 0.0
 
 
@@ -213,5 +220,5 @@ def test_bad_scans_and_odometry_are_bounded_by_a_ros2_robot(tmp_path):
     assert "zero Twist on /hostile/cmd_vel" in log
     with lock:
         for payload in twists:
-            message = WRITER.deserialize_cdr(payload, "geometry_msgs/msg/Twist")
+            message = _read_twist(payload)
             assert all(math.isfinite(v) for v in (message.linear.x, message.linear.y, message.angular.z))
