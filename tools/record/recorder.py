@@ -34,6 +34,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--scenario", help="scenario file to keep in the file's metadata")
     parser.add_argument("--until-finished", action="store_true",
                         help="exit once the world's 'finished' event is recorded")
+    parser.add_argument("--ros2", action="store_true",
+                        help="also keep the ROS 2 topics of a --ros2 run (<domain>/**) as they were on the wire "
+                             "(tools/ros2/record.py)")
+    parser.add_argument("--ros-domain", type=int, metavar="D",
+                        help="with --ros2: ROS 2 domain id (default: $ROS_DOMAIN_ID, else 0)")
     add_zenoh_arguments(parser)
 
 
@@ -123,8 +128,12 @@ def main(args: argparse.Namespace, scenario_text: str) -> int:
                 pass
 
     session = open_session(args, stop)
+    ros2 = None
     try:
         session.declare_subscriber(f"{keys.prefix}/**", on_sample)
+        if args.ros2:   # the ROS 2 room only when asked for (tests/test_layering.py)
+            from swarm.tools.ros2.record import subscribe
+            ros2 = subscribe(session, writer, args.ros_domain, lock, failed)
         token = session.liveliness().declare_token(keys.alive("recorder", 0))
         greet = presence.Greeter(session.declare_publisher(keys.hello_of("recorder")), "recorder")
         log.info("recording %s/** into %s", keys.prefix, args.out)
@@ -139,6 +148,8 @@ def main(args: argparse.Namespace, scenario_text: str) -> int:
             try:
                 if not writer.closed:   # what the budget refused, in the recording itself
                     writer.writer.add_metadata("drops", budget.metadata())
+                    if ros2 is not None:
+                        writer.writer.add_metadata("ros2 drops", ros2.metadata())
                 writer.close()
             except OSError:
                 pass

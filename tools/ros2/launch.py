@@ -4,7 +4,8 @@ tools/run/up.py calls add_arguments and extend; everything else is here. The
 bridge (`swarm ros2`, tools/ros2/bridge.py) gets the run's scenario and its
 own zenoh options; ROS_DOMAIN_ID reaches it through the environment, or
 --ros-domain as its own flag. A robot driven from ROS 2 gets no robot
-process: the bridge holds its token and writes its commands.
+process: the bridge holds its token and writes its commands. With --record,
+the recorder keeps the ROS 2 topics too (`swarm record --ros2`).
 """
 
 from __future__ import annotations
@@ -53,3 +54,6 @@ def extend(argvs: dict[str, list[str]], args: argparse.Namespace, scenario: str,
         for robot in driven:
             del argvs[f"robot-{robot}"]
     argvs[CHILD] = [*argv, *client(CHILD)]
+    if "recorder" in argvs:   # --record: the ROS 2 topics too, as they were on the wire
+        domain = ["--ros-domain", str(args.ros_domain)] if args.ros_domain is not None else []
+        argvs["recorder"][1:1] = ["--ros2", *domain]
