@@ -64,9 +64,9 @@ def test_the_ros2_topics_of_a_run_are_recorded_as_on_the_wire(tmp_path):
     matched = 0
     for robot, scan in scans:
         seconds = scan.header.stamp.sec + scan.header.stamp.nanosec * 1e-9
-        sense = next((s for (r, t), s in senses.items() if r == robot and abs(t - seconds) < 1e-6), None)
-        assert sense is not None and sense.scan is not None
-        np.testing.assert_array_equal(scan.ranges, sense.scan.ranges)
+        found = next((s for (r, t), s in senses.items() if r == robot and abs(t - seconds) < 1e-6), None)
+        assert found is not None and found.scan is not None
+        np.testing.assert_array_equal(scan.ranges, found.scan.ranges)
         matched += 1
     assert matched >= 40   # two robots' scans of most of the run's 30 ticks
 
