@@ -566,6 +566,14 @@ def run_view(args: argparse.Namespace) -> int:
                               f"{100 * r['late_fraction']:.2f}%", r["scenes_per_s"] or "", r["scans_per_s"] or ""))
 
 
+def run_ros2(args: argparse.Namespace) -> int:
+    """World CPU per tick and late commands without and with the ROS 2 bridge (`swarm up --ros2`)."""
+    from swarm.tools.ros2.bench import bench_ros2, table  # the [ros2] extra, only for this bench
+    rows = bench_ros2(args)
+    print(json.dumps(rows) if args.json else table(rows))
+    return 0
+
+
 def _soak_args(p: argparse.ArgumentParser) -> None:
     _robots(p)
     p.add_argument("--minutes", type=float, default=60.0, help="how long to run (default 60)")
@@ -608,6 +616,7 @@ BENCHES: dict[str, tuple[Callable[[argparse.ArgumentParser], None], Callable[[ar
     "spawn": (_spawn_args, run_spawn),
     "tls": (_tls_args, run_tls),
     "view": (_run_args, run_view),
+    "ros2": (_run_args, run_ros2),
     "soak": (_soak_args, run_soak),
     "footprint": (_no_args, run_footprint),
 }
