@@ -15,6 +15,9 @@ import pytest
 pytest.importorskip("rosbags")
 
 from rosbags.typesys import Stores, get_typestore  # noqa: E402
+from rosbags.typesys.stores.ros2_jazzy import geometry_msgs__msg__Point as Point  # noqa: E402
+from rosbags.typesys.stores.ros2_jazzy import geometry_msgs__msg__Pose as Pose  # noqa: E402
+from rosbags.typesys.stores.ros2_jazzy import geometry_msgs__msg__Quaternion as Quaternion  # noqa: E402
 
 from swarm.messages import Scan  # noqa: E402
 from swarm.tools.ros2.drive import CommandLimits, parse_ranges, read_twist  # noqa: E402
@@ -103,9 +106,8 @@ def test_two_half_lasers_merge_into_one_circle_the_nearest_range_per_bin():
 
 
 def test_an_odometry_pose_is_read_with_its_yaw():
-    pose = T["geometry_msgs/msg/Pose"](
-        position=T["geometry_msgs/msg/Point"](x=1.0, y=-2.0, z=0.0),
-        orientation=T["geometry_msgs/msg/Quaternion"](x=0.0, y=0.0, z=math.sin(0.4), w=math.cos(0.4)))
+    pose = Pose(position=Point(x=1.0, y=-2.0, z=0.0),
+                orientation=Quaternion(x=0.0, y=0.0, z=math.sin(0.4), w=math.cos(0.4)))
     message = argparse.Namespace(pose=argparse.Namespace(pose=pose))
     got, why = pose_of(message)
     assert why == "" and got is not None and got.tolist() == pytest.approx([1.0, -2.0, 0.8])
