@@ -6,7 +6,8 @@ merged) and its odometry (nav_msgs/Odometry) come from ROS 2 topics over
 rmw_zenoh, γ from the swarm's leader key, and the unicycle's (v, ω) of eq.
 (31-32) go out as a geometry_msgs/Twist on cmd_vel (a point robot's p_i as
 linear.x, linear.y). One step per scan of the first --scan topic, with the
-newest odometry, the newest scan of every other topic and the newest γ.
+odometry of its stamp (or the first that comes after it), the newest scan of
+every other topic and the newest γ.
 
 It says hello and holds the robot's liveliness token as `swarm robot` does
 (`swarm status` lists it). When scans, odometry or γ stop arriving for
@@ -169,6 +170,13 @@ def pose_of(message: Any) -> tuple[np.ndarray | None, str]:
     return np.array([float(p.x), float(p.y), yaw]), ""
 
 
+def _seconds(message: Any) -> float:
+    """A message's header stamp (s); -inf for one that is not finite."""
+    stamp = message.header.stamp
+    seconds = float(stamp.sec) + float(stamp.nanosec) * 1e-9
+    return seconds if math.isfinite(seconds) else -math.inf
+
+
 class RosRobot:
     """The Brain between ROS 2 topics and cmd_vel; zenoh's callbacks step it under one lock."""
 
@@ -180,6 +188,8 @@ class RosRobot:
         self.twist_pub = graph.publisher(self.node, config.cmd_vel, cdr.TWIST)
         self.scans: dict[str, tuple[float, Scan]] = {}
         self.pose: tuple[float, np.ndarray] | None = None
+        self.pose_stamp = -math.inf   # the newest odometry's header stamp (s)
+        self.waiting = -math.inf      # the stamp of a first-topic scan not stepped on yet, or -inf
         self.leader: tuple[float, Leader] | None = None
         self.stopped = True      # nothing sent yet: the robot stands
         self.missing = ""        # what is missing, said once
@@ -208,7 +218,8 @@ class RosRobot:
         if payload is None:
             return
         try:
-            scan, why, misses = scan_of(cdr.deserialize(payload, cdr.LASER_SCAN))
+            message = cdr.deserialize(payload, cdr.LASER_SCAN)
+            scan, why, misses = scan_of(message)
         except cdr.WireError:
             self.drops.add("not CDR", str(sample.key_expr))
             return
@@ -219,14 +230,19 @@ class RosRobot:
             self.counts["beams read as misses"] += misses
             self.scans[topic] = (time.monotonic(), scan)
             if topic == self.config.scans[0]:
-                self._step()
+                # the pose of the scan's own instant: now if that odometry is in, else with the next
+                # one (zenoh hands two topics over on two threads, in either order)
+                self.waiting = _seconds(message)
+                if self.pose_stamp >= self.waiting:
+                    self._step()
 
     def on_odom(self, sample: zenoh.Sample) -> None:
         payload = self._payload(sample, MAX_ODOM_BYTES)
         if payload is None:
             return
         try:
-            pose, why = pose_of(cdr.deserialize(payload, cdr.ODOMETRY))
+            message = cdr.deserialize(payload, cdr.ODOMETRY)
+            pose, why = pose_of(message)
         except cdr.WireError:
             self.drops.add("not CDR", str(sample.key_expr))
             return
@@ -236,7 +252,9 @@ class RosRobot:
             self.drops.add(why, str(sample.key_expr))
             return
         with self.lock:
-            self.pose = (time.monotonic(), pose)
+            self.pose, self.pose_stamp = (time.monotonic(), pose), _seconds(message)
+            if self.waiting > -math.inf:
+                self._step()
 
     def on_leader(self, leader: Leader, key: str) -> None:
         problem = leader_problem(self.brain.spec.limits, leader.q, leader.p)
@@ -260,6 +278,7 @@ class RosRobot:
         """Under the lock: one half-step on the newest scan(s), odometry and γ, its Twist out."""
         if self._missing(time.monotonic()):
             return   # the watchdog says it, and stops the robot
+        self.waiting = -math.inf
         assert self.pose is not None and self.leader is not None
         leader = self.leader[1]
         if self.stopped:
