@@ -13,6 +13,7 @@ import time
 
 import numpy as np
 import pytest
+import zenoh
 
 pytest.importorskip("rosbags")
 
@@ -44,7 +45,9 @@ class Sender:
     def put(self, payload: bytes, attach: bool = True) -> None:
         self.sequence += 1
         attachment = Attachment(sequence=self.sequence, stamp_ns=time.time_ns(), gid=bytes(16)).pack()
-        self.session.put(self.key, payload, attachment=attachment if attach else None)
+        # BLOCK: a 10 MB sample must reach the router whole, not be dropped by our own queue
+        self.session.put(self.key, payload, attachment=attachment if attach else None,
+                         congestion_control=zenoh.CongestionControl.BLOCK)
 
 
 def twist(vx: float, wz: float) -> bytes:
