@@ -40,6 +40,9 @@ VERBS = {
     "contract": ("swarm.tools.contract", "the key space and every message's fields (docs/contract.md)"),
 }
 
+# `swarm robot`'s --ros2 flags; with --ros2 it runs the module this one names instead of swarm.robot
+ROBOT_ROS2_FLAGS = "swarm.tools.ros2.flags"
+
 
 # An error line quotes what it was given: a 5000-digit argument is not worth printing whole.
 MAX_ERROR_CHARS = 400
@@ -75,12 +78,11 @@ def main(argv: list[str] | None = None) -> int:
             module.add_arguments(sub)
             modules[verb] = module
             if verb == "robot":   # `swarm robot --ros2` (tools/ros2/robot.py): its flags, nothing more loaded
-                from swarm.tools.ros2 import flags
-                flags.add_robot_arguments(sub)
+                importlib.import_module(ROBOT_ROS2_FLAGS).add_robot_arguments(sub)
     args = parser.parse_args(argv)
     try:
         if args.verb == "robot":
-            from swarm.tools.ros2 import flags
+            flags = importlib.import_module(ROBOT_ROS2_FLAGS)
             flags.check_flags(args)
             if args.ros2:
                 modules["robot"] = importlib.import_module(flags.ROBOT_MODULE)

@@ -10,24 +10,39 @@ from __future__ import annotations
 
 import argparse
 import time
+from collections.abc import Callable
+from contextlib import AbstractContextManager
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from swarm.tools import markdown
 from swarm.tools.studies.procstat import cpu_s
 
+if TYPE_CHECKING:
+    from swarm.messages import WorldState
+    from swarm.transport import Latest
+
 CASES = ("none", "bridge")
+# tools/studies/bench.py's watched_up (passed in: that module registers this one, not the other way round)
+WatchedUp = Callable[..., AbstractContextManager[tuple[dict[str, int], Any, "Latest[WorldState]"]]]
 
 
-def ros2_run(scenario: str, robots: int, case: str, seconds: float) -> dict:
+def _at_least(latest: Latest[WorldState], tick: int) -> WorldState:
+    """The first state of at least `tick` that latest holds, once it holds one."""
+    while (state := latest.get()) is None or state.tick < tick:
+        time.sleep(0.05)
+    return state
+
+
+def ros2_run(watched_up: WatchedUp, scenario: str, robots: int, case: str, seconds: float) -> dict:
     """One realtime run, with the bridge (case "bridge") or without ("none")."""
-    from swarm.tools.studies.bench import _newest, _until_tick, watched_up
     extra = ["--ros2"] if case == "bridge" else []
     with watched_up(scenario, robots, seconds + 20, "swarm-ros2-", *extra) as (pids, _, latest):
-        first, start = _until_tick(latest, 50), time.monotonic()
+        first, start = _at_least(latest, 50), time.monotonic()
         cpu0 = {name: cpu_s(pids[name]) for name in ("world", "ros2") if name in pids}
         time.sleep(seconds)
-        last, elapsed = _newest(latest), time.monotonic() - start
+        last, elapsed = _at_least(latest, first.tick), time.monotonic() - start
         cpu1 = {name: cpu_s(pids[name]) for name in cpu0}
     ticks = max(last.tick - first.tick, 1)
     bridge = round(1000 * (cpu1["ros2"] - cpu0["ros2"]) / ticks, 2) if "ros2" in cpu0 else None
@@ -39,9 +54,10 @@ def ros2_run(scenario: str, robots: int, case: str, seconds: float) -> dict:
             "late_fraction": late / (ticks * robots)}
 
 
-def bench_ros2(args: argparse.Namespace) -> list[dict]:
+def bench_ros2(args: argparse.Namespace, watched_up: WatchedUp) -> list[dict]:
     """The bridge's cost: the same laser run without and with `--ros2`, alternated."""
-    return [ros2_run(args.scenario, args.robots, case, args.duration) for _ in range(args.repeats) for case in CASES]
+    return [ros2_run(watched_up, args.scenario, args.robots, case, args.duration)
+            for _ in range(args.repeats) for case in CASES]
 
 
 def table(rows: list[dict]) -> str:

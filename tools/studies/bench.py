@@ -569,7 +569,7 @@ def run_view(args: argparse.Namespace) -> int:
 def run_ros2(args: argparse.Namespace) -> int:
     """World CPU per tick and late commands without and with the ROS 2 bridge (`swarm up --ros2`)."""
     from swarm.tools.ros2.bench import bench_ros2, table  # the [ros2] extra, only for this bench
-    rows = bench_ros2(args)
+    rows = bench_ros2(args, watched_up)
     print(json.dumps(rows) if args.json else table(rows))
     return 0
 
