@@ -34,6 +34,7 @@ SCAN = "sensor_msgs::msg::dds_::LaserScan_/RIHS01_64c191398013af96509d518dac71d5
 ODOM = "nav_msgs::msg::dds_::Odometry_/RIHS01_3cc97dc7fb7502f8714462c526d369e35b603cfc34d946e3f2eda2766dfec6e0"
 FLOOD = 2000
 NAN_BEAMS = 100
+SCAN_FLOOD = 1000
 
 
 class Sender:
@@ -196,6 +197,9 @@ def test_bad_scans_and_odometry_are_bounded_by_a_ros2_robot(tmp_path):
             scan.put(b"\x00\x01\x00\x00" + bytes(10 * 1024 * 1024))        # a 10 MB scan
             scan.put(laser(np.full(360, 2.0)), attach=False)
             scan.put(b"\x00\x01\x00\x00" + b"\xff" * 64)                   # not a LaserScan
+            for _ in range(SCAN_FLOOD):   # a flood: what a second holds beyond the budget is not even read
+                scan.put(b"\x00\x01\x00\x00" + b"\xff" * 64)
+            time.sleep(1.1)   # the budget's next second, for the good scan below
             odom.put(odometry(math.nan, 0.0))
             odom.put(odometry(1e9, 0.0))                                   # far outside the world
             ranges = np.full(360, 4.0)
@@ -216,7 +220,8 @@ def test_bad_scans_and_odometry_are_bounded_by_a_ros2_robot(tmp_path):
     assert "Traceback" not in log
     summary = json.loads(log.strip().splitlines()[-1])
     drops = summary["drops"]
-    assert drops["too large"] == 1 and drops["no attachment"] == 1 and drops["not CDR"] == 1, drops
+    assert drops["too large"] == 1 and drops["no attachment"] == 1, drops
+    assert drops["over budget"] >= 1 and drops["not CDR"] + drops["over budget"] == 1 + SCAN_FLOOD, drops
     assert drops["not finite"] == 1 and drops["out of bounds"] == 1, drops
     assert summary["ros2"]["beams read as misses"] == NAN_BEAMS
     assert summary["ros2"]["steps"] >= 1 and summary["ros2"]["zero twists"] >= 1

@@ -14,8 +14,8 @@ It says hello and holds the robot's liveliness token as `swarm robot` does
 STALE_TICKS ticks it puts a zero Twist and says so in one line; it steps
 again once all three are back.
 
-Every ROS 2 message is hostile: a sample without rmw_zenoh's attachment, a
-scan beyond MAX_SCAN_BYTES or MAX_BEAMS, one whose geometry is not a
+Every ROS 2 message is hostile: more than MAX_SAMPLES_PER_S a second on a
+topic, a sample without rmw_zenoh's attachment, a scan beyond MAX_SCAN_BYTES or MAX_BEAMS, one whose geometry is not a
 scanner's, an odometry that is not finite or lies outside the world's
 bounds is dropped and counted. Beams that are not finite or not within
 [range_min, range_max] (REP 117's NaN and ±inf among them) read as misses,
@@ -65,6 +65,9 @@ MAX_RANGE_M = 1000.0                           # no laser of a ground robot sees
 # A scan's beams may span 2π up to float32 rounding of angle_increment (LaserScan holds float32).
 FULL_CIRCLE_SLACK = 1e-5
 WATCH_S = 0.1   # how often the main thread looks for silence
+# Samples a second one topic may bring; more are dropped before they are read. Above any laser's
+# scan rate (an URG-04LX scans at 10 Hz, a UTM-30LX at 40) and any base's odometry (a Kobuki's 50 Hz).
+MAX_SAMPLES_PER_S = 200
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -194,6 +197,8 @@ class RosRobot:
         self.stopped = True      # nothing sent yet: the robot stands
         self.missing = ""        # what is missing, said once
         self.counts = {"steps": 0, "twists": 0, "zero twists": 0, "beams read as misses": 0}
+        self._rate_lock = threading.Lock()
+        self._windows: dict[str, list[int]] = {}   # key -> [this second, samples in it]
         for topic in config.scans:
             graph.subscription(self.node, topic, cdr.LASER_SCAN, self._scan_callback(topic))
         graph.subscription(self.node, config.odom, cdr.ODOMETRY, self.on_odom)
@@ -203,8 +208,20 @@ class RosRobot:
             self.on_scan(topic, sample)
         return on_scan
 
+    def _over_budget(self, key: str) -> bool:
+        second = int(time.monotonic())
+        with self._rate_lock:
+            window = self._windows.setdefault(key, [second, 0])   # keys: only the few subscribed to
+            if window[0] != second:
+                window[0], window[1] = second, 0
+            window[1] += 1
+            return window[1] > MAX_SAMPLES_PER_S
+
     def _payload(self, sample: zenoh.Sample, limit: int) -> bytes | None:
         key = str(sample.key_expr)
+        if self._over_budget(key):
+            self.drops.add("over budget", key)
+            return None
         if len(sample.payload) > limit:
             self.drops.add("too large", key)
             return None
