@@ -8,6 +8,8 @@ from __future__ import annotations
 import json
 import math
 import signal
+import subprocess
+import sys
 import threading
 import time
 
@@ -193,6 +195,9 @@ def test_bad_scans_and_odometry_are_bounded_by_a_ros2_robot(tmp_path):
                                             "--scenario", "kobuki", "--connect", up.endpoint])
             assert _wait(lambda: _subscribed(session, "%hostile%odom"), 30.0), started.log("robot")
             assert leaders.wait(60.0), "the run's leader never spoke"
+            status = subprocess.run([sys.executable, "-m", "swarm.cli", "status", "--connect", up.endpoint, "--json"],
+                                    capture_output=True, text=True, timeout=60)
+            assert 7 in json.loads(status.stdout)["robots"], status.stdout + status.stderr   # it holds its token
             scan, odom = Sender(session, f"0/hostile/scan/{SCAN}"), Sender(session, f"0/hostile/odom/{ODOM}")
             scan.put(b"\x00\x01\x00\x00" + bytes(10 * 1024 * 1024))        # a 10 MB scan
             scan.put(laser(np.full(360, 2.0)), attach=False)
