@@ -42,6 +42,9 @@ VERBS = {
     "contract": ("swarm.tools.contract", "the key space and every message's fields (docs/contract.md)"),
 }
 
+# `swarm robot`'s --ros2 flags; with --ros2 it runs the module this one names instead of swarm.robot
+ROBOT_ROS2_FLAGS = "swarm.tools.ros2.flags"
+
 
 # An error line quotes what it was given: a 5000-digit argument is not worth printing whole.
 MAX_ERROR_CHARS = 400
@@ -76,8 +79,15 @@ def main(argv: list[str] | None = None) -> int:
         if module is not None:
             module.add_arguments(sub)
             modules[verb] = module
+            if verb == "robot":   # `swarm robot --ros2` (tools/ros2/robot.py): its flags, nothing more loaded
+                importlib.import_module(ROBOT_ROS2_FLAGS).add_robot_arguments(sub)
     args = parser.parse_args(argv)
     try:
+        if args.verb == "robot":
+            flags = importlib.import_module(ROBOT_ROS2_FLAGS)
+            flags.check_flags(args)
+            if args.ros2:
+                modules["robot"] = importlib.import_module(flags.ROBOT_MODULE)
         code = int(modules[args.verb].run(args) or 0)
         sys.stdout.flush()   # inside the try: a reader that left shows up here, not at exit
         return code

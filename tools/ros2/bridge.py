@@ -19,6 +19,16 @@ Every message from the swarm is hostile, checked as the view checks it: a
 state of more than MAX_ROS2_ROBOTS robots (tools/ros2/cdr.py; or more than --scenario's),
 and a sense whose robot is not its key's or not one of the latest state's, are
 dropped and counted.
+
+With ``--ros2-drive I,J,...`` (tools/ros2/drive.py) robots I, J take their
+commands from ``/robot_<i>/cmd_vel`` (geometry_msgs/Twist): the bridge holds
+their liveliness tokens from their first good Twist on (so the world counts
+them present once something drives them), subscribes to
+cmd_vel with rmw_zenoh's subscription token and puts the first good Twist
+after each of the robot's sense messages on the robot's command key, echoing
+that sense message's tick. A Twist without rmw_zenoh's attachment, of another
+size, not finite, faster than the scenario allows, or beyond CMD_VEL_PER_TICK
+in one tick is dropped and counted.
 """
 
 from __future__ import annotations
@@ -30,7 +40,6 @@ import math
 import os
 import sys
 import threading
-import time
 from collections.abc import Callable
 from dataclasses import dataclass
 
@@ -38,10 +47,12 @@ import zenoh
 
 from swarm.config import ConfigError
 from swarm.keys import Keys
-from swarm.messages import Leader, Sense, WorldState
+from swarm.messages import Command, Leader, Sense, WorldState
 from swarm.tools.ros2 import cdr
+from swarm.tools.ros2.drive import CMD_VEL_PER_TICK, CommandLimits, parse_ranges, read_twist
+from swarm.tools.ros2.graph import DEFAULT_QOS, Graph, attached
 from swarm.tools.ros2.rmw import MAX_DOMAIN, Node, Publisher, Qos
-from swarm.transport import Drops, StopFlag, add_zenoh_arguments, decoder, open_session, setup_logging
+from swarm.transport import Drops, StopFlag, add_zenoh_arguments, decoder, open_session, qos, setup_logging
 from swarm.world.scenario import load_scenario
 
 log = logging.getLogger("swarm")
@@ -51,8 +62,6 @@ IDLE_S = 0.05
 BRIDGE_NODE = "swarm_bridge"
 # /tf carries every robot each tick: a deeper queue, as tf2's own broadcasters use.
 TF_QOS = Qos(depth=100)
-# rmw's default QoS, one instance (Qos is frozen) rather than a call in a parameter default
-DEFAULT_QOS = Qos()
 
 
 def _on_sample(handle: Callable[[str, bytes | zenoh.ZBytes], None]) -> Callable[[zenoh.Sample], None]:
@@ -67,11 +76,16 @@ class BridgeConfig:
     domain: int
     max_robots: int
     prefix: str
+    drive: frozenset[int] = frozenset()   # robots driven from ROS 2's cmd_vel
+    limits: CommandLimits | None = None    # their commands' bounds (from the scenario); set with drive
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--scenario", help="the scenario that runs (file or built-in name): bounds the robots "
                                            "to its count")
+    parser.add_argument("--ros2-drive", metavar="I,J,...", dest="ros2_drive",
+                        help="robots (ids, or ranges as 0..7) that take their commands from /robot_<i>/cmd_vel "
+                             "(geometry_msgs/Twist) instead of a robot process; needs --scenario")
     parser.add_argument("--ros-domain", type=int, metavar="D",
                         help=f"ROS 2 domain id, 0 … {MAX_DOMAIN} (default: $ROS_DOMAIN_ID, else 0)")
     add_zenoh_arguments(parser)
@@ -99,8 +113,19 @@ def run(args: argparse.Namespace) -> int:
     setup_logging("ros2")
     scenario = load_scenario(args.scenario) if args.scenario else None
     robots = scenario.robots.count if scenario else cdr.MAX_ROS2_ROBOTS
+    drive, limits = frozenset[int](), None
+    if args.ros2_drive is not None:
+        if scenario is None:
+            raise ConfigError("--ros2-drive needs --scenario (the robots' model and speed limits)")
+        try:
+            drive = parse_ranges(args.ros2_drive, scenario.robots.count)
+        except ValueError as e:
+            raise ConfigError(f"--ros2-drive: {e}") from None
+        limits = CommandLimits(model=scenario.robots.model, max_speed=scenario.robots.max_speed,
+                               offset=scenario.robots.offset)
     config = BridgeConfig(domain=domain_of(args.ros_domain, dict(os.environ)),
-                          max_robots=min(cdr.MAX_ROS2_ROBOTS, robots), prefix=args.prefix)
+                          max_robots=min(cdr.MAX_ROS2_ROBOTS, robots), prefix=args.prefix, drive=drive,
+                          limits=limits)
     cdr.typestore()   # without the [ros2] extra: one line now, before any session
     stop = StopFlag()
     session = open_session(args, stop)
@@ -110,8 +135,11 @@ def run(args: argparse.Namespace) -> int:
         bridge.serve(stop)
     finally:
         session.close()
-    log.info("%s", json.dumps({"published": bridge.published, "drops": bridge.drops.as_dict()}))
-    print(f"swarm ros2: stopped; published {bridge.published}", file=sys.stderr)
+    log.info("%s", json.dumps({"published": bridge.published, "driven": bridge.driven,
+                               "drops": bridge.drops.as_dict()}))
+    print(f"swarm ros2: stopped; published {bridge.published}"
+          + (f"; commands from cmd_vel {bridge.driven}" if config.drive else "")
+          + f"; dropped {bridge.drops.as_dict()}", file=sys.stderr)
     return 0
 
 
@@ -126,6 +154,19 @@ class _Robot:
         self.last: Sense | None = None
 
 
+class _Driven:
+    """A robot driven from ROS 2: the sense message its next command answers, and how many
+    Twists came since it (under the bridge's drive lock)."""
+
+    def __init__(self, publisher: zenoh.Publisher) -> None:
+        self.publisher = publisher
+        self.sense: Sense | None = None
+        self.answered = -1     # the tick of the last command put
+        self.heard = False     # a good Twist came: its token is due (the serving thread declares it)
+        self.token: zenoh.LivelinessToken | None = None
+        self.taken = 0         # Twists admitted since the last sense message
+
+
 class Bridge:
     """Swarm messages in (zenoh callbacks), ROS 2 samples out (its own thread); see the module's docstring."""
 
@@ -134,15 +175,12 @@ class Bridge:
         self.config = config
         self.keys = Keys(config.prefix)
         self.drops = Drops("ros2")
-        self.zid = str(session.info.zid())
+        self.graph = Graph(session, config.domain)
         self.wake = threading.Event()
         self._lock = threading.Lock()
         self._state: WorldState | None = None
         self._leader: Leader | None = None
         self._senses: dict[int, Sense] = {}
-        self._next_id = 0
-        self._tokens: list[zenoh.LivelinessToken] = []
-        self._publishers: dict[str, zenoh.Publisher] = {}
         self.robots: dict[int, _Robot] = {}
         self.published: dict[str, int] = {"scan": 0, "odom": 0, "tf": 0, "leader": 0, "clock": 0}
         self._shown_state: WorldState | None = None
@@ -151,28 +189,20 @@ class Bridge:
         self.tf = self.publisher(self.main, "/tf", cdr.TF_MESSAGE, TF_QOS)
         self.leader = self.publisher(self.main, "/swarm/leader", cdr.ODOMETRY)
         self.clock = self.publisher(self.main, "/clock", cdr.CLOCK)
+        self._drive_lock = threading.Lock()
+        self._driven: dict[int, _Driven] = {}
+        self.driven: dict[str, int] = {"commands": 0}
 
     # ---- the ROS 2 graph ----
 
-    def _entity_id(self) -> int:
-        # rmw_zenoh numbers nodes and their endpoints from one counter per session
-        self._next_id += 1
-        return self._next_id
-
     def node(self, name: str) -> Node:
-        node = Node(domain=self.config.domain, zid=self.zid, node_id=self._entity_id(), name=name)
-        self._tokens.append(self.session.liveliness().declare_token(node.token()))
-        return node
+        return self.graph.node(name)
 
     def publisher(self, node: Node, topic: str, ros_type: str, qos: Qos = DEFAULT_QOS) -> Publisher:
-        pub = Publisher(node, self._entity_id(), topic, ros_type, cdr.type_hash(ros_type), qos)
-        self._publishers[pub.key] = self.session.declare_publisher(
-            pub.key, congestion_control=zenoh.CongestionControl.DROP, reliability=zenoh.Reliability.RELIABLE)
-        self._tokens.append(self.session.liveliness().declare_token(pub.token))
-        return pub
+        return self.graph.publisher(node, topic, ros_type, qos)
 
     def put(self, pub: Publisher, payload: bytes) -> None:
-        self._publishers[pub.key].put(payload, attachment=pub.attachment(time.time_ns()))
+        self.graph.put(pub, payload)
         self.published[pub.topic.rsplit("/", 1)[-1]] += 1
 
     # ---- hand-over: zenoh's threads, no work ----
@@ -188,7 +218,47 @@ class Bridge:
     def put_sense(self, sense: Sense, _key: str = "") -> None:
         with self._lock:
             self._senses[sense.robot] = sense
+        driven = self._driven.get(sense.robot)
+        if driven is not None:
+            with self._drive_lock:
+                if driven.sense is None or sense.tick > driven.sense.tick:
+                    driven.sense, driven.taken = sense, 0
         self.wake.set()
+
+    def on_cmd_vel(self, robot: int, sample: zenoh.Sample) -> None:
+        """A Twist for a driven robot (zenoh's thread): bounded, then its command for the
+        tick of the robot's newest sense message, the first of each tick only."""
+        key, driven, limits = str(sample.key_expr), self._driven[robot], self.config.limits
+        assert limits is not None   # set whenever robots are driven
+        with self._drive_lock:
+            driven.taken += 1
+            if driven.taken > CMD_VEL_PER_TICK:
+                self.drops.add("over budget", key)
+                return
+        if not attached(sample):
+            self.drops.add("no attachment", key)   # as rmw_zenoh's own subscribers drop it
+            return
+        try:
+            twist = read_twist(sample.payload.to_bytes())
+        except ValueError as e:
+            self.drops.add(str(e), key)
+            return
+        velocity, why = limits.command(twist)
+        if velocity is None:
+            self.drops.add(why, key)
+            return
+        with self._drive_lock:
+            if not driven.heard:
+                driven.heard = True
+                self.wake.set()
+            sense = driven.sense
+            if sense is None or sense.tick <= driven.answered:
+                self.drops.add("no tick to answer" if sense is None else "tick answered", key)
+                return
+            driven.answered = sense.tick
+            driven.publisher.put(Command(robot=robot, tick=sense.tick, velocity=velocity,
+                                         sense_stamp_ns=sense.stamp_ns, model=limits.model).pack())
+            self.driven["commands"] += 1
 
     def _check_state(self, state: WorldState, _key: str) -> str | None:
         if len(state.q) > self.config.max_robots:
@@ -214,6 +284,19 @@ class Bridge:
                             (keys.leader, decoder(Leader, self.drops, self.put_leader, self._check_leader)),
                             (keys.sense("*"), decoder(Sense, self.drops, self.put_sense, self._check_sense))):
             self.session.declare_subscriber(key, _on_sample(handle))
+        for robot in sorted(self.config.drive):
+            self.drive(robot)
+
+    def drive(self, robot: int) -> None:
+        """Take robot's commands from /robot_<robot>/cmd_vel: its command publisher, its
+        subscription. Its liveliness token (the world moves only robots that are present, and
+        waits for them to start) is declared once its first good Twist came (`join`)."""
+        # a flood of commands must not block the bridge: a newer one supersedes a queued one
+        self._driven[robot] = _Driven(self.session.declare_publisher(self.keys.cmd(robot), **qos(False)))
+
+        def on_cmd_vel(sample: zenoh.Sample) -> None:
+            self.on_cmd_vel(robot, sample)
+        self.graph.subscription(self._robot(robot).node, f"/robot_{robot}/cmd_vel", cdr.TWIST, on_cmd_vel)
 
     # ---- publishing: the bridge's own thread ----
 
@@ -228,8 +311,17 @@ class Bridge:
             self.robots[robot] = _Robot(self, robot)
         return self.robots[robot]
 
+    def join(self) -> None:
+        """Declare the token of each driven robot whose first good Twist came: it is present."""
+        for robot, driven in self._driven.items():
+            if driven.heard and driven.token is None:
+                driven.token = self.session.liveliness().declare_token(self.keys.alive("robot", robot))
+                self.graph.hold(driven.token)
+                log.info("robot %d: driven from ROS 2 (its first Twist came); present", robot)
+
     def publish(self) -> None:
         """Publish what arrived since the last call."""
+        self.join()
         with self._lock:
             senses = self._senses
             self._senses = {}
