@@ -33,7 +33,7 @@ SWEEP_KEYS = (
     Key("sweep", "seeds", "integer", 1, "K: trials per cell, with world.seed = first_seed … first_seed + K - 1 "
         "(the spawn and, for random layouts, the layout)", minimum=1, maximum=MAX_SEEDS),
     Key("sweep", "first_seed", "integer", 0, "the first trial's world.seed", minimum=0, maximum=MAX_SEED),
-    Key("sweep", "batch", "integer", 16, "trials per task (a process-pool job, or a Dask task); a finished "
+    Key("sweep", "batch", "integer", 64, "trials per task (a process-pool job, or a Dask task); a finished "
         "task's trials are written at once", minimum=1, maximum=MAX_BATCH),
 )
 

@@ -12,6 +12,7 @@ from collections.abc import Callable, Iterable, Sequence
 from typing import Any
 
 from swarm.tools.studies.trial_metrics import trial_metrics
+from swarm.world.batch import simulate_batch
 from swarm.world.engine import RunResult, simulate
 from swarm.world.scenario import Scenario
 
@@ -21,9 +22,12 @@ Rows = list[tuple[str, dict[str, Any]]]
 
 
 def run_batch(scenarios: Sequence[Scenario]) -> list[RunResult]:
-    """Every scenario run to its end; the one place a sweep's trials are simulated
-    (a batched engine that gives each the same result can stand in here)."""
-    return [simulate(scenario) for scenario in scenarios]
+    """Every scenario run to its end, stepped together (world/batch.py: each result is
+    simulate()'s own), keeping only the final state the metrics read; the one place a
+    sweep's trials are simulated. A batch of one is the single-trial engine."""
+    if len(scenarios) == 1:
+        return [simulate(scenarios[0])]
+    return simulate_batch(scenarios, paths=False)
 
 
 def run_task(task: Task) -> Rows:
