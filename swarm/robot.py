@@ -32,7 +32,7 @@ from swarm.laws import LAWS, Seen
 from swarm.limits import leader_problem, sense_problem
 from swarm.messages import Command, Leader, Run, Sense
 from swarm.presence import world_present
-from swarm.step import RobotSpec, control_points, escaping_step, half_step, seen_in_scans
+from swarm.step import RobotSpec, control_points, seen_in_scans, single_step
 from swarm.transport import (
     RATE_FACTOR,
     Drops,
@@ -101,12 +101,8 @@ class Brain:
             q_gamma, p_gamma = q[0], np.zeros(2)
         else:
             q_gamma, p_gamma = leader.q, leader.p
-        if self.escape is None:
-            p, command = half_step(self.spec, q, heading, self.p[None], q_gamma, p_gamma, self.seen(sense, q),
-                                   sense.dt)
-        else:
-            p, command, self.escape = escaping_step(self.spec, self.escape, q, heading, self.p[None], q_gamma,
-                                                    p_gamma, self.seen(sense, q), sense.dt)
+        p, command, self.escape = single_step(self.spec, self.escape, q, heading, self.p[None], q_gamma, p_gamma,
+                                              self.seen(sense, q), sense.dt)
         self.p = p[0]
         return command[0]
 

@@ -1,9 +1,11 @@
 """The robot's half of a tick, batched over robots. Pure numpy.
 
-A robot process calls these with N = 1 on its own sense message; the
-in-process engine calls them once for every robot. Both run the same code,
-which is why a lockstep run of robot processes equals `swarm sim` to the
-last bit (per-robot sums keep their order, see swarm/law.py).
+The in-process engine calls these once for every robot; a robot process
+calls `single_step` on its own sense message, which runs the law's scalar
+twin (swarm/law_scalar.py: the same operations in the same order, so the
+same bits) where the law has one and these with N = 1 where not. That is
+why a lockstep run of robot processes equals `swarm sim` to the last bit
+(per-robot sums keep their order, see swarm/law.py).
 
 One tick of a robot: find its closest points (given, or from its own laser
 scan), run its law, integrate its own velocity p <- p + u dt, and turn p into
@@ -19,6 +21,7 @@ import numpy as np
 from swarm.drive import Drive, Point, make_drive
 from swarm.escape import EscapeParams, EscapeState, escape_input
 from swarm.law import LawParams
+from swarm.law_scalar import SCALAR_LAWS, integrate_scalar
 from swarm.laws import LAWS, Seen
 from swarm.limits import Limits, clamp_speed
 from swarm.perception import beta_points
@@ -90,3 +93,29 @@ def _integrate(spec: RobotSpec, u: np.ndarray, headings: np.ndarray, p: np.ndarr
     u = np.where(np.isfinite(u), u, 0.0)
     p_next, _ = clamp_speed(p + u * dt, spec.limits.max_speed)
     return p_next, spec.drive.command(p_next, headings)
+
+
+def single_step(spec: RobotSpec, state: EscapeState | None, q: np.ndarray, headings: np.ndarray, p: np.ndarray,
+                q_gamma: np.ndarray, p_gamma: np.ndarray, seen: Seen,
+                dt: float) -> tuple[np.ndarray, np.ndarray, EscapeState | None]:
+    """half_step (state None) or escaping_step for one robot (N = 1): its new velocity (1, 2) m/s,
+    its command (1, 2) and its next escape state, bit for bit those functions' numbers.
+
+    A law with a scalar twin runs as Python floats: for one robot with a few
+    detected points numpy's per-call cost is most of the tick. The escape
+    layer and the drive's command stay on the vectorized code, which adds
+    nothing to the law's u but one sum per axis (the same sum as u + extra).
+    """
+    twin = SCALAR_LAWS.get(spec.law)
+    if twin is None:
+        if state is None:
+            return *half_step(spec, q, headings, p, q_gamma, p_gamma, seen, dt), None
+        return escaping_step(spec, state, q, headings, p, q_gamma, p_gamma, seen, dt)
+    p_i = p[0].tolist()
+    ux, uy = twin(q[0].tolist(), p_i, q_gamma.tolist(), p_gamma.tolist(), seen.points, spec.gains)
+    if state is not None:
+        extra, state = escape_input(spec.escape, spec.gains, state, q, q_gamma, p_gamma, seen.owner, seen.points)
+        ex, ey = extra[0].tolist()
+        ux, uy = ux + ex, uy + ey
+    p_next = np.array([integrate_scalar(p_i, (ux, uy), dt, spec.limits.max_speed)])
+    return p_next, spec.drive.command(p_next, headings), state
