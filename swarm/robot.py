@@ -29,7 +29,7 @@ from swarm.config import ConfigError, load_robot_spec, scenario_digest
 from swarm.escape import EscapeState
 from swarm.keys import RUN_HZ, Keys
 from swarm.laws import LAWS, Seen
-from swarm.limits import leader_problem, sense_problem
+from swarm.limits_scalar import leader_problem_few, sense_problem_few
 from swarm.messages import Command, Leader, Run, Sense
 from swarm.presence import world_present
 from swarm.step import RobotSpec, control_points, seen_in_scans, single_step
@@ -224,7 +224,7 @@ class RobotNode:
 
     def on_sense(self, sense: Sense, key: str) -> None:
         with self.lock:
-            problem = sense_problem(self.brain.spec.limits, sense.pose, sense.points)
+            problem = sense_problem_few(self.brain.spec.limits, sense.pose, sense.points)
             if problem:
                 self.drops.add(problem, key)
                 return
@@ -262,7 +262,7 @@ class RobotNode:
 
     def _file_leader(self, leader: Leader, key: str) -> bool:
         """Under the lock: keep a leader message that passes the checks."""
-        problem = leader_problem(self.brain.spec.limits, leader.q, leader.p)
+        problem = leader_problem_few(self.brain.spec.limits, leader.q, leader.p)
         if problem is None and self.last_tick >= 0 and leader.tick > self.last_tick + MAX_TICK_JUMP:
             problem = "tick jump"
         if problem:

@@ -82,6 +82,8 @@ class Int(Kind):
     minimum: int = 0
 
     def decode(self, value: Any, name: str, dims: dict[str, int]) -> int:
+        if type(value) is int and value >= self.minimum:   # what a well-formed message holds: no more checks
+            return value
         _not_bool(value, name)
         if not isinstance(value, int):
             raise BadMessage("bad field", f"{name} has type {type(value).__name__}")
@@ -102,6 +104,8 @@ class Real(Kind):
     positive: bool = False
 
     def decode(self, value: Any, name: str, dims: dict[str, int]) -> float:
+        if type(value) is float and math.isfinite(value) and (value > 0.0 or not self.positive):
+            return value   # what a well-formed message holds: no more checks
         _not_bool(value, name)
         if isinstance(value, int):
             value = float(value)
@@ -223,19 +227,25 @@ class Array(Kind):
         return {"dtype": self.dtype, "shape": list(a.shape), "data": a.tobytes()}
 
     def decode(self, value: Any, name: str, dims: dict[str, int]) -> np.ndarray:
-        if not isinstance(value, dict) or value.keys() != _ARRAY_KEYS:
-            raise BadMessage("bad field", f"{name} is not an array")
+        # Every robot decodes three of these per tick and the world one per command:
+        # plain loops and comparisons, no generator or numpy call that a few elements
+        # do not need (docs/benchmarks.md, "Runtime").
+        if type(value) is not dict or value.keys() != _ARRAY_KEYS:
+            if not isinstance(value, dict) or value.keys() != _ARRAY_KEYS:
+                raise BadMessage("bad field", f"{name} is not an array")
         if value["dtype"] != self.dtype:
             raise BadMessage("bad field", f"{name} dtype {value['dtype']!r}, expected {self.dtype}")
         shape = value["shape"]
-        if (type(shape) is not list or len(shape) != len(self.shape)
-                or not all(type(d) is int and d >= 0 for d in shape)):
+        if type(shape) is not list or len(shape) != len(self.shape):
             raise BadMessage("bad field", f"{name} shape {shape!r}, expected {self.shape}")
+        for d in shape:
+            if type(d) is not int or d < 0:
+                raise BadMessage("bad field", f"{name} shape {shape!r}, expected {self.shape}")
         count = math.prod(shape)
         if count > MAX_ELEMENTS:
             raise BadMessage("too large", f"{name} has {count} elements")
         for d, want in zip(shape, self.shape, strict=True):
-            if isinstance(want, str):
+            if type(want) is str:
                 want = dims.setdefault(want, d)
             if want is not None and d != want:
                 raise BadMessage("bad field", f"{name} shape {shape!r}, expected {self.shape}")
@@ -243,10 +253,10 @@ class Array(Kind):
         dtype = _NUMPY_DTYPES[self.dtype]
         if type(data) is not bytes or len(data) != count * dtype.itemsize:
             raise BadMessage("bad field", f"{name} size does not match its shape")
-        a = np.frombuffer(data, dtype=dtype).reshape(shape)
-        if self.finite and dtype.kind == "f" and not np.isfinite(a).all():
+        a = np.frombuffer(data, dtype=dtype)
+        if self.finite and dtype.kind == "f" and not _finite(a):
             raise BadMessage("not finite", name)
-        return a
+        return a if len(shape) == 1 else a.reshape(shape)
 
     def schema(self) -> dict:
         dims = [{"const": d} if isinstance(d, int) else {} for d in self.shape]
@@ -263,6 +273,20 @@ class Array(Kind):
         comma = "," if len(self.shape) == 1 else ""
         unit = f", {self.unit}" if self.unit else ""
         return f"array `{self.dtype}` ({shape}{comma}){unit}"
+
+
+# Up to this many elements an array's finiteness is checked in Python floats
+# (cheaper than numpy's two calls on so few).
+_FEW = 16
+
+
+def _finite(flat: np.ndarray) -> bool:
+    """Whether every element of a flat float array is finite. A finite sum means no
+    NaN or infinity is in it; a sum that is not (an overflow, or one of them) is
+    decided element by element."""
+    if len(flat) <= _FEW:
+        return all(map(math.isfinite, flat.tolist()))
+    return math.isfinite(flat.sum()) or bool(np.isfinite(flat).all())
 
 
 @dataclasses.dataclass(frozen=True)

@@ -17,7 +17,8 @@ from swarm.escape import EscapeParams, EscapeState
 from swarm.law import LawParams, sakai
 from swarm.law_scalar import SCALAR_LAWS, integrate_scalar
 from swarm.laws import LAWS, Seen
-from swarm.limits import Limits
+from swarm.limits import Limits, leader_problem, sense_problem
+from swarm.limits_scalar import leader_problem_few, sense_problem_few
 from swarm.step import RobotSpec, _integrate, escaping_step, half_step, single_step
 
 coord = st.floats(-5.0, 5.0, allow_nan=False)
@@ -120,3 +121,21 @@ def test_robot_step_is_the_engines_step_bit_for_bit(ticks, params, law, model, e
             assert state is not None
             for f in dataclasses.fields(reference):
                 assert np.array_equal(getattr(state, f.name), getattr(reference, f.name)), f.name
+
+
+edge = st.one_of(st.floats(-12.0, 12.0), st.sampled_from([-10.0, 10.0, np.nan, np.inf, -np.inf]))
+
+
+@settings(max_examples=400, deadline=None)
+@given(arrays(float, (3,), elements=edge), st.integers(0, 40).flatmap(
+    lambda k: arrays(float, (k, 2), elements=edge)))
+def test_the_robots_sense_check_decides_as_the_reference(pose, points):
+    limits = Limits(bounds=((-10.0, -10.0), (10.0, 10.0)))
+    assert sense_problem_few(limits, pose, points) == sense_problem(limits, pose, points)
+
+
+@settings(max_examples=400, deadline=None)
+@given(arrays(float, (2,), elements=edge), arrays(float, (2,), elements=edge), st.floats(0.1, 2.0))
+def test_the_robots_leader_check_decides_as_the_reference(q, p, max_speed):
+    limits = Limits(max_speed=max_speed, bounds=((-10.0, -10.0), (10.0, 10.0)))
+    assert leader_problem_few(limits, q, p) == leader_problem(limits, q, p)

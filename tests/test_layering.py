@@ -8,7 +8,7 @@ from pathlib import Path
 import pytest
 
 ROOT = Path(__file__).resolve().parent.parent
-PURE = ["swarm.law", "swarm.law_scalar", "swarm.scenario_keys", "swarm.escape", "swarm.escape_loop", "swarm.olfati_saber", "swarm.laws",
+PURE = ["swarm.law", "swarm.law_scalar", "swarm.limits_scalar", "swarm.scenario_keys", "swarm.escape", "swarm.escape_loop", "swarm.olfati_saber", "swarm.laws",
         "swarm.step", "swarm.limits", "swarm.law_loop", "swarm.hamiltonian",
         "swarm.gamma", "swarm.perception", "swarm.kinematics", "swarm.drive", "swarm.world.geometry",
         "swarm.world.obstacles", "swarm.world.metrics", "swarm.world.layouts", "swarm.world.raycast",
