@@ -324,11 +324,15 @@ def _declared(cls: type[Struct]) -> tuple[dataclasses.Field[Any], ...]:
 
 
 @functools.cache
-def _plan(cls: type[Struct]) -> tuple[frozenset[str], tuple[tuple[str, Any, Any], ...]]:
-    """What from_map walks: the names a map may hold, and each field's (name, decode, absent)."""
+def _plan(cls: type[Struct]) -> tuple[frozenset[str], tuple[tuple[str, Any, Any], ...], bool]:
+    """What from_map walks: the names a map may hold, each field's (name, decode, absent),
+    and whether an instance may be built by filling its __dict__ (every field is declared
+    and set by __init__, which does nothing else)."""
     fields = _declared(cls)  # type: ignore[arg-type]  # mypy checks a class against Hashable with its instances' __hash__
+    plain = (len(fields) == len(dataclasses.fields(cls)) and all(f.init for f in fields)
+             and not hasattr(cls, "__post_init__") and not hasattr(cls, "__slots__"))
     return (frozenset(f.name for f in fields) | cls._envelope(),
-            tuple((f.name, f.metadata["kind"].decode, f.metadata["absent"]) for f in fields))
+            tuple((f.name, f.metadata["kind"].decode, f.metadata["absent"]) for f in fields), plain)
 
 
 class Struct:
@@ -345,7 +349,7 @@ class Struct:
     def from_map(cls, obj: Any, where: str = "") -> Self:
         if not isinstance(obj, dict):
             raise BadMessage("bad field", f"{where or cls.__name__} is not a map")
-        known, plan = _plan(cls)  # type: ignore[arg-type]  # mypy checks a class against Hashable with its instances' __hash__
+        known, plan, plain = _plan(cls)  # type: ignore[arg-type]  # mypy checks a class against Hashable with its instances' __hash__
         if not known.issuperset(obj):
             unknown = set(obj) - known
             raise BadMessage("bad field", f"unknown field {sorted(map(str, unknown))[0]!r}")
@@ -358,7 +362,12 @@ class Struct:
                 values[name] = absent(dims) if callable(absent) else absent
             else:
                 raise BadMessage("missing field", name)
-        struct = cls(**values)
+        if plain:
+            # what the dataclass's __init__ would do, without its call and a setattr per field
+            struct = cls.__new__(cls)
+            struct.__dict__.update(values)
+        else:
+            struct = cls(**values)
         problem = struct.problem()
         if problem:
             raise BadMessage("bad field", problem)

@@ -170,6 +170,7 @@ class WorldServer:
         self.late = np.zeros(self.n, dtype=np.uint32)  # robot-ticks without a command, by robot
         self.losses = np.zeros(self.n, dtype=np.uint32)  # times each robot's token went
         self.received = np.zeros(self.n + 1, dtype=np.int64)  # this tick's messages by robot, and the leader's
+        self.cmd_ids = {keys.cmd(i): i for i in range(self.n)}
         self.publishers = [session.declare_publisher(keys.sense(i), **qos(mode == "lockstep"))
                            for i in range(self.n)]
         self.state_pub = session.declare_publisher(keys.state)
@@ -201,10 +202,16 @@ class WorldServer:
 
     # -- callbacks: file the message, signal a complete tick --
 
+    def _robot_of(self, key: str) -> int | None:
+        """keys.robot_of(key), looked up for the keys our robots use (the world asks it
+        twice of every command it takes)."""
+        robot = self.cmd_ids.get(key)
+        return robot if robot is not None else self.keys.robot_of(key)
+
     def _admit_command(self, key: str) -> str | None:
         """Before decoding: a command on a key of no robot of ours, or beyond its
         sender's budget for this tick, costs no more than this."""
-        robot = self.keys.robot_of(key)
+        robot = self._robot_of(key)
         if robot is None or robot >= self.n:
             return "unknown robot"
         self.received[robot] += 1
@@ -215,7 +222,7 @@ class WorldServer:
         return "over budget" if self.received[self.n] > BUDGET_PER_TICK else None
 
     def _check_command(self, command: Command, key: str) -> str | None:
-        robot = self.keys.robot_of(key)
+        robot = self._robot_of(key)
         if robot is None or robot != command.robot:
             return "id mismatch"
         if robot >= self.n:
@@ -353,25 +360,35 @@ class WorldServer:
     def velocities(self, tick: int, pending: dict[int, Command], delayed: dict[int, Command],
                    alive: np.ndarray) -> np.ndarray:
         """The command each robot moves with this tick (N, 2): p, or (v, omega) for unicycles."""
-        v = np.zeros((self.n, 2))
+        # Python ints and lists in the loop, the arrays written back once: per robot, numpy's
+        # element access would cost more than the loop's own work (docs/benchmarks.md).
+        applied, ages = self.applied_tick.tolist(), self.age.tolist()
+        moved: list[int] = []
+        moved_with: list[np.ndarray] = []
+        late: list[int] = []
         for i in np.nonzero(alive)[0].tolist():
             self.counters.expected += 1
             newest = pending.get(i) or delayed.get(i)
-            if newest is not None and newest.tick > self.applied_tick[i]:
-                self.applied_tick[i] = newest.tick
-                self.last_velocity[i] = newest.velocity
+            if newest is not None and newest.tick > applied[i]:
+                applied[i] = newest.tick
+                moved.append(i)
+                moved_with.append(newest.velocity)
             if i not in pending:
                 self.counters.late += 1
-                self.late[i] += 1
+                late.append(i)
                 self.counters.delayed += i in delayed
-            age, self.age[i] = self.age[i], tick - self.applied_tick[i]
-            if self.age[i] and not age:
+            age = ages[i]
+            ages[i] = tick - applied[i]
+            if ages[i] and not age:
                 self.event("late", i)
-            if self.age[i] > HOLD_TICKS >= age:
+            if ages[i] > HOLD_TICKS >= age:
                 self.event("stopped", i)
-                log.warning("robot %d: no command for %d ticks; stopped", i, self.age[i])
-            v[i] = self.last_velocity[i] if self.age[i] <= HOLD_TICKS else 0.0
-        return v
+                log.warning("robot %d: no command for %d ticks; stopped", i, ages[i])
+        if moved:
+            self.last_velocity[moved] = moved_with
+        self.late[late] += 1
+        self.applied_tick[:], self.age[:] = applied, ages
+        return np.where((alive & (self.age <= HOLD_TICKS))[:, None], self.last_velocity, 0.0)
 
     def run(self, stop: StopFlag, history: bool = True) -> RunResult | None:
         """The run to its end. history: keep every tick's state for `--out`;
