@@ -32,6 +32,7 @@ from collections.abc import Callable, Iterator, Sequence
 import numpy as np
 
 from swarm.law import LawParams
+from swarm.limits_scalar import WELL_WITHIN
 
 # (x, y): a position (m) or a velocity (m/s), world frame
 Pair = Sequence[float]
@@ -51,15 +52,17 @@ def sakai_scalar(q: Pair, p: Pair, q_gamma: Pair, p_gamma: Pair, points: np.ndar
     ux = uy = 0.0
     if len(points):
         eps1, eps2, h = params.eps1, params.eps2, params.h
-        diff = points - np.array(q)
-        dxs, dys = diff[:, 0], diff[:, 1]
+        # points - q[owner] and its np.hypot, as law.py computes them (one numpy call)
+        pairs = points.tolist()
+        dxs = [x - qx for x, _ in pairs]
+        dys = [y - qy for _, y in pairs]
         dists = np.hypot(dxs, dys).tolist()
         d_sigma = _sigma(params.d, eps1, eps2)
         r_sigma = _sigma(params.r, eps1, eps2)
         tx, ty = (-px, -py) if projection else (p_gamma[0] - px, p_gamma[1] - py)
         rows = []
         ramps: list[float] = []   # cos arguments of the bumps in their ramp, evaluated in one call
-        for dx, dy, dist in zip(dxs.tolist(), dys.tolist(), dists, strict=True):
+        for dx, dy, dist in zip(dxs, dys, dists, strict=True):
             root = math.sqrt(eps2 * eps2 + eps1 * dist * dist)
             z = (root - eps2) / eps1
             bumps = (z / d_sigma, z / r_sigma)
@@ -108,6 +111,10 @@ def integrate_scalar(p: Pair, u: Pair, dt: float, max_speed: float) -> tuple[flo
     swarm/limits.py's clamp_speed, for one robot, bit for bit."""
     ux, uy = (c if math.isfinite(c) else 0.0 for c in u)
     vx, vy = p[0] + ux * dt, p[1] + uy * dt
+    # Well within max_speed by the squared norm (its rounding and hypot's are far below
+    # this margin), |v| <= max_speed without numpy's call: the velocity is kept as is.
+    if vx * vx + vy * vy <= max_speed * max_speed * WELL_WITHIN:
+        return vx, vy
     speed = float(np.hypot(vx, vy))
     if speed <= max_speed:
         return vx, vy

@@ -16,11 +16,14 @@ from swarm.limits import Limits, leader_problem, sense_problem
 
 # Beyond this many points a Python loop costs more than numpy's two reductions.
 FEW_POINTS = 32
+# A squared speed below max_speed^2 times this is below max_speed whatever the last
+# bits of x^2 + y^2 and of hypot (each within a few 1e-16 relative).
+WELL_WITHIN = 1.0 - 1e-9
 
 
-def _inside(xs: list[float], ys: list[float], limits: Limits) -> bool:
+def _inside(points: list[tuple[float, float]] | list[list[float]], limits: Limits) -> bool:
     (x0, y0), (x1, y1) = limits.bounds
-    for x, y in zip(xs, ys, strict=True):
+    for x, y in points:
         # written so that a NaN is outside, as in swarm/limits.py's `within`
         if not (x0 <= x <= x1 and y0 <= y <= y1):
             return False
@@ -32,8 +35,7 @@ def sense_problem_few(limits: Limits, pose: np.ndarray, points: np.ndarray) -> s
     if len(points) > FEW_POINTS:
         return sense_problem(limits, pose, points)
     x, y, _ = pose.tolist()
-    inside = _inside([x], [y], limits) and _inside(points[:, 0].tolist(), points[:, 1].tolist(), limits)
-    return None if inside else "out of bounds"
+    return None if _inside([(x, y), *points.tolist()], limits) else "out of bounds"
 
 
 def leader_problem_few(limits: Limits, q: np.ndarray, p: np.ndarray) -> str | None:
@@ -41,7 +43,9 @@ def leader_problem_few(limits: Limits, q: np.ndarray, p: np.ndarray) -> str | No
     if q.shape != (2,) or p.shape != (2,):
         return leader_problem(limits, q, p)
     x, y = q.tolist()
-    if not _inside([x], [y], limits):
+    if not _inside([(x, y)], limits):
         return "out of bounds"
     px, py = p.tolist()
+    if px * px + py * py <= limits.max_speed * limits.max_speed * WELL_WITHIN:
+        return None   # far from the limit: no need of hypot's last bit
     return "too fast" if float(np.hypot(px, py)) > limits.max_speed else None

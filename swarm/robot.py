@@ -64,6 +64,9 @@ RESYNC_AFTER = 3
 IDLE_CHECK_S = 0.5
 # Leader samples a realtime robot's ring keeps between two sense messages (the newest is used).
 LEADER_RING = 8
+# Point counts whose Seen.owner a robot keeps made (a robot sees a handful of objects;
+# a hostile sender's counts must not grow the cache).
+OWNER_CACHE = 64
 
 
 class Brain:
@@ -77,6 +80,7 @@ class Brain:
         self.spec = spec
         self.p = np.zeros(2)
         self.escape: EscapeState | None = None   # its own escape memory (one row of what the engine keeps for N robots)
+        self.owners: dict[int, np.ndarray] = {}
         self.reset()
 
     @property
@@ -88,9 +92,19 @@ class Brain:
         in its own laser scan, by the code the in-process engine runs."""
         scan = sense.scan
         if scan is None:
-            return Seen(owner=np.zeros(len(sense.points), dtype=np.int64), points=sense.points)
+            return Seen(owner=self._owner(len(sense.points)), points=sense.points)
         return seen_in_scans(self.spec, sense.pose[None, :2], sense.pose[None, 2], q, scan.start, scan.increment,
                              scan.range_max, scan.full_circle, scan.ranges[None])
+
+    def _owner(self, count: int) -> np.ndarray:
+        """Seen.owner of count points of this one robot: zeros, made once per count (read only)."""
+        owner = self.owners.get(count)
+        if owner is None:
+            owner = np.zeros(count, dtype=np.int64)
+            owner.flags.writeable = False
+            if len(self.owners) < OWNER_CACHE:
+                self.owners[count] = owner
+        return owner
 
     def step(self, sense: Sense, leader: Leader | None) -> np.ndarray:
         """The command (2,) for one sense message: p_i (m/s), or for a unicycle

@@ -111,8 +111,8 @@ def single_step(spec: RobotSpec, state: EscapeState | None, q: np.ndarray, headi
         if state is None:
             return *half_step(spec, q, headings, p, q_gamma, p_gamma, seen, dt), None
         return escaping_step(spec, state, q, headings, p, q_gamma, p_gamma, seen, dt)
-    p_i = p[0].tolist()
-    ux, uy = twin(q[0].tolist(), p_i, q_gamma.tolist(), p_gamma.tolist(), seen.points, spec.gains)
+    p_i = p.tolist()[0]
+    ux, uy = twin(q.tolist()[0], p_i, q_gamma.tolist(), p_gamma.tolist(), seen.points, spec.gains)
     if state is not None:
         extra, state = escape_input(spec.escape, spec.gains, state, q, q_gamma, p_gamma, seen.owner, seen.points)
         ex, ey = extra[0].tolist()

@@ -335,6 +335,12 @@ def _plan(cls: type[Struct]) -> tuple[frozenset[str], tuple[tuple[str, Any, Any]
             tuple((f.name, f.metadata["kind"].decode, f.metadata["absent"]) for f in fields), plain)
 
 
+@functools.cache
+def _encoders(cls: type[Struct]) -> tuple[tuple[str, Any], ...]:
+    """What to_map walks: each declared field's (name, encode)."""
+    return tuple((f.name, f.metadata["kind"].encode) for f in _declared(cls))  # type: ignore[arg-type]
+
+
 class Struct:
     """A declared map: fields, encoding, decoding and schema."""
 
@@ -342,8 +348,9 @@ class Struct:
     __dataclass_fields__: ClassVar[dict[str, dataclasses.Field[Any]]]
 
     def to_map(self) -> dict[str, Any]:
-        fields = _declared(type(self))  # type: ignore[arg-type]  # mypy checks a class against Hashable with its instances' __hash__
-        return {f.name: f.metadata["kind"].encode(getattr(self, f.name)) for f in fields}
+        encoders = _encoders(type(self))  # type: ignore[arg-type]  # mypy checks a class against Hashable with its instances' __hash__
+        values = self.__dict__
+        return {name: encode(values[name]) for name, encode in encoders}
 
     @classmethod
     def from_map(cls, obj: Any, where: str = "") -> Self:

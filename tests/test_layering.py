@@ -8,11 +8,11 @@ from pathlib import Path
 import pytest
 
 ROOT = Path(__file__).resolve().parent.parent
-PURE = ["swarm.law", "swarm.law_scalar", "swarm.limits_scalar", "swarm.scenario_keys", "swarm.escape", "swarm.escape_loop", "swarm.olfati_saber", "swarm.laws",
+PURE = ["swarm.law", "swarm.scenario_keys", "swarm.escape", "swarm.escape_loop", "swarm.olfati_saber", "swarm.laws",
         "swarm.step", "swarm.limits", "swarm.law_loop", "swarm.hamiltonian",
         "swarm.gamma", "swarm.perception", "swarm.kinematics", "swarm.drive", "swarm.world.geometry",
         "swarm.world.obstacles", "swarm.world.metrics", "swarm.world.layouts", "swarm.world.raycast",
-        "swarm.world.raycast_loop"]
+        "swarm.world.raycast_loop", "swarm.law_scalar", "swarm.limits_scalar"]
 # collections.abc by its full name only: it is where typing's Callable lives now (pyupgrade's
 # UP035 moves the import there); the rest of collections stays out of the pure modules.
 ALLOWED = {"numpy", "math", "dataclasses", "typing", "__future__", "collections.abc"}
