@@ -223,7 +223,10 @@ class Array(Kind):
     finite: bool = True
 
     def encode(self, value: np.ndarray) -> dict:
-        a = np.ascontiguousarray(value, dtype=DTYPES[self.dtype])
+        # an array of the right dtype already is written as it is (tobytes is C order):
+        # no conversion call for the one command a robot sends per tick
+        a = value if type(value) is np.ndarray and value.dtype is _NUMPY_DTYPES[self.dtype] \
+            else np.ascontiguousarray(value, dtype=DTYPES[self.dtype])
         return {"dtype": self.dtype, "shape": list(a.shape), "data": a.tobytes()}
 
     def decode(self, value: Any, name: str, dims: dict[str, int]) -> np.ndarray:

@@ -27,7 +27,7 @@ def _mb(path: str, field: str) -> float | None:
     """A `Field:  N kB` line of a /proc file, in MB, or None if the process is gone."""
     try:
         text = Path(path).read_text()
-    except FileNotFoundError:
+    except (FileNotFoundError, ProcessLookupError):   # gone (ESRCH while the kernel tears it down)
         return None
     return int(next(line for line in text.splitlines() if line.startswith(field)).split()[1]) / 1024
 
