@@ -29,7 +29,8 @@ def _mb(path: str, field: str) -> float | None:
         text = Path(path).read_text()
     except (FileNotFoundError, ProcessLookupError):   # gone (ESRCH while the kernel tears it down)
         return None
-    return int(next(line for line in text.splitlines() if line.startswith(field)).split()[1]) / 1024
+    line = next((line for line in text.splitlines() if line.startswith(field)), None)
+    return None if line is None else int(line.split()[1]) / 1024   # None: a zombie has no memory lines
 
 
 def rss_mb(pid: int) -> float | None:
