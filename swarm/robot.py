@@ -29,10 +29,10 @@ from swarm.config import ConfigError, load_robot_spec, scenario_digest
 from swarm.escape import EscapeState
 from swarm.keys import RUN_HZ, Keys
 from swarm.laws import LAWS, Seen
-from swarm.limits import leader_problem, sense_problem
+from swarm.limits_scalar import leader_problem_few, sense_problem_few
 from swarm.messages import Command, Leader, Run, Sense
 from swarm.presence import world_present
-from swarm.step import RobotSpec, control_points, escaping_step, half_step, seen_in_scans
+from swarm.step import RobotSpec, control_points, seen_in_scans, single_step
 from swarm.transport import (
     RATE_FACTOR,
     Drops,
@@ -64,6 +64,9 @@ RESYNC_AFTER = 3
 IDLE_CHECK_S = 0.5
 # Leader samples a realtime robot's ring keeps between two sense messages (the newest is used).
 LEADER_RING = 8
+# Point counts whose Seen.owner a robot keeps made (a robot sees a handful of objects;
+# a hostile sender's counts must not grow the cache).
+OWNER_CACHE = 64
 
 
 class Brain:
@@ -77,6 +80,7 @@ class Brain:
         self.spec = spec
         self.p = np.zeros(2)
         self.escape: EscapeState | None = None   # its own escape memory (one row of what the engine keeps for N robots)
+        self.owners: dict[int, np.ndarray] = {}
         self.reset()
 
     @property
@@ -88,9 +92,19 @@ class Brain:
         in its own laser scan, by the code the in-process engine runs."""
         scan = sense.scan
         if scan is None:
-            return Seen(owner=np.zeros(len(sense.points), dtype=np.int64), points=sense.points)
+            return Seen(owner=self._owner(len(sense.points)), points=sense.points)
         return seen_in_scans(self.spec, sense.pose[None, :2], sense.pose[None, 2], q, scan.start, scan.increment,
                              scan.range_max, scan.full_circle, scan.ranges[None])
+
+    def _owner(self, count: int) -> np.ndarray:
+        """Seen.owner of count points of this one robot: zeros, made once per count (read only)."""
+        owner = self.owners.get(count)
+        if owner is None:
+            owner = np.zeros(count, dtype=np.int64)
+            owner.flags.writeable = False
+            if len(self.owners) < OWNER_CACHE:
+                self.owners[count] = owner
+        return owner
 
     def step(self, sense: Sense, leader: Leader | None) -> np.ndarray:
         """The command (2,) for one sense message: p_i (m/s), or for a unicycle
@@ -101,12 +115,8 @@ class Brain:
             q_gamma, p_gamma = q[0], np.zeros(2)
         else:
             q_gamma, p_gamma = leader.q, leader.p
-        if self.escape is None:
-            p, command = half_step(self.spec, q, heading, self.p[None], q_gamma, p_gamma, self.seen(sense, q),
-                                   sense.dt)
-        else:
-            p, command, self.escape = escaping_step(self.spec, self.escape, q, heading, self.p[None], q_gamma,
-                                                    p_gamma, self.seen(sense, q), sense.dt)
+        p, command, self.escape = single_step(self.spec, self.escape, q, heading, self.p[None], q_gamma, p_gamma,
+                                              self.seen(sense, q), sense.dt)
         self.p = p[0]
         return command[0]
 
@@ -228,7 +238,7 @@ class RobotNode:
 
     def on_sense(self, sense: Sense, key: str) -> None:
         with self.lock:
-            problem = sense_problem(self.brain.spec.limits, sense.pose, sense.points)
+            problem = sense_problem_few(self.brain.spec.limits, sense.pose, sense.points)
             if problem:
                 self.drops.add(problem, key)
                 return
@@ -266,7 +276,7 @@ class RobotNode:
 
     def _file_leader(self, leader: Leader, key: str) -> bool:
         """Under the lock: keep a leader message that passes the checks."""
-        problem = leader_problem(self.brain.spec.limits, leader.q, leader.p)
+        problem = leader_problem_few(self.brain.spec.limits, leader.q, leader.p)
         if problem is None and self.last_tick >= 0 and leader.tick > self.last_tick + MAX_TICK_JUMP:
             problem = "tick jump"
         if problem:

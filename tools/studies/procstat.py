@@ -27,9 +27,10 @@ def _mb(path: str, field: str) -> float | None:
     """A `Field:  N kB` line of a /proc file, in MB, or None if the process is gone."""
     try:
         text = Path(path).read_text()
-    except FileNotFoundError:
+    except (FileNotFoundError, ProcessLookupError):   # gone (ESRCH while the kernel tears it down)
         return None
-    return int(next(line for line in text.splitlines() if line.startswith(field)).split()[1]) / 1024
+    line = next((line for line in text.splitlines() if line.startswith(field)), None)
+    return None if line is None else int(line.split()[1]) / 1024   # None: a zombie has no memory lines
 
 
 def rss_mb(pid: int) -> float | None:
