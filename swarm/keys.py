@@ -143,16 +143,12 @@ class Keys:
     def robot_of(self, key: str) -> int | None:
         """The id in .../robot/{id}/..., or None if the key has none."""
         parts = key[len(self.prefix) + 1:].split("/")
-        if len(parts) >= 2 and parts[0] == "robot" and parts[1].isdigit():
-            return int(parts[1])
-        return None
+        return robot_id(parts[1]) if len(parts) >= 2 and parts[0] == "robot" else None
 
     def alive_robot(self, key: str) -> int | None:
         """The id of a robot's liveliness token key, or None."""
         parts = key[len(self.prefix) + 1:].split("/")
-        if len(parts) == 3 and parts[:2] == ["alive", "robot"] and parts[2].isdigit():
-            return int(parts[2])
-        return None
+        return robot_id(parts[2]) if len(parts) == 3 and parts[:2] == ["alive", "robot"] else None
 
     def channel_of(self, key: str) -> Channel | None:
         """The channel a key belongs to (any prefix), or None."""
@@ -160,7 +156,7 @@ class Keys:
         for channel in CHANNELS:
             pattern = channel.key.split("/")
             tail = parts[len(parts) - len(pattern):] if len(parts) >= len(pattern) else None
-            if tail is not None and all(p == t or (p == ROBOT and t.isdigit())
+            if tail is not None and all(p == t or (p == ROBOT and robot_id(t) is not None)
                                         for p, t in zip(pattern, tail, strict=True)):
                 return channel
         return None
@@ -191,3 +187,24 @@ def message_type(key: str) -> str | None:
     """The message type carried on a key of the swarm's key space, whatever its prefix."""
     channel = _ANY_PREFIX.channel_of(key)
     return channel.message if channel else None
+
+
+# Digits of a robot id in a key: ids are below robots.count's bound (swarm/scenario_keys.py,
+# 100 000), so more is no robot, and int() is never handed thousands of digits.
+MAX_ID_DIGITS = 9
+
+
+def robot_id(text: str) -> int | None:
+    """A robot id as the runtime writes it into a key (ASCII digits, no leading zero), or None.
+    str.isdigit() is not enough: "³" passes it and int() refuses it, "٣" passes both and
+    would alias robot 3, as would "03"."""
+    if not (0 < len(text) <= MAX_ID_DIGITS and text.isascii() and text.isdigit()):
+        return None
+    return int(text) if text == "0" or text[0] != "0" else None
+
+
+def run_key_count(robots: int) -> int:
+    """How many keys of the table a run of `robots` robots publishes on: one per channel,
+    one per robot on a robot's channels. The caps of the tools that keep something per
+    key (recorder, replay) are derived from it, so a channel added to the table moves them."""
+    return sum(robots if ROBOT in c.key else 1 for c in CHANNELS)
