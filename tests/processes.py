@@ -30,7 +30,8 @@ from swarm.tools.run.children import (
     stop,
     swarm_command,
 )
-from swarm.transport import Drops, client_args, decoding_callback, open_session
+from swarm.tools.run.up import observer_args, observer_config
+from swarm.transport import Drops, decoding_callback, open_session
 from swarm.world.engine import RunResult
 
 
@@ -80,6 +81,13 @@ class SwarmUp:
     def log(self, name: str) -> str:
         return (self.logs / f"{name}.log").read_text()
 
+    def client_options(self) -> list[str]:
+        """A `swarm` verb's zenoh options to join this run as its observer: the run's own
+        observer credentials (`swarm up`'s default), or the bare endpoint of an `--open` run."""
+        self.pids()   # keys/ is written before any process starts
+        config = observer_config(self.logs)
+        return ["--zenoh-config", str(config)] if config is not None else ["--connect", self.endpoint]
+
 
 @contextmanager
 def swarm_up(tmp_path: Path, *args: str):
@@ -113,9 +121,11 @@ def swarm_verb(tmp_path: Path, verb: str, *args: str):
 
 
 def observer(up: SwarmUp):
-    """A client session on the run's router (once it is up), multicast scouting off."""
+    """A client session on the run's router (once it is up), multicast scouting off, with
+    the run's observer credentials unless it is `--open`: it reads what an observer may,
+    and writes nothing but under `--open`."""
     up.pids()
-    return open_session(client_args(up.endpoint))
+    return open_session(observer_args(up.logs, up.endpoint))
 
 
 class Started:

@@ -88,7 +88,8 @@ def test_a_1e308_leader_and_a_forged_tick_change_nothing_lasting(tmp_path):
     """Unsecured, anyone may put anything: a leader of 1e308 and a sense for robot 3 with
     tick 2^63; robot 3 goes on commanding the world's ticks after them."""
     metrics = tmp_path / "metrics.json"
-    with swarm_up(tmp_path, "faults", "--mode", "realtime", "--duration", "15", "--metrics", str(metrics)) as up:
+    with swarm_up(tmp_path, "faults", "--open", "--mode", "realtime", "--duration", "15",
+                  "--metrics", str(metrics)) as up:
         pids = up.pids()
         with observer(up) as session:
             states = Watch(session, commands_of=(3,))

@@ -106,7 +106,7 @@ def test_a_forged_finish_of_the_current_run_ends_nothing(tmp_path):
     run finishes with every command expected, exit 0; the robots count the forged
     announcements nowhere but keep following the world."""
     metrics = tmp_path / "metrics.json"
-    with swarm_up(tmp_path, "faults", "--robots", "4", "--mode", "realtime", "--duration", "6",
+    with swarm_up(tmp_path, "faults", "--open", "--robots", "4", "--mode", "realtime", "--duration", "6",
                   "--metrics", str(metrics)) as up:
         pids = up.pids()
         with observer(up) as session:
@@ -160,7 +160,7 @@ def test_a_hello_flood_reaching_the_world_is_dropped_and_the_world_ticks_on(tmp_
     run's robots) reaches the world itself: it keeps ticking through it, the run ends
     with no command late in lockstep, exit 0, and the world counts the flood as dropped."""
     metrics = tmp_path / "metrics.json"
-    with swarm_up(tmp_path, "faults", "--robots", "3", "--duration", "300", "--metrics", str(metrics)) as up:
+    with swarm_up(tmp_path, "faults", "--open", "--robots", "3", "--duration", "300", "--metrics", str(metrics)) as up:
         up.pids()
         with observer(up) as session:
             ticks: list[int] = []
@@ -214,12 +214,12 @@ def test_the_recorder_bounds_sizes_and_rates_and_ends_only_on_the_worlds_events_
 
 
 @pytest.mark.integration
-def test_with_per_run_credentials_a_local_process_not_of_the_run_cannot_end_it(tmp_path):
-    """`swarm up --credentials`: a local session without the run's passwords is refused
-    by the router; robot 2's own password may not announce the run's end; the run
+def test_by_default_a_local_process_not_of_the_run_cannot_join_or_end_it(tmp_path):
+    """`swarm up`, by default (a password per process, made for the run): a local session
+    without the run's passwords is refused by the router; robot 2's own password may not announce the run's end; the run
     finishes whole, exit 0."""
     metrics = tmp_path / "metrics.json"
-    with swarm_up(tmp_path, "faults", "--robots", "3", "--mode", "realtime", "--duration", "5", "--credentials",
+    with swarm_up(tmp_path, "faults", "--robots", "3", "--mode", "realtime", "--duration", "5",
                   "--metrics", str(metrics)) as up:
         pids = up.pids()
         with pytest.raises(ConnectionFailed):

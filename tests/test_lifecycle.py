@@ -66,16 +66,16 @@ def test_a_swarm_started_by_hand_as_the_readme_says_equals_sim_and_ends_by_itsel
     assert "lockstep" in log
 
 
-def _status_lines(endpoint: str):
+def _status_lines(options: list[str]):
     return subprocess.Popen([sys.executable, "-m", "swarm.cli", "status", "--json", "--watch", "--interval", "0.2",
-                             "--connect", endpoint], stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True,
+                             *options], stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True,
                             start_new_session=True)
 
 
 def test_status_lists_a_realtime_swarm_and_forgets_a_killed_robot(tmp_path):
     with swarm_up(tmp_path, "faults", "--mode", "realtime", "--duration", "60") as up:
         pids = up.pids()
-        status = _status_lines(up.endpoint)
+        status = _status_lines(up.client_options())
         try:
             deadline = time.monotonic() + 60
             while True:

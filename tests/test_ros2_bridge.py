@@ -100,7 +100,7 @@ def _wait(condition, timeout: float) -> bool:
 
 @pytest.mark.parametrize("mode", ["realtime", "lockstep"])
 def test_a_laser_run_is_three_ros2_robots_on_its_router(tmp_path, mode):
-    with swarm_up(tmp_path, "kobuki", "--robots", "3", "--mode", mode, "--duration", "inf") as up, \
+    with swarm_up(tmp_path, "kobuki", "--open", "--robots", "3", "--mode", mode, "--duration", "inf") as up, \
             Started(tmp_path / "bridge") as started:
         session = observer(up)
         try:

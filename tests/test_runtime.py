@@ -57,7 +57,7 @@ def test_a_killed_robot_stays_as_a_body_and_the_others_avoid_it(tmp_path):
 def test_bad_input_is_dropped_and_counted_and_nothing_else_is_lost(tmp_path, diamond):
     out = tmp_path / "up.npz"
     metrics_file = tmp_path / "metrics.json"
-    with swarm_up(tmp_path, "diamond", "--duration", "20", "--timeout", "10", "--out", str(out),
+    with swarm_up(tmp_path, "diamond", "--open", "--duration", "20", "--timeout", "10", "--out", str(out),
                   "--metrics", str(metrics_file)) as up:
         with observer(up) as session:
             watch = Watch(session)
@@ -112,7 +112,7 @@ def test_every_subscriber_drops_and_counts_garbage_and_the_run_is_unchanged(tmp_
     world (cmd, leader), robot 3 (sense, leader), leader (state), swarm up and
     the recorder (state, events). Each drop is counted once per subscriber."""
     out, metrics_file, mcap = tmp_path / "up.npz", tmp_path / "metrics.json", tmp_path / "run.mcap"
-    with swarm_up(tmp_path, "diamond", "--duration", "20", "--timeout", "10", "--out", str(out),
+    with swarm_up(tmp_path, "diamond", "--open", "--duration", "20", "--timeout", "10", "--out", str(out),
                   "--metrics", str(metrics_file), "--record", str(mcap)) as up:
         pids = up.pids()
         with observer(up) as session:

@@ -39,8 +39,8 @@ from swarm.tools.faults.proxy import FaultProxy, LinkFaults
 from swarm.tools.faults.report import Injected, Sample, report, table
 from swarm.tools.progress import Progress
 from swarm.tools.run.children import Children, free_port, router_argv
-from swarm.tools.run.up import RunSpec, prepare, role_argvs
-from swarm.transport import Drops, client_args, decoding_callback, open_session
+from swarm.tools.run.up import RunSpec, observer_args, prepare, role_argvs, run_keys
+from swarm.transport import Drops, decoding_callback, open_session
 from swarm.world.scenario import Scenario, add_scenario_overrides, load_with_overrides
 
 
@@ -57,6 +57,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="each robot on its own network namespace host (needs root and iproute2)")
     parser.add_argument("--report", metavar="FILE.json", help="also write the report as JSON here")
     parser.add_argument("--logs", metavar="DIR", help="keep each process's log here")
+    parser.add_argument("--open", action="store_true",
+                        help="no per-run credentials (as `swarm up --open`): any process may join the run")
     add_scenario_overrides(parser)
 
 
@@ -212,9 +214,13 @@ def run(args: argparse.Namespace) -> int:
         links = Links(plan, hosts)
         stack.callback(links.close)
         stack.enter_context(children)  # leaves first: processes go before their namespaces
-        argvs = {"router": router_argv(listen=links.listen, realtime=args.mode == "realtime", dt=scenario.world.dt,
-                                       robots=scenario.robots.count),
-                 **role_argvs(spec, lambda name: ["--connect", links.endpoint(name)])}
+        # as swarm up: a password per process made for the run, each connecting on its own link
+        configs = {} if args.open else run_keys(scenario.robots.count, links.observer, log_dir, False, links.listen)
+        config = {name: ["--zenoh-config", str(path)] for name, path in configs.items()}
+        rules = {"realtime": args.mode == "realtime", "dt": scenario.world.dt, "robots": scenario.robots.count}
+        argvs = {"router": router_argv(zenoh_config=configs["router"], **rules) if configs else
+                 router_argv(listen=links.listen, **rules),
+                 **role_argvs(spec, lambda name: [*config.get(name, []), "--connect", links.endpoint(name)])}
         # in its own namespace the hub's port is not this process's to check
         children.start_router(argvs["router"], links.port, links.router[0], links.host("router"),
                               check_free=hosts is None)
@@ -222,7 +228,7 @@ def run(args: argparse.Namespace) -> int:
             if name != "router":
                 children.start(name, argv, links.host(name))
         children.write_pids()
-        session = stack.enter_context(open_session(client_args(links.observer)))
+        session = stack.enter_context(open_session(observer_args(log_dir, links.observer)))
         observer = Observer(session, Keys())
         with _progress(observer, scenario.world.ticks):
             outcome = _carry_out(plan, scenario, children, argvs, links, observer, stop)

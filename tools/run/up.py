@@ -40,10 +40,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--secure", action="store_true",
                         help="mutual TLS with a certificate per process and per-process access control "
                              "(`swarm deploy keys`, written into the log directory's keys/)")
-    parser.add_argument("--credentials", action="store_true",
-                        help="plain TCP, but a password per process generated for this run and the same access "
-                             "control as --secure, so a local process that is not part of the run cannot join it "
-                             "(docs/reliability.md, \"Hostile peers\")")
+    parser.add_argument("--open", action="store_true",
+                        help="no credentials: any local process may join the run and write any key (by default "
+                             "each process gets a password made for this run and --secure's access control; "
+                             "docs/reliability.md, \"Choices\")")
+    parser.add_argument("--credentials", action="store_true", help=argparse.SUPPRESS)   # the default now
     parser.add_argument("--timeout", type=float, default=2.0, metavar="S",
                         help="lockstep: how long the world waits for a tick's commands")
     parser.add_argument("--port", type=int, default=0, help="router port on 127.0.0.1 (default: a free one)")
@@ -101,16 +102,16 @@ def prepare(scenario: Scenario, logs: str | None, prefix: str) -> tuple[dict, Pa
 def run(args: argparse.Namespace) -> int:
     if not 0 <= args.port <= MAX_PORT:
         raise ConfigError(f"--port {args.port}: a TCP port is 1 … {MAX_PORT} (0: a free one)")
+    if args.open and (args.secure or args.credentials):
+        raise ConfigError("--open runs without credentials; it excludes --secure and --credentials")
     scenario = load_with_overrides(args)  # fail here, in one line, on a bad file
     if args.out:
         check_history(scenario.world, scenario.robots.count, scenario.path)
     stop, log_dir, scenario_file = prepare(scenario, args.logs, "swarm-up-")
     port = args.port or free_port()
     endpoint = f"{'tls' if args.secure else 'tcp'}/127.0.0.1:{port}"
-    if args.secure or args.credentials:   # --credentials: a password per process, made for this run
-        from swarm.tools.deploy.bundles import write_keys
-        configs = write_keys(scenario.robots.count, endpoint, log_dir / "keys", plaintext=not args.secure,
-                             force=True)  # a --logs reused: new keys
+    if not args.open:   # a password per process made for this run (--secure: a certificate)
+        configs = run_keys(scenario.robots.count, endpoint, log_dir, args.secure)
 
         def client(stem: str) -> list[str]:
             return ["--zenoh-config", str(configs[stem])]
@@ -167,6 +168,30 @@ def run(args: argparse.Namespace) -> int:
     return 0
 
 
+def run_keys(robots: int, endpoint: str, log_dir: Path, secure: bool, listen: str | None = None) -> dict[str, Path]:
+    """Every process's zenoh config for one local run, in log_dir's keys/ (`swarm deploy
+    keys`; plain TCP with a password each unless secure). A --logs reused gets new keys."""
+    from swarm.tools.deploy.bundles import write_keys
+    return write_keys(robots, endpoint, log_dir / "keys", plaintext=not secure, listen=listen, force=True)
+
+
+def observer_config(log_dir: Path) -> Path | None:
+    """The observer's zenoh config of the local run whose logs are in log_dir (its
+    credentials and read rights), or None for an `--open` run: what a test or bench
+    that watches a run connects with."""
+    path = log_dir / "keys" / "hosts" / "observer" / "zenoh.json5"
+    return path if path.is_file() else None
+
+
+def observer_args(log_dir: Path, endpoint: str) -> argparse.Namespace:
+    """open_session's options for an observer of the local run in log_dir on endpoint."""
+    options = client_args(endpoint)
+    config = observer_config(log_dir)
+    if config is not None:
+        options.connect, options.zenoh_config = [], str(config)
+    return options
+
+
 def _left(early: tuple[str, int], children: Children, log_dir: Path) -> int:
     """The verdict on a run that a process left before the world's finish: one line, exit 1."""
     name, code = early
@@ -217,7 +242,7 @@ def supervise(children: Children, scenario: Scenario, endpoint: str, stop: dict,
     open_ended = scenario.world.open_ended
     latest: Latest[WorldState] = Latest()
     options = client_args(endpoint)
-    if config is not None:  # --secure: the observer's credentials and rights
+    if config is not None:  # the observer's credentials and rights (all but --open)
         options.connect, options.zenoh_config = [], str(config)
     session = open_session(options)
     early = None

@@ -172,7 +172,8 @@ def watched_up(scenario: str, robots: int, seconds: float, prefix: str,
     """A realtime `swarm up` and an observer session on its state: yields (pids, session,
     the latest state); waits for the run at the end, and kills it if it hangs."""
     from swarm.messages import WorldState
-    from swarm.transport import Drops, Latest, client_args, decoding_callback, open_session
+    from swarm.tools.run.up import observer_args
+    from swarm.transport import Drops, Latest, decoding_callback, open_session
     with tempfile.TemporaryDirectory(prefix=prefix) as tmp:
         log_dir = Path(tmp)
         port = free_port()
@@ -182,7 +183,7 @@ def watched_up(scenario: str, robots: int, seconds: float, prefix: str,
             pids = read_pids(log_dir, proc)
             if not pids:
                 raise RuntimeError(f"swarm up failed: {proc.communicate()[1].strip()[-2000:]}")
-            with open_session(client_args(f"tcp/127.0.0.1:{port}")) as session:
+            with open_session(observer_args(log_dir, f"tcp/127.0.0.1:{port}")) as session:
                 latest: Latest[WorldState] = Latest()
                 session.declare_subscriber(Keys().state, decoding_callback(WorldState, Drops("bench"), latest.put))
                 yield pids, session, latest

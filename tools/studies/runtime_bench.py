@@ -23,6 +23,7 @@ import numpy as np
 from swarm.keys import Keys
 from swarm.messages import Command, now_ns
 from swarm.tools.run.children import Children, free_port, read_pids, router_argv, started, swarm_command
+from swarm.tools.run.up import observer_args
 from swarm.tools.studies.procstat import cpu_s, pss_mb, rss_mb
 from swarm.tools.studies.scaling import scaled, scaled_file
 from swarm.transport import client_args, open_session
@@ -49,12 +50,12 @@ def message_sizes(scenario: str, n: int) -> dict[str, int]:
             "state": len(state_message(world, alive, late=zeros, losses=zeros).pack())}
 
 
-def watch(endpoint: str, pids: dict[str, int], world: subprocess.Popen, window_s: float | None) -> dict:
+def watch(options: argparse.Namespace, pids: dict[str, int], world: subprocess.Popen, window_s: float | None) -> dict:
     """Count the world's state messages (one per tick) from an observer session; from
     WARMUP_S after the first, for window_s: CPU ms per tick of every process, and
     their memory at the end. Empty if window_s is None or the run ends first."""
     arrivals: list[float] = []
-    with open_session(client_args(endpoint)) as session:
+    with open_session(options) as session:   # open_session's options of an observer of the run
         session.declare_subscriber(Keys().state, lambda _sample: arrivals.append(time.monotonic()))
         while not arrivals and world.poll() is None:
             time.sleep(0.05)
@@ -100,14 +101,12 @@ def run_up(scenario: str, mode: str, robots: int, duration: float, *extra: str) 
         log_dir = Path(tmp)
         path = scaled_file(scenario, robots, log_dir / "scenario.toml")
         port = free_port()
-        secure = "--secure" in extra
         up = swarm_command(["up", str(path), "--mode", mode, "--duration", str(duration), "--port", str(port), *extra,
                             "--logs", str(log_dir), "--metrics", str(log_dir / "m.json")])
         with started(up, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True) as proc:
             pids = read_pids(log_dir, proc, timeout=duration * 4 + 300)
-            # under --secure an observer needs credentials: only the world's counts are read
-            measured = watch(f"tcp/127.0.0.1:{port}", pids, proc, _window(mode, duration)) \
-                if pids and not secure else {}
+            endpoint = f"{'tls' if '--secure' in extra else 'tcp'}/127.0.0.1:{port}"
+            measured = watch(observer_args(log_dir, endpoint), pids, proc, _window(mode, duration)) if pids else {}
             _, err = proc.communicate(timeout=duration * 4 + 300)
         if proc.returncode != 0:
             raise RuntimeError(f"swarm up failed with {robots} robots: {err.strip()[-2000:]}")
@@ -137,7 +136,7 @@ def run_floor(scenario: str, mode: str, robots: int, duration: float) -> dict:
                 children.start(f"robot-{i}", ["robot", "--id", str(i), "--connect", endpoint,
                                               "--cmd-bytes", str(sizes["cmd"]), *lockstep], module=FLOOR)
             pids = {name: proc.pid for name, proc in children.procs.items()}
-            measured = watch(endpoint, pids, world, _window(mode, duration))
+            measured = watch(client_args(endpoint), pids, world, _window(mode, duration))
             world.wait(timeout=duration * 4 + 300)
             if world.returncode != 0:
                 raise RuntimeError(f"the floor's world failed with {robots} robots: {children.tail('world')}")
