@@ -18,9 +18,9 @@ from collections import Counter
 
 import zenoh
 
-from swarm import presence
+from swarm import presence, scenario_keys
 from swarm.config import read_source
-from swarm.keys import HELLO_HZ, Keys
+from swarm.keys import HELLO_HZ, Keys, run_key_count
 from swarm.messages import MESSAGES, BadMessage, Event
 from swarm.tools.record.mcap_file import RecordingWriter, metadata_for, stamp_of
 from swarm.transport import RATE_FACTOR, StopFlag, add_zenoh_arguments, open_session, setup_logging
@@ -47,9 +47,16 @@ def run(args: argparse.Namespace) -> int:
 # RATE_FACTOR): lockstep runs on loopback reach a few hundred ticks a second
 # (docs/benchmarks.md) and a tick's events are a few per robot.
 PER_TICK_KEY_HZ = 2500.0
-# Distinct keys a recording holds at most (one MCAP channel each): far more than
-# the key table gives for the largest run one router carries (swarm/keys.py).
-MAX_KEYS = 20_000
+# MCAP's channel ids are 16-bit: no file holds more channels than this.
+MCAP_CHANNELS = 65_535
+
+
+def max_keys() -> int:
+    """Distinct keys a recording holds at most (one MCAP channel each): every key of the
+    table (swarm/keys.py) in a run of as many robots as robots.count may declare
+    (swarm/scenario_keys.py), within MCAP's channel ids. Derived, so that a channel added
+    to the table or a larger bound on robots moves it."""
+    return min(run_key_count(int(scenario_keys.key("robots", "count").maximum or 0)), MCAP_CHANNELS)
 
 
 class Budget:
@@ -61,6 +68,7 @@ class Budget:
 
     def __init__(self, keys: Keys) -> None:
         self.keys = keys
+        self.max_keys = max_keys()
         self.seen: dict[str, list[int]] = {}   # key -> [this second, messages in it]
         self.drops: Counter[str] = Counter()
 
@@ -71,7 +79,7 @@ class Budget:
         per_s = RATE_FACTOR * hz
         reason = "too large" if size > limit else None
         window = self.seen.get(key)
-        if reason is None and window is None and len(self.seen) >= MAX_KEYS:
+        if reason is None and window is None and len(self.seen) >= self.max_keys:
             reason = "too many keys"
         if reason is None:
             if window is None:

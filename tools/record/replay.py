@@ -20,6 +20,7 @@ import zenoh
 from swarm.config import ConfigError
 from swarm.keys import message_type
 from swarm.tools.record.mcap_file import Recording, stream_messages
+from swarm.tools.record.recorder import max_keys
 from swarm.transport import StopFlag, add_zenoh_arguments, open_session, setup_logging
 
 log = logging.getLogger("swarm")
@@ -42,9 +43,6 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 # --speed bounds: slower than this, one recorded second would outlast any run
 # (and a wait of 1e300 s overflows); faster, spacing is below the clock's resolution.
 MIN_SPEED, MAX_SPEED = 1e-6, 1e9
-# Publishers kept declared at once (one per key, declared when its first message
-# goes out): beyond this, a key's messages go out with session.put.
-MAX_PUBLISHERS = 1024
 
 
 def _key_filter(topics: list[str] | None) -> list[zenoh.KeyExpr]:
@@ -87,6 +85,9 @@ def run(args: argparse.Namespace) -> int:
     view = _View(args, header, stop) if args.view is not None else None
     session = open_session(args)
     publishers: dict[str, zenoh.Publisher] = {}
+    # one per key, declared when its first message goes out, as many as a recording holds
+    # keys (recorder.max_keys, from the key table); beyond, a key's messages go out with session.put
+    most = max_keys()
     sent = 0
     try:
         if args.wait_for_subscribers:
@@ -104,7 +105,7 @@ def run(args: argparse.Namespace) -> int:
                 if wait > 0 and stop.wait(min(wait, 3600.0)):
                     break
             publisher = publishers.get(m.topic)
-            if publisher is None and len(publishers) < MAX_PUBLISHERS:
+            if publisher is None and len(publishers) < most:
                 publisher = publishers[m.topic] = session.declare_publisher(
                     m.topic, congestion_control=zenoh.CongestionControl.BLOCK)
             if publisher is not None:

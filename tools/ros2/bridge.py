@@ -16,7 +16,7 @@ publisher holds its liveliness token. Zenoh's callbacks only hand messages
 over; one thread converts and publishes the newest of each.
 
 Every message from the swarm is hostile, checked as the view checks it: a
-state of more than MAX_ROS2_ROBOTS robots (tools/ros2/cdr.py; or more than --scenario's),
+state of more robots than a run may have (robots.count's bound; or more than --scenario's),
 and a sense whose robot is not its key's or not one of the latest state's, are
 dropped and counted.
 """
@@ -36,6 +36,7 @@ from dataclasses import dataclass
 
 import zenoh
 
+from swarm import scenario_keys
 from swarm.config import ConfigError
 from swarm.keys import Keys
 from swarm.messages import Leader, Sense, WorldState
@@ -95,12 +96,18 @@ def domain_of(flag: int | None, environ: dict[str, str]) -> int:
     return value
 
 
+def robots_bound() -> int:
+    """The most robots a run may have, robots.count's declared bound (swarm/scenario_keys.py):
+    without --scenario, a state of more is refused, so no message makes the bridge declare
+    nodes and topics without end."""
+    return int(scenario_keys.key("robots", "count").maximum or 0)
+
+
 def run(args: argparse.Namespace) -> int:
     setup_logging("ros2")
     scenario = load_scenario(args.scenario) if args.scenario else None
-    robots = scenario.robots.count if scenario else cdr.MAX_ROS2_ROBOTS
     config = BridgeConfig(domain=domain_of(args.ros_domain, dict(os.environ)),
-                          max_robots=min(cdr.MAX_ROS2_ROBOTS, robots), prefix=args.prefix)
+                          max_robots=scenario.robots.count if scenario else robots_bound(), prefix=args.prefix)
     cdr.typestore()   # without the [ros2] extra: one line now, before any session
     stop = StopFlag()
     session = open_session(args, stop)
