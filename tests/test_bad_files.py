@@ -27,6 +27,7 @@ DATA = Path(__file__).parent / "data"
 SCENARIO = (DATA / "golden.toml").read_text()
 # What the three tools may use on any file, hostile or not (docs/reliability.md, "Bad files").
 RSS_LIMIT_MB = 300
+MEGABYTE = 1_000_000
 ZENOH = ["--listen", "tcp/127.0.0.1:0"]
 
 
@@ -66,17 +67,26 @@ def _junk_chunk(first_seq: int, count: int) -> Chunk:
 
 
 def hostile(path: Path, bomb: str) -> Path:
-    """A recording with a valid scenario, many tiny messages, a message larger than any
-    of ours, and then a chunk that would take gigabytes: one whose frame says 2 GiB
-    while the chunk says 1 KiB ("lying"), or one that honestly says 2 GiB ("declared")."""
+    """A 1 MB recording (the issue's size) with a valid scenario, many tiny messages,
+    incompressible ones up to 1 MB, a message larger than any of ours, and then a chunk
+    that would take gigabytes: one whose frame says 2 GiB while the chunk says 1 KiB
+    ("lying"), or one that honestly says 2 GiB ("declared")."""
     b = RecordBuilder()
     _prelude(b)
     per_chunk = 100_000
     _junk_chunk(0, per_chunk).write(b)
     big = _records(Channel(id=2, schema_id=0, topic="swarm/big", message_encoding="msgpack", metadata={}),
                    Message(channel_id=2, sequence=0, log_time=2, publish_time=2, data=bytes(MAX_MESSAGE_BYTES + 1)))
-    _chunk(big).write(b)
     frame = _zeros_frame(2 << 30)
+    after = len(_chunk(big).data) + len(frame) + 1024   # the filler's end to the footer
+    rng = np.random.default_rng(25)
+    filler = Channel(id=3, schema_id=0, topic="swarm/filler", message_encoding="msgpack", metadata={})
+    sequence = 0
+    while b.count + after < MEGABYTE:
+        _chunk(_records(filler, *(Message(channel_id=3, sequence=sequence + i, log_time=3, publish_time=3,
+                                          data=rng.bytes(4096)) for i in range(16)))).write(b)
+        sequence += 16
+    _chunk(big).write(b)
     _chunk(b"", declared=1024 if bomb == "lying" else 2 << 30, frame=frame).write(b)
     path.write_bytes(b.end())
     return path
@@ -97,7 +107,7 @@ def _peak(argv: list[str], timeout: float = 300) -> tuple[int, str, float]:
 @pytest.mark.parametrize("bomb", ["lying", "declared"])
 def test_analyze_replay_and_export_of_a_memory_bomb_stay_bounded(tmp_path, bomb):
     path = hostile(tmp_path / f"{bomb}.mcap", bomb)
-    assert path.stat().st_size < 2 << 20
+    assert MEGABYTE <= path.stat().st_size < 2 << 20
     swarm = [sys.executable, "-m", "swarm.cli"]
     runs = {"analyze": swarm + ["analyze", str(path), "--json"],
             "export": swarm + ["export", "foxglove", str(path), str(tmp_path / "out.mcap")],
@@ -117,7 +127,8 @@ def test_a_message_over_the_largest_type_is_skipped_and_counted(tmp_path):
     rec = read_header(hostile(tmp_path / "h.mcap", "lying"))
     assert rec.skipped == {"too large": 1}
     assert not rec.complete and "chunk" in rec.error
-    assert rec.count == 100_000
+    filler = rec.count - 100_000   # the tiny messages, then the 4 KiB ones in chunks of 16
+    assert filler > 0 and filler % 16 == 0, rec.count
 
 
 def _states_file(path: Path, robots_per_tick: list[int]) -> Path:

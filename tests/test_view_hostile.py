@@ -109,3 +109,64 @@ def test_a_client_subscribing_to_unknown_channels_cannot_flood_the_log(tmp_path)
     unknown = [line for line in stderr.splitlines() if "unknown channel" in line]
     assert 0 < len(unknown) <= SDK_LOG_BURST, len(unknown)
     assert "Traceback" not in stderr
+
+
+def _rss_mb(pid: int) -> float:
+    with open(f"/proc/{pid}/status") as f:
+        return next(int(line.split()[1]) for line in f if line.startswith("VmRSS:")) / 1024
+
+
+async def _resubscribe(url: str, ids_per_channel: int, loops: int) -> int:
+    """One client: every advertised channel subscribed under ids_per_channel ids in one
+    request (the SDK refuses such a request and drops the client: then reconnect), then
+    `loops` subscribe / unsubscribe pairs on a real channel. Returns the channels seen."""
+    from websockets.asyncio.client import connect
+    from websockets.exceptions import ConnectionClosed
+    from websockets.typing import Subprotocol
+
+    async def advertised(ws) -> list[int]:
+        while True:
+            frame = await asyncio.wait_for(ws.recv(), 30)
+            if isinstance(frame, str) and json.loads(frame).get("op") == "advertise":
+                return [c["id"] for c in json.loads(frame)["channels"]]
+
+    url_args = {"subprotocols": [Subprotocol(SUBPROTOCOL)], "open_timeout": 30, "max_size": None}
+    async with await connect(url, **url_args) as ws:
+        channels = await advertised(ws)
+        many = [{"id": k * len(channels) + i + 1, "channelId": c}
+                for k in range(ids_per_channel) for i, c in enumerate(channels)]
+        await ws.send(json.dumps({"op": "subscribe", "subscriptions": many}))
+        try:
+            await asyncio.wait_for(ws.recv(), 2.0)
+        except (TimeoutError, ConnectionClosed):
+            pass
+    async with await connect(url, **url_args) as ws:
+        channels = await advertised(ws)
+        for k in range(loops):
+            await ws.send(json.dumps({"op": "subscribe", "subscriptions": [{"id": k + 1, "channelId": channels[0]}]}))
+            await ws.send(json.dumps({"op": "unsubscribe", "subscriptionIds": [k + 1]}))
+        await asyncio.sleep(1.0)
+    return len(channels)
+
+
+@pytest.mark.integration
+def test_a_client_subscribing_thousands_of_times_or_in_a_loop_costs_the_view_no_memory(tmp_path):
+    """`replay --view`: a client subscribes to every channel under 500 ids each (thousands of
+    subscriptions in one request), then subscribes and unsubscribes 3000 times. The view's
+    RSS grows by less than 30 MB, it still serves a well-behaved client, one line per SDK
+    burst at most, no traceback (foxglove-sdk keeps one subscription per client and channel)."""
+    port = free_port()
+    url = f"ws://127.0.0.1:{port}"
+    replay = _replay_view(tmp_path, [], port)
+    try:
+        watch(url, seconds=1.0)   # served, and settled past its first drawing
+        before = _rss_mb(replay.pid)
+        channels = asyncio.run(_resubscribe(url, 500, 3000))
+        grown = _rss_mb(replay.pid) - before
+        late = watch(url, seconds=1.0, connect_timeout=10.0)
+    finally:
+        stderr = _end(replay)
+    assert channels >= 4
+    assert grown < 30, grown
+    assert late.counts.get("/swarm/scene", 0) > 0, late
+    assert "Traceback" not in stderr, stderr
