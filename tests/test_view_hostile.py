@@ -130,8 +130,10 @@ async def _resubscribe(url: str, ids_per_channel: int, loops: int) -> int:
             if isinstance(frame, str) and json.loads(frame).get("op") == "advertise":
                 return [c["id"] for c in json.loads(frame)["channels"]]
 
-    url_args = {"subprotocols": [Subprotocol(SUBPROTOCOL)], "open_timeout": 30, "max_size": None}
-    async with await connect(url, **url_args) as ws:
+    def client():
+        return connect(url, subprotocols=[Subprotocol(SUBPROTOCOL)], open_timeout=30, max_size=None)
+
+    async with await client() as ws:
         channels = await advertised(ws)
         many = [{"id": k * len(channels) + i + 1, "channelId": c}
                 for k in range(ids_per_channel) for i, c in enumerate(channels)]
@@ -140,7 +142,7 @@ async def _resubscribe(url: str, ids_per_channel: int, loops: int) -> int:
             await asyncio.wait_for(ws.recv(), 2.0)
         except (TimeoutError, ConnectionClosed):
             pass
-    async with await connect(url, **url_args) as ws:
+    async with await client() as ws:
         channels = await advertised(ws)
         for k in range(loops):
             await ws.send(json.dumps({"op": "subscribe", "subscriptions": [{"id": k + 1, "channelId": channels[0]}]}))
