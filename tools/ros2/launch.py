@@ -11,6 +11,7 @@ the recorder keeps the ROS 2 topics too (`swarm record --ros2`).
 from __future__ import annotations
 
 import argparse
+import sys
 from collections.abc import Callable
 
 from swarm.config import ConfigError
@@ -29,6 +30,17 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--ros2-drive", metavar="I,J,...", dest="ros2_drive",
                         help="with --ros2: robots (ids, or ranges as 0..7) commanded from /robot_<i>/cmd_vel "
                              "(geometry_msgs/Twist); no robot process is started for them")
+
+
+def runs_open(args: argparse.Namespace) -> bool:
+    """Whether a --ros2 run goes without credentials: the bridge puts on <domain>/** and declares
+    @ros2_lv/** tokens, which no role's ACL allows yet (docs/ros2.md, Security), so a --ros2 run is
+    an --open one, and says so; with --secure or --credentials asked for, extend refuses it."""
+    if not args.ros2 or args.open or args.secure or args.credentials:
+        return False
+    print("swarm up: --ros2 runs without credentials (the bridge has no role of its own yet; docs/ros2.md)",
+          file=sys.stderr, flush=True)
+    return True
 
 
 def extend(argvs: dict[str, list[str]], args: argparse.Namespace, scenario: str, robots: int,
