@@ -15,7 +15,7 @@ from processes import alive, observer, swarm_up
 
 from swarm.keys import Keys
 from swarm.messages import WorldState
-from swarm.tools.run.children import Children, LaunchFailed, free_port, read_pids, router_argv
+from swarm.tools.run.children import Children, LaunchFailed, free_port, listens_on, read_pids, router_argv
 from swarm.transport import Drops, Latest, decoding_callback
 
 pytestmark = pytest.mark.integration
@@ -154,12 +154,31 @@ def test_a_second_run_on_the_first_runs_port_leaves_it_unaffected(tmp_path):
     (tmp_path / "first").mkdir()
     with swarm_up(tmp_path / "first", "diamond", "--duration", "5", "--timeout", "10", "--json") as first:
         first.pids()
+        start = time.monotonic()
         second = subprocess.run([sys.executable, "-m", "swarm.cli", "up", "diamond", "--duration", "5",
                                  "--port", str(first.port), "--logs", str(tmp_path / "second")],
                                 capture_output=True, text=True, timeout=60)
+        took = time.monotonic() - start
         code, stdout, stderr = first.wait(timeout=300)
     assert second.returncode == 2 and f"127.0.0.1:{first.port} is taken" in second.stderr
+    assert took < 5.0, f"the second run took {took:.1f} s to refuse the port"
     assert code == 0, stderr
     alone = subprocess.run([sys.executable, "-m", "swarm.cli", "sim", "diamond", "--duration", "5", "--json"],
                            capture_output=True, text=True, timeout=120)
     assert json.loads(stdout) == json.loads(alone.stdout)   # lockstep: bit for bit the lone in-process run
+
+
+def test_a_port_answered_by_another_router_is_told_from_our_own(tmp_path):
+    """What start_router checks once the port answers: that the listener is its own
+    router's, not that of another run which took the port in between."""
+    port = free_port()
+    with Children(tmp_path) as children:
+        router = children.start_router(router_argv(listen=f"tcp/127.0.0.1:{port}"), port)
+        assert listens_on(router.pid, port) is True
+        assert listens_on(os.getpid(), port) is False
+        (tmp_path / "second").mkdir()
+        with Children(tmp_path / "second") as other:   # a second router told to listen there, as in a race
+            late = other.start("router", ["router", "--listen", f"tcp/127.0.0.1:{port}"])
+            with pytest.raises(LaunchFailed, match=f"127.0.0.1:{port} is held by another process"):
+                other.check_owner(late, port, "127.0.0.1")
+        assert router.poll() is None, "the first run's router must be unaffected"

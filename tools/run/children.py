@@ -62,6 +62,43 @@ def port_taken(port: int, host: str = "127.0.0.1") -> bool:
     return False
 
 
+def _listening_inodes(port: int) -> set[str]:
+    """The socket inodes that listen on TCP port `port` (any address, IPv4 or IPv6),
+    from /proc/net; empty where there is no /proc."""
+    inodes = set()
+    for table in ("/proc/net/tcp", "/proc/net/tcp6"):
+        try:
+            lines = Path(table).read_text().splitlines()[1:]
+        except OSError:
+            continue
+        for line in lines:
+            fields = line.split()
+            # local_address is HEXIP:HEXPORT; state 0A is LISTEN
+            if len(fields) > 9 and fields[3] == "0A" and int(fields[1].rsplit(":", 1)[1], 16) == port:
+                inodes.add(fields[9])
+    return inodes
+
+
+def listens_on(pid: int, port: int) -> bool | None:
+    """Whether process `pid` holds a socket that listens on TCP `port`; None where
+    this cannot be told (no /proc: not Linux)."""
+    if not Path("/proc/net/tcp").exists():
+        return None
+    inodes = _listening_inodes(port)
+    try:
+        fds = os.listdir(f"/proc/{pid}/fd")
+    except OSError:
+        return False
+    for fd in fds:
+        try:
+            target = os.readlink(f"/proc/{pid}/fd/{fd}")
+        except OSError:
+            continue   # closed since the listing
+        if target.startswith("socket:[") and target[8:-1] in inodes:
+            return True
+    return False
+
+
 def _die_with_parent() -> None:
     libc = ctypes.CDLL("libc.so.6", use_errno=True)
     libc.prctl(PR_SET_PDEATHSIG, signal.SIGTERM)
@@ -198,8 +235,10 @@ class Children:
         """Start the router as "router" (prefix: as `start`'s host) and wait until it listens
         on address:port. Raises LaunchFailed at once if something else listens there already
         (a run owns its port; its robots must not join another's router) or if the router
-        exits first. check_free=False where this process cannot see the router's port (it
-        listens in another network namespace)."""
+        exits first, and, where it can be told, if what answers on the port is not the
+        router started here (another run's router that took the port in between: its
+        robots would join that run). check_free=False where this process cannot see the
+        router's port (it listens in another network namespace)."""
         if check_free and port_taken(port, address):
             raise LaunchFailed(f"the router's port {address}:{port} is taken by another process; "
                                "choose another --port, or none for a free one")
@@ -212,7 +251,22 @@ class Children:
             if time.monotonic() > deadline:
                 raise LaunchFailed(f"the router did not open {address}:{port} in {ROUTER_START_S:.0f} s; "
                                    f"see {self.log_dir / 'router.log'}")
+        if check_free:
+            self.check_owner(proc, port, address)
         return proc
+
+    def check_owner(self, proc: subprocess.Popen, port: int, address: str) -> None:
+        """The port answers: refuse if it is not our router that listens there. A router
+        that could not bind exits soon after, so its exit is waited for briefly too."""
+        deadline = time.monotonic() + ROUTER_START_S
+        while (owner := listens_on(proc.pid, port)) is False and proc.poll() is None:
+            if time.monotonic() > deadline:
+                break
+            time.sleep(POLL_S)
+        if proc.poll() is not None or owner is False:
+            raise LaunchFailed(f"the router's port {address}:{port} is held by another process (another run's "
+                               f"router?), not by the router of this run: {self.tail('router', 1) or 'no log'}; "
+                               "choose another --port, or none for a free one")
 
     def write_pids(self) -> None:
         """pids.json in the log directory: who is who, for operators and fault tests."""
