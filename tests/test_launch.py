@@ -113,14 +113,15 @@ def test_swarm_up_fails_naming_a_robot_killed_mid_run(tmp_path):
     assert not any(alive(p) for p in pids.values())
 
 
-def test_swarm_up_fails_at_once_naming_a_recorder_that_cannot_start(tmp_path):
+def test_swarm_up_refuses_a_recording_it_cannot_write_before_anything_starts(tmp_path):
     (tmp_path / "a-file").write_text("")
+    start = time.monotonic()
     with swarm_up(tmp_path, "diamond", "--record", str(tmp_path / "a-file" / "run.mcap")) as up:
         code, _, stderr = up.wait(timeout=120)
-    assert code == 1
-    error = [line for line in stderr.splitlines() if "error" in line]
-    assert len(error) == 1 and "recorder left before the world's finish (exit 2)" in error[0], stderr
-    assert "Not a directory" in error[0]
+    assert code == 2 and time.monotonic() - start < 5.0, stderr
+    error = stderr.strip().splitlines()
+    assert len(error) == 1 and error[0].startswith("swarm up: error: --record ") and "Not a directory" in error[0]
+    assert not (up.logs / "pids.json").exists(), "nothing may start"
 
 
 def test_swarm_up_says_where_it_runs_and_a_normal_run_exits_0(tmp_path):

@@ -33,10 +33,10 @@ import numpy as np
 import zenoh
 
 from swarm import presence
-from swarm.config import parse_toml, robot_digest
+from swarm.config import ConfigError, parse_toml, robot_digest
 from swarm.keys import HELLO_HZ, RUN_HZ, Keys
 from swarm.limits import leader_problem
-from swarm.messages import Command, Event, Hello, Leader, Run
+from swarm.messages import MAX_RUN_TIMEOUT, BadMessage, Command, Event, Hello, Leader, Run
 from swarm.transport import (
     RATE_FACTOR,
     Drops,
@@ -90,7 +90,23 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 def run(args: argparse.Namespace) -> int:
     setup_logging("world")
-    return main(args, load_with_overrides(args))
+    scenario = load_with_overrides(args)
+    check_announcement(scenario, args.run_mode, args.timeout)
+    return main(args, scenario)
+
+
+def check_announcement(scenario: Scenario, mode: str, timeout: float) -> None:
+    """Every number the run will announce, decoded as a robot decodes it: a value the
+    robots would drop (`--timeout 0`) would leave them waiting for a run that never
+    reaches them, so it is one line (ConfigError) before anything starts."""
+    sample = Run(run=0, phase="waiting", mode=mode, tick=0, dt=scenario.world.dt, timeout=timeout,
+                 robots=scenario.robots.count, digest="0" * 16, host=presence.host(), pid=presence.pid(),
+                 version=presence.version())
+    try:
+        Run.unpack(sample.pack())
+    except BadMessage as e:
+        raise ConfigError(f"--timeout {timeout:g} (world.dt {scenario.world.dt:g}): robots would refuse the run's "
+                          f"announcement ({e}); the timeout must be > 0 and at most {MAX_RUN_TIMEOUT:g} s") from None
 
 
 class LatencyHistogram:

@@ -6,6 +6,7 @@ import argparse
 import json
 
 from swarm.tools.progress import Progress
+from swarm.tools.run.preflight import check_outputs
 from swarm.world.engine import simulate
 from swarm.world.model import WorldModel
 from swarm.world.scenario import add_scenario_overrides, load_with_overrides
@@ -22,6 +23,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 def run(args: argparse.Namespace) -> int:
     scenario = load_with_overrides(args)
+    check_outputs({"--out": args.out, "--record": args.record})   # before the run, not after it is lost
     bar = Progress(scenario.world.ticks, "tick", "sim")
 
     def on_tick(k: int, world: WorldModel) -> None:

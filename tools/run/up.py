@@ -26,8 +26,10 @@ from swarm.laws import LAWS
 from swarm.messages import Run, WorldState
 from swarm.tools.progress import Progress
 from swarm.tools.run.children import Children, describe_exit, free_port, router_argv
+from swarm.tools.run.preflight import check_outputs, check_view
 from swarm.transport import Drops, Latest, client_args, decoding_callback, open_session
 from swarm.world.scenario import Scenario, add_scenario_overrides, check_history, load_with_overrides
+from swarm.world.server import check_announcement
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -49,7 +51,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--port", type=int, default=0, help="router port on 127.0.0.1 (default: a free one)")
     parser.add_argument("--logs", metavar="DIR", help="keep each process's log here")
     parser.add_argument("--view", type=int, nargs="?", const=8765, metavar="PORT",
-                        help="also serve the run live to Foxglove on ws://127.0.0.1:PORT (`swarm view`; default 8765)")
+                        help="also serve the run live to Foxglove on ws://VIEW_HOST:PORT (`swarm view`; default 8765)")
+    parser.add_argument("--view-host", default="127.0.0.1", metavar="HOST",
+                        help="--view: the address its WebSocket server binds (default 127.0.0.1; 0.0.0.0: every "
+                             "interface)")
     add_scenario_overrides(parser)
 
 
@@ -71,6 +76,7 @@ class RunSpec:
     record: str | None = None
     out: str | None = None
     view: int | None = None   # `swarm view`'s WebSocket port, if one is to run
+    view_host: str = "127.0.0.1"
 
 
 def prepare(scenario: Scenario, logs: str | None, prefix: str) -> tuple[dict, Path, Path]:
@@ -104,6 +110,7 @@ def run(args: argparse.Namespace) -> int:
     scenario = load_with_overrides(args)  # fail here, in one line, on a bad file
     if args.out:
         check_history(scenario.world, scenario.robots.count, scenario.path)
+    preflight(args, scenario)
     stop, log_dir, scenario_file = prepare(scenario, args.logs, "swarm-up-")
     port = args.port or free_port()
     endpoint = f"{'tls' if args.secure else 'tcp'}/127.0.0.1:{port}"
@@ -126,11 +133,11 @@ def run(args: argparse.Namespace) -> int:
     metrics_path = Path(args.metrics) if args.metrics else log_dir / "metrics.json"
     metrics_path.unlink(missing_ok=True)   # its appearance is the world's finish (see supervise)
     spec = RunSpec(scenario_file, scenario.robots.count, metrics_path, args.mode, args.timeout, args.record, args.out,
-                   args.view)
+                   args.view, args.view_host)
     argvs = role_argvs(spec, client)
     with Children(log_dir) as children:
         children.start_router(router, port)
-        view = f"; view ws://127.0.0.1:{args.view}" if args.view is not None else ""
+        view = f"; view ws://{args.view_host}:{args.view}" if args.view is not None else ""
         print(f"swarm up: router {endpoint}{view}; logs in {log_dir}", file=sys.stderr, flush=True)
         for name, argv in argvs.items():
             children.start(name, argv)
@@ -167,6 +174,16 @@ def run(args: argparse.Namespace) -> int:
     return 0
 
 
+def preflight(args: argparse.Namespace, scenario: Scenario) -> None:
+    """What would fail a helper only once the run goes, refused in one line before anything
+    starts: output files that cannot be written, a view port that is taken, an announced
+    number robots would drop."""
+    check_announcement(scenario, args.mode, args.timeout)
+    check_outputs({"--out": args.out, "--metrics": args.metrics, "--record": args.record})
+    if args.view is not None:
+        check_view(args.view_host, args.view)
+
+
 def _left(early: tuple[str, int], children: Children, log_dir: Path) -> int:
     """The verdict on a run that a process left before the world's finish: one line, exit 1."""
     name, code = early
@@ -195,7 +212,8 @@ def role_argvs(spec: RunSpec, client: Callable[[str], list[str]]) -> dict[str, l
     for i in range(spec.robots):
         argvs[f"robot-{i}"] = ["robot", "--id", str(i), *robot, *client(f"robot-{i}")]
     if spec.view is not None:
-        argvs["viewer"] = ["view", "--scenario", scenario, "--port", str(spec.view), *client("viewer")]
+        argvs["viewer"] = ["view", "--scenario", scenario, "--host", spec.view_host, "--port", str(spec.view),
+                           *client("viewer")]
     return argvs
 
 
