@@ -40,6 +40,14 @@ def free():
 
 
 @pytest.fixture(autouse=True)
+def _own_runtime_dir(tmp_path_factory, monkeypatch):
+    """Each test its own directory of runs (tools/run/registry.py), inherited by the
+    processes it starts: a `swarm status` without --connect never finds another test's
+    run, nor a run of someone else's on this machine."""
+    monkeypatch.setenv("XDG_RUNTIME_DIR", str(tmp_path_factory.mktemp("runtime")))
+
+
+@pytest.fixture(autouse=True)
 def _collect_native_objects_here(request):
     """After a test that held zenoh sessions or foxglove-sdk objects, collect its garbage
     in the main thread. Left to chance, a later collection may run their native

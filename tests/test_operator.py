@@ -3,6 +3,9 @@ late, can be found without --connect, is watched (logs, echo, hz) and recorded f
 
 from __future__ import annotations
 
+import json
+import os
+import signal
 import socket
 import subprocess
 import sys
@@ -10,6 +13,9 @@ import time
 from pathlib import Path
 
 import pytest
+from processes import alive, free_port, swarm_up
+
+from swarm.tools.run.children import started, swarm_command
 
 pytestmark = pytest.mark.integration
 
@@ -80,3 +86,81 @@ def test_an_output_is_checked_without_leaving_a_file_behind(tmp_path):
     from swarm.config import ConfigError
     with pytest.raises(ConfigError, match="the same file as --out"):
         check_outputs({"--out": str(tmp_path / "x"), "--record": str(Path(tmp_path, ".", "x"))})
+
+
+def status(*args: str) -> tuple[subprocess.CompletedProcess, float]:
+    return swarm("status", "--json", *args, timeout=60)
+
+
+def test_swarm_up_says_its_endpoint_and_status_finds_it_without_connect(tmp_path):
+    with swarm_up(tmp_path, "faults", "--robots", "2", "--duration", "inf") as up:
+        first = up.proc.stderr.readline()
+        assert first.startswith(f"swarm up: router {up.endpoint}; logs in {up.logs}"), first
+        up.pids()
+        deadline = time.monotonic() + 60
+        while True:   # the world announces its run every 0.5 s once its session is open
+            done, _ = status()
+            assert done.returncode == 0, done.stderr
+            report = json.loads(done.stdout)
+            if report["run"] or time.monotonic() > deadline:
+                break
+        assert report["world"] and report["run"]["robots"] == 2, report
+        assert report["details"]["world"]["pid"] == up.pids()["world"]
+        entries = list((Path(os.environ["XDG_RUNTIME_DIR"]) / "swarm").glob("*.json"))
+        assert [json.loads(e.read_text())["endpoint"] for e in entries] == [up.endpoint]
+        up.proc.send_signal(signal.SIGTERM)
+        code, _, stderr = up.wait(timeout=60)
+    assert code == 0, stderr
+    assert not list((Path(os.environ["XDG_RUNTIME_DIR"]) / "swarm").glob("*.json")), "the entry outlived its run"
+
+
+def test_with_two_runs_status_lists_both_and_asks_for_one(tmp_path):
+    (tmp_path / "a").mkdir()
+    (tmp_path / "b").mkdir()
+    with swarm_up(tmp_path / "a", "faults", "--robots", "1", "--duration", "inf") as a, \
+            swarm_up(tmp_path / "b", "faults", "--robots", "1", "--duration", "inf") as b:
+        a.pids()
+        b.pids()
+        done, took = status()
+        assert done.returncode == 2 and took < AT_ONCE_S, done.stderr
+        *listed, error = done.stderr.strip().splitlines()
+        assert error == "swarm status: error: 2 runs on this machine (above); give --connect with the endpoint of one"
+        assert sorted(line.split()[0] for line in listed) == sorted([a.endpoint, b.endpoint])
+        chosen, _ = status("--connect", b.endpoint)
+        assert chosen.returncode == 0 and json.loads(chosen.stdout)["details"]["world"]["pid"] == b.pids()["world"]
+        for up in (a, b):
+            up.proc.send_signal(signal.SIGTERM)
+            assert up.wait(timeout=60)[0] == 0
+
+
+def test_the_entry_of_a_killed_launcher_is_ignored(tmp_path):
+    with swarm_up(tmp_path, "faults", "--robots", "1", "--duration", "inf") as up:
+        pids = up.pids()
+        os.kill(up.proc.pid, signal.SIGKILL)   # no chance to remove its entry; its children go (PDEATHSIG)
+        up.proc.wait()
+        deadline = time.monotonic() + 10
+        while any(alive(p) for p in pids.values()) and time.monotonic() < deadline:
+            time.sleep(0.05)
+        left = list((Path(os.environ["XDG_RUNTIME_DIR"]) / "swarm").glob("*.json"))
+        assert len(left) == 1
+        done, _ = status("--listen-s", "0.2")
+        assert done.returncode == 0 and json.loads(done.stdout)["run"] == {}, done.stderr
+        assert not left[0].exists(), "a stale entry is removed once seen"
+
+
+def test_status_to_a_closed_port_is_one_line_and_exit_2_at_once():
+    port = free_port()
+    done, took = status("--connect", f"tcp/127.0.0.1:{port}")
+    assert f"no router answers at tcp/127.0.0.1:{port}" in one_error(done, "status") and took < AT_ONCE_S
+
+
+def test_status_watch_waits_for_a_router_that_comes_later(tmp_path):
+    port = free_port()
+    with started(swarm_command(["status", "--json", "--watch", "--connect", f"tcp/127.0.0.1:{port}"]),
+                 stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True) as watch:
+        time.sleep(1.5)   # no event to wait on: that it is still there, retrying, is the point
+        assert watch.poll() is None, "--watch must keep retrying an absent router"
+        with started(swarm_command(["router", "--listen", f"tcp/127.0.0.1:{port}"]), log=tmp_path / "r.log"):
+            assert watch.stdout is not None
+            report = json.loads(watch.stdout.readline())   # its first answer, once the router is there
+    assert report["run"] == {} and report["robots"] == []

@@ -23,6 +23,7 @@ from swarm.config import read_source
 from swarm.keys import HELLO_HZ, Keys
 from swarm.messages import MESSAGES, BadMessage, Event
 from swarm.tools.record.mcap_file import RecordingWriter, metadata_for, stamp_of
+from swarm.tools.run.registry import discover
 from swarm.transport import RATE_FACTOR, StopFlag, add_zenoh_arguments, open_session, setup_logging
 from swarm.wire import Message
 
@@ -39,6 +40,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 def run(args: argparse.Namespace) -> int:
     setup_logging("recorder")
+    discover(args, "record")   # without --connect: the one `swarm up` of this machine, if one runs
     text = read_source(args.scenario).text if args.scenario else ""
     return main(args, text)
 

@@ -20,6 +20,7 @@ import zenoh
 from swarm.config import ConfigError
 from swarm.keys import message_type
 from swarm.tools.record.mcap_file import Recording, stream_messages
+from swarm.tools.run.registry import discover
 from swarm.transport import StopFlag, add_zenoh_arguments, open_session, setup_logging
 
 log = logging.getLogger("swarm")
@@ -73,6 +74,7 @@ def run(args: argparse.Namespace) -> int:
     if not (math.isfinite(args.wait_for_subscribers) and 0 <= args.wait_for_subscribers <= 3600):
         raise ConfigError("--wait-for-subscribers must be between 0 and 3600 s")
     filters = _key_filter(args.topics)
+    discover(args, "replay")   # without --connect: into the one `swarm up` of this machine, if one runs
     stop = StopFlag()
     header = Recording()
     for _ in stream_messages(args.recording, header):   # the channels and the scenario, before anything is sent

@@ -27,6 +27,7 @@ import zenoh
 from swarm.config import ConfigError
 from swarm.tools.record.view_feed import Handle, LiveView
 from swarm.tools.record.view_layout import LAYOUT_ROBOTS, layout_text
+from swarm.tools.run.registry import discover
 from swarm.transport import StopFlag, add_zenoh_arguments, open_session, setup_logging
 from swarm.world.scenario import Scenario, load_scenario
 
@@ -128,6 +129,9 @@ def run(args: argparse.Namespace) -> int:
         Path(args.write_layout).write_text(layout_text(scenario.robots.count if scenario else LAYOUT_ROBOTS))
         print(f"swarm view: wrote {args.write_layout}; load it in Foxglove (Layouts, Import)", file=sys.stderr)
         return 0
+    run_of_here = discover(args, "view")   # without --connect: the one `swarm up` of this machine
+    if scenario is None and run_of_here is not None:
+        scenario = load_scenario(Path(run_of_here.log_dir) / "scenario.toml")   # the file that run's processes read
     return main(args, scenario)
 
 

@@ -1,7 +1,8 @@
 """`swarm status`: who is present, from liveliness tokens and what the world and robots announce.
 
 Light on purpose (zenoh, numpy, msgpack only), so it runs on a robot host
-too. A process that dies leaves the table when its token goes, within the
+too. Without --connect it finds the one `swarm up` of this machine
+(tools/run/registry.py). A process that dies leaves the table when its token goes, within the
 link lease (about 1 s).
 """
 
@@ -15,8 +16,10 @@ import time
 
 import zenoh
 
+from swarm.connection import ConnectionFailed
 from swarm.keys import Keys
 from swarm.messages import Hello, Run, WorldState
+from swarm.tools.run.registry import discover
 from swarm.transport import Drops, StopFlag, add_zenoh_arguments, decoding_callback, open_session
 
 # How long a one-shot status listens before it answers, s: robots say hello
@@ -127,6 +130,19 @@ class Census:
                 "details": details}
 
 
+def open_once(args: argparse.Namespace, stop: StopFlag) -> zenoh.Session:
+    """A one-shot status answers at once, also when nothing is there: a router that does
+    not answer is one line (ConnectionFailed, exit 2), not retried (--watch retries)."""
+    try:
+        return open_session(args)
+    except ConnectionFailed as e:
+        if not e.retry:
+            raise
+        where = ", ".join(args.connect) or "the configured endpoints"
+        raise ConnectionFailed(f"no router answers at {where} (is the run up? `swarm status --watch` waits for it)",
+                               retry=False) from None
+
+
 def table(report: dict) -> str:
     run = report["run"]
     head = (f"run {run['id']}: {run['mode']}, {run['phase']}, tick {run['tick']}, dt {run['dt']:g} s, "
@@ -146,7 +162,8 @@ def table(report: dict) -> str:
 
 def run(args: argparse.Namespace) -> int:
     stop = StopFlag()
-    session = open_session(args, stop)
+    discover(args, "status")
+    session = open_once(args, stop) if not args.watch else open_session(args, stop)
     try:
         census = Census(session, Keys(args.prefix))
         if stop.wait(args.listen_s):

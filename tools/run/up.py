@@ -27,6 +27,7 @@ from swarm.messages import Run, WorldState
 from swarm.tools.progress import Progress
 from swarm.tools.run.children import Children, describe_exit, free_port, router_argv
 from swarm.tools.run.preflight import check_outputs, check_view
+from swarm.tools.run.registry import entry_for, registered
 from swarm.transport import Drops, Latest, client_args, decoding_callback, open_session
 from swarm.world.scenario import Scenario, add_scenario_overrides, check_history, load_with_overrides
 from swarm.world.server import check_announcement
@@ -125,6 +126,7 @@ def run(args: argparse.Namespace) -> int:
                              dt=scenario.world.dt, robots=scenario.robots.count)
         observer = configs["observer"]
     else:
+        configs = {}
         def client(stem: str) -> list[str]:
             return ["--connect", endpoint]
         router = router_argv(listen=endpoint, realtime=args.mode == "realtime", dt=scenario.world.dt,
@@ -135,9 +137,12 @@ def run(args: argparse.Namespace) -> int:
     spec = RunSpec(scenario_file, scenario.robots.count, metrics_path, args.mode, args.timeout, args.record, args.out,
                    args.view, args.view_host)
     argvs = role_argvs(spec, client)
-    with Children(log_dir) as children:
+    view_url = f"ws://{args.view_host}:{args.view}" if args.view is not None else None
+    entry = entry_for(endpoint=endpoint, log_dir=log_dir, scenario=args.scenario, mode=args.mode, view=view_url,
+                      configs=configs)
+    with Children(log_dir) as children, registered(entry):   # findable by `swarm status` & co. while it runs
         children.start_router(router, port)
-        view = f"; view ws://{args.view_host}:{args.view}" if args.view is not None else ""
+        view = f"; view {view_url}" if view_url is not None else ""
         print(f"swarm up: router {endpoint}{view}; logs in {log_dir}", file=sys.stderr, flush=True)
         for name, argv in argvs.items():
             children.start(name, argv)
