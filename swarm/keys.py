@@ -17,6 +17,9 @@ ROBOT = "{robot}"
 # change of phase from the announcement before by at least 1 / RUN_HZ.
 HELLO_HZ = 1.0
 RUN_HZ = 20.0
+# The world announces its scenario file every world/server.py SCENARIO_S = 5 s and
+# when a recorder joins, never twice within 1 / SCENARIO_HZ.
+SCENARIO_HZ = 1.0
 # How often a key carries messages, declared with every channel (no default, so a
 # key added to the table says it): once per tick, a fixed rate in Hz, or in
 # bursts. A router's limit is a minimum interval between two messages on a key,
@@ -58,6 +61,8 @@ CHANNELS = (
             "collisions, robots joined / lost / late / stopped, start and finish", BURST),
     Channel("run", "world/run", "run", "world", ("robot", "leader", "observer", "viewer"),
             "the run: id, phase, mode, tick, dt, robot-side scenario digest, the world's host", RUN_HZ),
+    Channel("scenario", "world/scenario", "scenario", "world", ("observer", "viewer"),
+            "the scenario file that runs (overrides applied), so a recording stands alone", SCENARIO_HZ),
     Channel("hello", f"robot/{ROBOT}/hello", "hello", "robot", ("world", "observer", "viewer"),
             "a robot's host, pid, version, scenario digest and the run it follows", HELLO_HZ),
     Channel("leader_hello", "leader/hello", "hello", "leader", ("observer", "viewer"),
@@ -120,6 +125,10 @@ class Keys:
     @property
     def run(self) -> str:
         return self.of("run")
+
+    @property
+    def scenario(self) -> str:
+        return self.of("scenario")
 
     def hello(self, robot: int | str) -> str:
         return self.of("hello", robot)

@@ -33,7 +33,7 @@ from swarm.wire import (
 )
 
 __all__ = ["MAX_ELEMENTS", "BadMessage", "Scan", "Sense", "Command", "Leader", "WorldState", "Event", "Run",
-           "Hello", "EVENT_KINDS", "RUN_MODES", "RUN_PHASES", "MESSAGES", "MODELS", "now_ns"]
+           "Hello", "RunScenario", "EVENT_KINDS", "RUN_MODES", "RUN_PHASES", "MESSAGES", "MODELS", "now_ns"]
 
 EVENT_KINDS = ("joined", "lost", "late", "stopped", "collision", "started", "finished", "mismatch")
 RUN_MODES = ("lockstep", "realtime")
@@ -44,6 +44,9 @@ RUN_PHASES = ("waiting", "running", "finished")
 # Bounds of an announced run's timing, s (a scenario's dt is at most 10 s).
 MAX_RUN_DT = 10.0
 MAX_RUN_TIMEOUT = 60.0
+# The largest scenario file the world announces and a recording keeps, bytes: a
+# scenario is a few KiB (the largest built-in one 1.3 KiB); this is half a chunk.
+MAX_SCENARIO_BYTES = 32 * 1024
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -219,5 +222,32 @@ class Hello(Message):
 
 
 # Every message type, by its TYPE. **contract**
+@dataclass(frozen=True, kw_only=True)
+class RunScenario(Message):
+    """World -> recorder, observers: the scenario file that runs (overrides applied), so
+    that any recording of the run stands alone (swarm analyze, swarm export)."""
+
+    TYPE: ClassVar[str] = "scenario"
+    TITLE: ClassVar[str] = "swarm.Scenario"
+    MAX_BYTES: ClassVar[int] = MAX_SCENARIO_BYTES + 1024
+    run: int = wire(Int(), "the run's id, as the world announces it")
+    digest: str = wire(Label(), "digest of the scenario's robot-side tables, as the world announces it")
+    toml: np.ndarray = wire(Array("|u1", (None,)), "the scenario file, UTF-8 TOML")
+    stamp_ns: int = wire(Int(), "sender's wall clock, ns since the epoch", default_factory=now_ns)
+
+    @property
+    def text(self) -> str:
+        return self.toml.tobytes().decode("utf-8")
+
+    def problem(self) -> str | None:
+        if len(self.toml) > MAX_SCENARIO_BYTES:
+            return "scenario too large"
+        try:
+            self.toml.tobytes().decode("utf-8")
+        except UnicodeDecodeError:
+            return "scenario not UTF-8"
+        return None
+
+
 MESSAGES: dict[str, type[Message]] = {cls.TYPE: cls for cls in (Sense, Command, Leader, WorldState, Event, Run,
-                                                                 Hello)}
+                                                                 Hello, RunScenario)}

@@ -84,7 +84,8 @@ def test_the_key_table_is_the_one_the_recorder_and_runtime_use():
     keys = Keys("swarm")
     assert {message_type(keys.sense(3)), message_type(keys.cmd(0)), message_type(keys.leader),
             message_type(keys.state), message_type(keys.events), message_type(keys.run),
-            message_type(keys.hello(4)), message_type(keys.hello_of("leader"))} == set(MESSAGES)
+            message_type(keys.hello(4)), message_type(keys.hello_of("leader")),
+            message_type(keys.scenario)} == set(MESSAGES)
     assert message_type(keys.alive("robot", 3)) is None
     assert keys.writes("robot", 2) == ["swarm/robot/2/cmd", "swarm/robot/2/hello"]
     assert keys.reads("robot", 2) == ["swarm/robot/2/sense", "swarm/leader", "swarm/world/run"]

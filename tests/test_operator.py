@@ -1,4 +1,4 @@
-"""The operator's view (issue 27), with real processes: a run refuses what would fail it
+"""The operator's view, with real processes: a run refuses what would fail it
 late, can be found without --connect, is watched (logs, echo, hz) and recorded from anywhere."""
 
 from __future__ import annotations
@@ -13,8 +13,9 @@ import time
 from pathlib import Path
 
 import pytest
-from processes import alive, free_port, swarm_up
+from processes import Started, alive, free_port, swarm_up
 
+from swarm.tools.record.mcap_file import read_header
 from swarm.tools.run.children import started, swarm_command
 
 pytestmark = pytest.mark.integration
@@ -164,3 +165,31 @@ def test_status_watch_waits_for_a_router_that_comes_later(tmp_path):
             assert watch.stdout is not None
             report = json.loads(watch.stdout.readline())   # its first answer, once the router is there
     assert report["run"] == {} and report["robots"] == []
+
+
+def test_a_recording_made_without_scenario_analyses_to_the_runs_own_metrics(tmp_path):
+    """The world announces its scenario file; `swarm record` without --scenario keeps it
+    in the metadata, and analyze of that file is the run's own metrics object."""
+    shown = subprocess.run([sys.executable, "-m", "swarm.cli", "scenarios", "--show", "faults", "--robots", "3",
+                            "--duration", "2"], capture_output=True, text=True, timeout=60, check=True)
+    scenario = tmp_path / "three.toml"
+    scenario.write_text(shown.stdout)
+    port = free_port()
+    endpoint = ["--connect", f"tcp/127.0.0.1:{port}"]
+    recording, metrics = tmp_path / "r.mcap", tmp_path / "metrics.json"
+    with Started(tmp_path / "logs") as procs:
+        procs.start("router", ["router", "--listen", f"tcp/127.0.0.1:{port}"])
+        procs.start("recorder", ["record", "--out", str(recording), "--until-finished", *endpoint])
+        world = procs.start("world", ["world", str(scenario), "--wait-for-recorder", "--metrics", str(metrics),
+                                      *endpoint])
+        procs.start("leader", ["leader", str(scenario), *endpoint])
+        for i in range(3):
+            procs.start(f"robot-{i}", ["robot", "--id", str(i), "--scenario", str(scenario), *endpoint])
+        assert world.wait(timeout=120) == 0, procs.log("world")
+        assert procs.procs["recorder"].wait(timeout=30) == 0, procs.log("recorder")
+    analysed = subprocess.run([sys.executable, "-m", "swarm.cli", "analyze", str(recording), "--json"],
+                              capture_output=True, text=True, timeout=120)
+    assert analysed.returncode == 0, analysed.stderr
+    assert json.loads(analysed.stdout)["metrics"] == json.loads(metrics.read_text())["metrics"]
+    header = read_header(recording)
+    assert header.metadata["swarm"]["scenario"] == scenario.read_text()

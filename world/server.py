@@ -34,9 +34,19 @@ import zenoh
 
 from swarm import presence
 from swarm.config import ConfigError, parse_toml, robot_digest
-from swarm.keys import HELLO_HZ, RUN_HZ, Keys
+from swarm.keys import HELLO_HZ, RUN_HZ, SCENARIO_HZ, Keys
 from swarm.limits import leader_problem
-from swarm.messages import MAX_RUN_TIMEOUT, BadMessage, Command, Event, Hello, Leader, Run
+from swarm.messages import (
+    MAX_RUN_TIMEOUT,
+    MAX_SCENARIO_BYTES,
+    BadMessage,
+    Command,
+    Event,
+    Hello,
+    Leader,
+    Run,
+    RunScenario,
+)
 from swarm.transport import (
     RATE_FACTOR,
     Drops,
@@ -66,6 +76,9 @@ BUDGET_PER_TICK = 32
 # The run is announced at every change of phase and this often (s) in between,
 # so a robot or leader started at any time learns the mode within this long.
 ANNOUNCE_S = 0.5
+# The scenario file is announced this often (s), and when a recorder joins, so
+# that a recording started at any time keeps it (swarm/keys.py SCENARIO_HZ).
+SCENARIO_S = 5.0
 # A robot's hellos beyond this many per second are dropped undecoded and counted:
 # it says hello once a second (swarm/keys.py HELLO_HZ), twice when it restarts; a
 # router lets through RATE_FACTOR times that, so what a flood gets past it is counted here.
@@ -210,6 +223,10 @@ class WorldServer:
         self.hello_second = 0
         # Lockstep must not lose the finish (robots and the leader exit on it).
         self.run_pub = session.declare_publisher(keys.run, **qos(True))
+        self.scenario_pub = session.declare_publisher(keys.scenario, **qos(True))
+        self.scenario_payload = self._scenario_payload()
+        self.scenario_at = -SCENARIO_S
+        self.recorder_joined = True   # one at the start, whether or not a recorder is there yet
         # Hellos are slow traffic: their own ring and thread, never the commands' callback thread.
         self.hello_lane = SlowLane(session, keys.hello("*"), Hello, self.drops, self._on_hello,
                                    RATE_FACTOR * HELLO_HZ * max(self.n, 1), self._check_hello, self._admit_hello)
@@ -314,6 +331,7 @@ class WorldServer:
 
     def _on_recorder_token(self, sample: zenoh.Sample) -> None:
         self.recorder_alive = sample.kind == zenoh.SampleKind.PUT
+        self.recorder_joined = self.recorder_joined or self.recorder_alive
 
     def _signal_if_complete(self) -> None:
         """Under the lock: lockstep tick complete = its leader and every live robot's command are in.
@@ -331,6 +349,7 @@ class WorldServer:
     def announce(self, phase: str | None = None, every: float = 0.0) -> None:
         """Publish the run (at a change of phase, or when `every` seconds have passed since the last)."""
         now = time.monotonic()
+        self._announce_scenario(now)
         if phase is None and now - self.announced_at < every:
             return
         if phase is not None and now - self.announced_at < 1.0 / RUN_HZ:
@@ -343,6 +362,24 @@ class WorldServer:
         self.run_pub.put(Run(run=self.run_id, phase=self.phase, mode=self.mode, tick=self.model.tick,
                              dt=self.model.dt, timeout=self.timeout, robots=self.n, digest=self.digest,
                              host=presence.host(), pid=presence.pid(), version=presence.version()).pack())
+
+    def _scenario_payload(self) -> bytes | None:
+        text = self.scenario.text.encode("utf-8")
+        if len(text) > MAX_SCENARIO_BYTES:
+            log.warning("the scenario file is %d bytes, more than the %d announced: recordings of this run need "
+                        "`swarm record --scenario`", len(text), MAX_SCENARIO_BYTES)
+            return None
+        return RunScenario(run=self.run_id, digest=self.digest, toml=np.frombuffer(text, np.uint8)).pack()
+
+    def _announce_scenario(self, now: float) -> None:
+        """The scenario file, every SCENARIO_S and soon after a recorder joins (at most SCENARIO_HZ)."""
+        since = now - self.scenario_at
+        if self.scenario_payload is None or since < 1.0 / SCENARIO_HZ or (since < SCENARIO_S and
+                                                                        not self.recorder_joined):
+            return
+        self.recorder_joined = False
+        self.scenario_at = now
+        self.scenario_pub.put(self.scenario_payload)
 
     def wait_for_everyone(self, start_timeout: float, stop: StopFlag, recorder: bool = False) -> bool:
         deadline = time.monotonic() + start_timeout

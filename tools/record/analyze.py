@@ -28,6 +28,10 @@ from swarm.world.engine import hamiltonian_of
 from swarm.world.model import WorldModel
 from swarm.world.scenario import Scenario, scenario_from_text
 
+# A scenario in a file's metadata longer than this is not one (a built-in one is 1.3 KiB;
+# the world announces at most swarm/messages.py MAX_SCENARIO_BYTES, `--scenario` may give more).
+MAX_RECORDED_SCENARIO_CHARS = 1 << 20
+
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("recording", metavar="FILE.mcap")
@@ -226,8 +230,11 @@ def recorded_scenario(recording: Recording, path: str | Path) -> Scenario:
     """The scenario that ran, as the recording's metadata keeps it."""
     text = recording.metadata.get("swarm", {}).get("scenario", "")
     if not text:
-        raise ConfigError(f"{path}: the recording has no scenario in its swarm metadata "
-                          "(it was not written by swarm record or swarm sim --record)")
+        raise ConfigError(f"{path}: the recording has no scenario in its swarm metadata (no world announced "
+                          "one while it recorded: give `swarm record --scenario`)")
+    if len(text) > MAX_RECORDED_SCENARIO_CHARS:
+        raise ConfigError(f"{path}: the scenario in its swarm metadata is {len(text)} characters, more than a "
+                          f"scenario file has (at most {MAX_RECORDED_SCENARIO_CHARS})")
     return scenario_from_text(text, f"{path}#metadata")
 
 

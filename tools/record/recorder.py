@@ -21,7 +21,7 @@ import zenoh
 from swarm import presence
 from swarm.config import read_source
 from swarm.keys import HELLO_HZ, Keys
-from swarm.messages import MESSAGES, BadMessage, Event
+from swarm.messages import MESSAGES, BadMessage, Event, RunScenario
 from swarm.tools.record.mcap_file import RecordingWriter, metadata_for, stamp_of
 from swarm.tools.run.registry import discover
 from swarm.transport import RATE_FACTOR, StopFlag, add_zenoh_arguments, open_session, setup_logging
@@ -103,6 +103,21 @@ def main(args: argparse.Namespace, scenario_text: str) -> int:
     budget = Budget(keys)
 
     own_hello = keys.hello_of("recorder")
+    # Without --scenario, the world's own announcement of it goes into the metadata (a
+    # later "swarm" record wins on reading), that of the first run heard: the recording
+    # stands alone. Further runs' announcements are only recorded as messages.
+    kept_scenario_of: list[int] = []
+
+    def keep_scenario(payload: bytes) -> None:
+        try:
+            announced = RunScenario.unpack(payload)
+        except BadMessage:
+            return
+        if kept_scenario_of:
+            return
+        kept_scenario_of.append(announced.run)
+        writer.writer.add_metadata("swarm", metadata_for(announced.text))
+        log.info("keeping the scenario of run %d (announced by the world) in the metadata", announced.run)
 
     def on_sample(sample: zenoh.Sample) -> None:
         key = str(sample.key_expr)
@@ -114,6 +129,8 @@ def main(args: argparse.Namespace, scenario_text: str) -> int:
             payload = sample.payload.to_bytes()
             try:
                 writer.add(key, payload, time.time_ns(), stamp_of(payload))
+                if key == keys.scenario and not scenario_text:
+                    keep_scenario(payload)
             except OSError:
                 failed.set()
                 return
