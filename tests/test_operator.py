@@ -193,3 +193,30 @@ def test_a_recording_made_without_scenario_analyses_to_the_runs_own_metrics(tmp_
     assert json.loads(analysed.stdout)["metrics"] == json.loads(metrics.read_text())["metrics"]
     header = read_header(recording)
     assert header.metadata["swarm"]["scenario"] == scenario.read_text()
+
+
+def test_analyze_and_export_take_several_recordings(tmp_path):
+    runs = {}
+    for seed in (1, 2):
+        path = tmp_path / f"run-{seed}.mcap"
+        done, _ = swarm("sim", "faults", "--duration", "1", "--seed", str(seed), "--record", str(path), "--json")
+        runs[path] = json.loads(done.stdout)
+    (tmp_path / "broken.mcap").write_bytes(b"not a recording")
+    files = [*map(str, runs), str(tmp_path / "broken.mcap")]
+    done, _ = swarm("analyze", *files)
+    assert done.returncode == 1 and done.stderr.strip().splitlines() == [
+        "swarm analyze: error: 1 of 3 recordings have no metrics (the table says why)"]
+    table = done.stdout.splitlines()[-4:]
+    assert table[0].split()[0] == "file" and table[3].split()[:2] == [files[2], "error:"], done.stdout
+    assert "not an MCAP file" in table[3]
+    for path, line in zip(runs, table[1:3], strict=True):
+        assert line.split()[0] == str(path) and line.split()[2] == str(runs[path]["ticks"])
+    lines, _ = swarm("analyze", *files[:2], "--json")
+    assert [json.loads(line)["metrics"] for line in lines.stdout.splitlines()] == list(runs.values())
+    out = tmp_path / "exports"
+    out.mkdir()
+    exported, _ = swarm("export", "foxglove", *files[:2], str(out))
+    assert exported.returncode == 0, exported.stderr
+    assert sorted(p.name for p in out.iterdir()) == ["run-1.mcap", "run-2.mcap"]
+    assert "must be a directory" in one_error(swarm("export", "foxglove", *files[:2], str(tmp_path / "x"))[0],
+                                              "export")

@@ -1,4 +1,4 @@
-"""`swarm analyze FILE.mcap [--json] [--plots DIR]`: what a recording says.
+"""`swarm analyze FILE.mcap ... [--json] [--plots DIR]`: what a recording says.
 
 The metrics object (docs/contract.md) is recomputed from the recorded
 world states with the scenario kept in the file's metadata, by the same
@@ -6,6 +6,7 @@ code the world uses, so a recorded lockstep run gives exactly the metrics
 `swarm up --json` printed. Also: the Hamiltonian over time, message counts
 per channel, gaps (ticks a robot's sense or command is missing), the
 sense-to-command latency, and how much of a damaged file was recovered.
+Several files (one per run): each one's summary, then a table of their metrics.
 """
 
 from __future__ import annotations
@@ -34,9 +35,12 @@ MAX_RECORDED_SCENARIO_CHARS = 1 << 20
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("recording", metavar="FILE.mcap")
-    parser.add_argument("--json", action="store_true", help="print the analysis as one JSON object")
-    parser.add_argument("--plots", metavar="DIR", help="write Fig. 4, 5, 6 and 10 style PNGs here")
+    parser.add_argument("recordings", nargs="+", metavar="FILE.mcap",
+                        help="one or more recordings; with several, a summary of each and a table of their metrics")
+    parser.add_argument("--json", action="store_true",
+                        help="print the analysis as one JSON object (several files: one per line)")
+    parser.add_argument("--plots", metavar="DIR",
+                        help="write Fig. 4, 5, 6 and 10 style PNGs here (several files: in DIR/FILE-STEM/)")
 
 
 @dataclass
@@ -271,19 +275,88 @@ def analyze(path: str | Path, plots: Path | None = None) -> dict:
     return report
 
 
+# Recordings one `swarm analyze` takes: a shell glob of a deployment's runs, not a disk's worth.
+MAX_FILES = 10_000
+# A reason in the combined table is clipped here: a file's error quotes its path and what it read.
+MAX_REASON_CHARS = 400
+
+
 def run(args: argparse.Namespace) -> int:
-    report = analyze(args.recording, Path(args.plots) if args.plots else None)
-    if not report["complete"]:
-        print(f"swarm analyze: {args.recording} has no footer (cut short?): recovered "
+    files = args.recordings
+    if len(files) > MAX_FILES:
+        raise ConfigError(f"{len(files)} recordings: at most {MAX_FILES} at once")
+    if len(files) == 1:
+        return summary(files[0], Path(args.plots) if args.plots else None, args.json)
+    stems = [Path(f).stem for f in files]
+    rows: list[tuple[str, dict | str]] = []
+    for i, path in enumerate(files):
+        # two files of one name (run-1/r.mcap, run-2/r.mcap) get their figures apart
+        stem = stems[i] if stems.count(stems[i]) == 1 else f"{i}-{stems[i]}"
+        rows.append((path, _one_of_several(path, Path(args.plots) / stem if args.plots else None, args.json)))
+    failed = [path for path, metrics in rows if isinstance(metrics, str)]
+    if not args.json:
+        print(combined_table(rows))
+    if failed:   # one line for all of them: each one's reason is in its row
+        print(f"swarm analyze: error: {len(failed)} of {len(files)} recordings have no metrics "
+              f"({'the table says why' if not args.json else 'their JSON lines say why'})", file=sys.stderr)
+        return 1
+    return 0
+
+
+def _one_of_several(path: str, plots: Path | None, as_json: bool) -> dict | str:
+    """One file's summary on stdout; its metrics, or why it has none (the others are still analysed)."""
+    try:
+        report = analyze(path, plots)
+    except BrokenPipeError:
+        raise
+    except (ConfigError, OSError) as e:
+        report = {"file": path, "error": f"{e.strerror or e}" if isinstance(e, OSError) else str(e)}
+    if "error" in report or not report.get("metrics"):
+        reason = " ".join(str(report.get("error", "no metrics")).split())
+        print(json.dumps({"file": path, "error": reason}) if as_json else f"== {path}: {reason}")
+        return f"error: {reason}"[:MAX_REASON_CHARS]
+    if not as_json:
+        cut = "" if report["complete"] else f" (no footer: recovered {report['recovered']['messages']} messages)"
+        print(f"== {path}{cut}")
+    _say(path, report, as_json, warn=False)
+    return report["metrics"]
+
+
+def combined_table(rows: list[tuple[str, dict | str]]) -> str:
+    """One line per file: its metrics, or why it has none."""
+    names = next((list(r) for _, r in rows if isinstance(r, dict)), [])
+    cells = [(path, [_cell(metrics.get(n, "")) for n in names] if isinstance(metrics, dict) else [metrics])
+             for path, metrics in rows]
+    widths = [max([len(n)] + [len(c[i]) for _, c in cells if len(c) > i]) for i, n in enumerate(names)]
+    width = max(len(p) for p, _ in rows)
+    lines = [f"{'file':<{width}}  " + "  ".join(f"{n:>{w}}" for n, w in zip(names, widths, strict=True))]
+    for path, row in cells:
+        lines.append(f"{path:<{width}}  " + "  ".join(f"{c:>{w}}" for c, w in zip(row, widths, strict=False)))
+    return "\n".join(lines)
+
+
+def _cell(value: object) -> str:
+    return f"{value:.6g}" if isinstance(value, float) else str(value)
+
+
+def summary(path: str, plots: Path | None, as_json: bool) -> int:
+    report = analyze(path, plots)
+    return _say(path, report, as_json)
+
+
+def _say(path: str, report: dict, as_json: bool, warn: bool = True) -> int:
+    """Print one file's report; warn: its warnings on stderr (one of several: in its summary)."""
+    if not report["complete"] and warn:
+        print(f"swarm analyze: {path} has no footer (cut short?): recovered "
               f"{report['recovered']['messages']} messages; reading stopped at: {report['recovered']['stopped_by']}",
               file=sys.stderr)
-    if "extra_robots" in report:
+    if "extra_robots" in report and warn:
         print(f"swarm analyze: warning: the recorded states have {report['extra_robots']} more robots than the "
               "scenario; the extra ones are left out", file=sys.stderr)
     if "error" in report:
-        print(f"swarm analyze: error: {report['error']}", file=sys.stderr)
+        print(f"swarm analyze: error: {path}: {report['error']}", file=sys.stderr)
         return 1
-    if args.json:
+    if as_json:
         print(json.dumps(report))
         return 0
     for key, value in report["metrics"].items():

@@ -1,4 +1,6 @@
-"""`swarm export foxglove IN.mcap OUT.mcap`: a recording in Foxglove's well-known schemas.
+"""`swarm export foxglove IN.mcap OUT.mcap` (or `IN.mcap ... DIR`): a recording in
+Foxglove's well-known schemas; several recordings into a directory, one file each
+under its own name.
 
 Written with the foxglove-sdk package (its typed messages carry Foxglove's
 own schemas, so the file opens in Foxglove without a schema of ours):
@@ -30,12 +32,33 @@ from swarm.messages import BadMessage, Sense
 from swarm.tools.record.analyze import collect
 from swarm.tools.record.foxglove_scene import Look, Trails, frame_transforms, laser_scan, scene_update, timestamp
 from swarm.tools.record.mcap_file import Recording, stream_messages
+from swarm.tools.run.preflight import check_writable
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("format", choices=("foxglove", "ros2"), help="ros2: a ROS 2 bag (docs/ros2.md)")
-    parser.add_argument("source", metavar="IN.mcap")
-    parser.add_argument("target", metavar="OUT.mcap")
+    parser.add_argument("sources", nargs="+", metavar="IN.mcap")
+    parser.add_argument("target", metavar="OUT.mcap|DIR", help="the export; with several recordings, a directory")
+
+
+def targets(sources: list[str], target: str) -> list[tuple[str, str]]:
+    """(recording, export) pairs: one file into `target`, several into the directory
+    `target` under their own names. Every export is checked writable before any is written."""
+    if len(sources) == 1:
+        pairs = [(sources[0], target)]
+    else:
+        if not Path(target).is_dir():
+            raise ConfigError(f"{target}: with {len(sources)} recordings the target must be a directory")
+        pairs = [(source, str(Path(target) / Path(source).name)) for source in sources]
+        names = [t for _, t in pairs]
+        twice = next((t for t in names if names.count(t) > 1), None)
+        if twice is not None:
+            raise ConfigError(f"{twice}: two recordings of that name; export them into different directories")
+    for source, out in pairs:
+        if _same_file(source, out):
+            raise ConfigError(f"{out}: is the recording being read ({source}); write the export elsewhere")
+        check_writable("target", out)
+    return pairs
 
 
 def export(source: str, target: str) -> int:
@@ -97,6 +120,7 @@ def run(args: argparse.Namespace) -> int:
     if args.format == "ros2":   # the [ros2] extra's own exporter, imported only when asked for
         from swarm.tools.ros2.export import run as run_ros2
         return run_ros2(args)
-    ticks = export(args.source, args.target)
-    print(f"swarm export: wrote {ticks} scene updates and transforms to {args.target}", file=sys.stderr)
+    for source, target in targets(args.sources, args.target):
+        ticks = export(source, target)
+        print(f"swarm export: wrote {ticks} scene updates and transforms to {target}", file=sys.stderr)
     return 0

@@ -149,10 +149,12 @@ def export(source: str, target: str) -> Exported:
 
 
 def run(args: argparse.Namespace) -> int:
-    """`swarm export ros2 IN OUT` (tools/record/foxglove_export.py parses the arguments)."""
+    """`swarm export ros2 IN OUT` or `IN ... DIR` (tools/record/foxglove_export.py parses the arguments)."""
+    from swarm.tools.record.foxglove_export import targets
     cdr.typestore()   # without the [ros2] extra: one line before any file is read or written
-    result = export(args.source, args.target)
-    skipped = f"; left out {dict(result.skipped)}" if result.skipped else ""
-    print(f"swarm export: wrote {sum(result.written.values())} ROS 2 messages on {len(result.written)} topics "
-          f"to {args.target}{skipped}", file=sys.stderr)
+    for source, target in targets(args.sources, args.target):
+        result = export(source, target)
+        skipped = f"; left out {dict(result.skipped)}" if result.skipped else ""
+        print(f"swarm export: wrote {sum(result.written.values())} ROS 2 messages on {len(result.written)} topics "
+              f"to {target}{skipped}", file=sys.stderr)
     return 0
