@@ -220,3 +220,37 @@ def test_analyze_and_export_take_several_recordings(tmp_path):
     assert sorted(p.name for p in out.iterdir()) == ["run-1.mcap", "run-2.mcap"]
     assert "must be a directory" in one_error(swarm("export", "foxglove", *files[:2], str(tmp_path / "x"))[0],
                                               "export")
+
+
+def test_logs_echo_and_hz_find_the_run_and_decode_its_keys(tmp_path):
+    with swarm_up(tmp_path, "faults", "--robots", "2", "--duration", "inf", "--mode", "realtime") as up:
+        pids = up.pids()
+        with started(swarm_command(["logs"]), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True) as logs:
+            echoed, _ = swarm("echo", "world/run", "--count", "1", "--json", timeout=60)
+            assert echoed.returncode == 0, echoed.stderr
+            announced = json.loads(echoed.stdout)
+            assert announced["key"] == "swarm/world/run" and announced["message"]["pid"] == pids["world"]
+            state, _ = swarm("echo", "world/state", "--count", "1", "--json", timeout=60)
+            q = json.loads(state.stdout)["message"]["q"]
+            assert len(q) == 2 and all(len(row) == 2 for row in q)   # 4 elements: shown whole
+            rated, _ = swarm("hz", "robot/*/cmd", "--windows", "2", "--json", timeout=60)
+            reports = [json.loads(line) for line in rated.stdout.splitlines()]
+            assert len(reports) == 2 and reports[-1]["keys"] == 2, reports   # both robots' commands
+            assert all(r["decoded"] == r["messages"] and r["dropped"] == {} for r in reports)
+            assert "not a key of the key table" in one_error(swarm("hz", "no/such/key")[0], "hz")
+            up.proc.send_signal(signal.SIGTERM)
+            assert up.wait(timeout=60)[0] == 0
+            out, _ = logs.communicate(timeout=30)   # it ends with the run
+    assert logs.returncode == 0
+    prefixes = {line.split("]")[0].strip("[ ") for line in out.splitlines()}
+    assert {"router", "world", "leader", "robot-0", "robot-1"} <= prefixes, out
+    assert any(line.startswith("[world") and "finished" in line for line in out.splitlines()), out
+
+
+def test_logs_of_one_process_from_a_log_directory(tmp_path):
+    (tmp_path / "world.log").write_text("one\ntwo\nthree\n")
+    (tmp_path / "robot-0.log").write_text("r\n")
+    done, _ = swarm("logs", "world", "--logs", str(tmp_path), "--lines", "2", "--no-follow")
+    assert done.returncode == 0 and done.stdout.splitlines() == ["[world] two", "[world] three"]
+    assert "no log of leader" in one_error(swarm("logs", "leader", "--logs", str(tmp_path))[0], "logs")
+    assert "no `swarm up` runs" in one_error(swarm("logs")[0], "logs")
