@@ -15,6 +15,7 @@ import json
 import logging
 import socket
 import threading
+import time
 from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
@@ -30,6 +31,11 @@ log = logging.getLogger("swarm")
 PROBE_TIMEOUT_S = 1.0
 # How often a client retries an unreachable router, s.
 RETRY_S = 1.0
+# A refusal is believed only once it repeats: a router that is (re)starting answers on
+# TCP before it takes sessions, and one that was not there at the attempt may be there
+# at the probe. This many attempts, CONFIRM_S apart, all refused.
+CONFIRM_ATTEMPTS = 3
+CONFIRM_S = 0.5
 
 
 class ConnectionFailed(zenoh.ZError):  # type: ignore[misc]  # final in zenoh's stubs only; it subclasses at run time
@@ -143,8 +149,10 @@ def open_with_retry(config: zenoh.Config, stop: threading.Event | None = None,
                     tls: dict | None = None) -> zenoh.Session:
     """zenoh.open; on failure a ConnectionFailed with one line. With `stop`, an
     unreachable router is tried again every RETRY_S (logged once) until it
-    answers or stop is set."""
+    answers or stop is set. A refusal is tried again CONFIRM_ATTEMPTS times
+    before it is one (a router starting or restarting is not refusing)."""
     said = False
+    refused = 0
     while True:
         try:
             session = zenoh.open(config)
@@ -153,6 +161,13 @@ def open_with_retry(config: zenoh.Config, stop: threading.Event | None = None,
             return session
         except zenoh.ZError as e:
             failure = diagnose(config, e, tls)
+        refused = 0 if failure.retry else refused + 1
+        if not failure.retry and refused < CONFIRM_ATTEMPTS:
+            if stop is not None and stop.wait(CONFIRM_S):
+                raise Stopped()
+            if stop is None:
+                time.sleep(CONFIRM_S)
+            continue
         if not failure.retry or stop is None:
             raise failure
         if not said:

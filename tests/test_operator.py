@@ -254,3 +254,47 @@ def test_logs_of_one_process_from_a_log_directory(tmp_path):
     assert done.returncode == 0 and done.stdout.splitlines() == ["[world] two", "[world] three"]
     assert "no log of leader" in one_error(swarm("logs", "leader", "--logs", str(tmp_path))[0], "logs")
     assert "no `swarm up` runs" in one_error(swarm("logs")[0], "logs")
+
+
+def test_a_router_that_answers_before_it_takes_sessions_is_retried_not_called_a_refusal(tmp_path):
+    """The port answers but nothing there speaks zenoh yet (a router starting: the
+    misdiagnosis was "refused a session without credentials"); then the router comes."""
+    import threading
+
+    from swarm.transport import StopFlag, client_args, open_session
+    port = free_port()
+    listener = socket.socket()
+    listener.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+    listener.bind(("127.0.0.1", port))
+    listener.listen()
+    opened: dict = {}
+    stop = StopFlag()
+
+    def open_it() -> None:
+        try:
+            opened["session"] = open_session(client_args(f"tcp/127.0.0.1:{port}"), stop)
+        except Exception as e:   # the test reports whatever it is
+            opened["error"] = e
+
+    thread = threading.Thread(target=open_it)
+    thread.start()
+    try:
+        while True:   # zenoh's attempts reach something that is not a router yet, until the probe
+            conn, _ = listener.accept()
+            conn.settimeout(5.0)
+            with conn:
+                try:
+                    probe = conn.recv(1) == b""   # the diagnosis's TCP probe says nothing and leaves
+                except OSError:
+                    probe = False
+                if probe:
+                    break
+        listener.close()
+        with started(swarm_command(["router", "--listen", f"tcp/127.0.0.1:{port}"]), log=tmp_path / "router.log"):
+            thread.join(timeout=120)
+            assert "error" not in opened, opened.get("error")
+            assert not thread.is_alive(), "no session within 120 s"
+            opened["session"].close()
+    finally:
+        stop.event.set()
+        thread.join()
