@@ -11,8 +11,10 @@ swarm/tls_probe.py). Each case is a `Cause` in `CAUSES`, tried in order.
 
 from __future__ import annotations
 
+import atexit
 import json
 import logging
+import os
 import socket
 import threading
 import time
@@ -158,6 +160,8 @@ def open_with_retry(config: zenoh.Config, stop: threading.Event | None = None,
             session = zenoh.open(config)
             if said:
                 log.info("connected")
+            if _admission_checked(config):
+                AdmissionWatch(session, config, tls).start()
             return session
         except zenoh.ZError as e:
             failure = diagnose(config, e, tls)
@@ -175,3 +179,62 @@ def open_with_retry(config: zenoh.Config, stop: threading.Event | None = None,
             said = True
         if stop.wait(RETRY_S):
             raise Stopped()
+
+
+def _admission_checked(config: zenoh.Config) -> bool:
+    """A client whose router may stop admitting it: one with credentials or a certificate."""
+    endpoints = _json(config, "connect/endpoints") or ()
+    return _json(config, "mode") == "client" and (_json(config, "transport/auth/usrpwd/user") is not None
+                                                  or any(str(e).startswith("tls/") for e in endpoints))
+
+
+class AdmissionWatch(threading.Thread):
+    """A client that lost its router and is refused by the one that came back (its
+    certificate or password revoked meanwhile) would wait forever, silent: zenoh retries
+    the link without a word. Once the session has had no router for LOST_S, this opens a
+    session of its own with the same config; if that is refused CONFIRM_ATTEMPTS times
+    in a row, the process says why in one line and exits 2, as a refused start does."""
+
+    LOST_S = 2.0
+
+    def __init__(self, session: zenoh.Session, config: zenoh.Config, tls: dict | None) -> None:
+        super().__init__(name="admission-watch", daemon=True)
+        self.session, self.config, self.tls = session, config, tls
+        self.ended = threading.Event()
+        atexit.register(self.end)   # out of zenoh before the interpreter finalizes (swarm/transport.py SlowLane)
+
+    def end(self) -> None:
+        self.ended.set()
+        if self.is_alive() and self is not threading.current_thread():
+            self.join(timeout=10.0)
+
+    def _connected(self) -> bool:
+        return bool(list(self.session.info.routers_zid()))
+
+    def run(self) -> None:
+        lost_since: float | None = None
+        refused = 0
+        while not self.ended.wait(RETRY_S):
+            try:
+                if self.session.is_closed():
+                    return
+                if self._connected():
+                    lost_since, refused = None, 0
+                    continue
+            except zenoh.ZError:   # the session was closed meanwhile
+                return
+            now = time.monotonic()
+            lost_since = now if lost_since is None else lost_since
+            if now - lost_since < self.LOST_S:
+                continue
+            try:
+                zenoh.open(self.config).close()   # admitted: the session's own link will follow
+                refused = 0
+                continue
+            except zenoh.ZError as e:
+                failure = diagnose(self.config, e, self.tls)
+            refused = 0 if failure.retry else refused + 1
+            if refused >= CONFIRM_ATTEMPTS and not self.ended.is_set():
+                log.error("the router no longer admits this process: %s", failure)
+                logging.shutdown()
+                os._exit(2)

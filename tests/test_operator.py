@@ -298,3 +298,28 @@ def test_a_router_that_answers_before_it_takes_sessions_is_retried_not_called_a_
     finally:
         stop.event.set()
         thread.join()
+
+
+def test_a_process_revoked_while_it_runs_says_so_and_exits_2_when_the_router_restarts(tmp_path):
+    port = free_port()
+    keys = tmp_path / "keys"
+    made, _ = swarm("deploy", "keys", "--robots", "1", "--router", f"tcp/127.0.0.1:{port}", "--insecure-plaintext",
+                    "--out", str(keys))
+    assert made.returncode == 0, made.stderr
+    shown = subprocess.run([sys.executable, "-m", "swarm.cli", "scenarios", "--show", "faults", "--robots", "1"],
+                           capture_output=True, text=True, timeout=60, check=True)
+    (tmp_path / "one.toml").write_text(shown.stdout)
+    router = ["router", "--zenoh-config", str(keys / "hosts" / "router" / "zenoh.json5")]
+    with Started(tmp_path / "logs") as procs:
+        procs.start("router", router)
+        robot = procs.start("robot", ["robot", "--id", "0", "--scenario", str(tmp_path / "one.toml"),
+                                      "--zenoh-config", str(keys / "hosts" / "robot-0" / "zenoh.json5")])
+        assert procs.wait_for("robot", "waiting for the world", 60), procs.log("robot")
+        revoked, _ = swarm("deploy", "revoke", "robot-0", "--out", str(keys))
+        assert revoked.returncode == 0, revoked.stderr
+        procs.procs["router"].terminate()
+        procs.procs["router"].wait(timeout=30)
+        procs.start("router", router)   # the router's new config: robot-0's password is no longer there
+        assert robot.wait(timeout=60) == 2, procs.log("robot")
+    said = [line for line in procs.log("robot").splitlines() if "no longer admits" in line]
+    assert len(said) == 1 and "refused user 'robot-0'" in said[0], procs.log("robot")
