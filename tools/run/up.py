@@ -35,7 +35,9 @@ from swarm.world.server import check_announcement
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("scenario", help="scenario file or built-in name (`swarm scenarios`)")
-    parser.add_argument("--mode", choices=("lockstep", "realtime"), default="lockstep")
+    parser.add_argument("--mode", choices=("lockstep", "realtime"), default="lockstep",
+                        help="lockstep (default: every tick waits for every command; equals `swarm sim`) or "
+                             "realtime (ticks on the wall clock; late commands counted)")
     parser.add_argument("--json", action="store_true", help="print the metrics object on stdout")
     parser.add_argument("--out", metavar="FILE.npz", help="write t, q, p, q_gamma, p_gamma")
     parser.add_argument("--metrics", metavar="FILE.json", help="also write metrics and runtime counts")
