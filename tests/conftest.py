@@ -39,6 +39,19 @@ def free():
     return load_scenario(SCENARIOS / "free.toml")
 
 
+@pytest.fixture
+def startup_s() -> float:
+    """How long `swarm up --help` takes here and now (s): the interpreter and every import
+    of the heaviest verb. "At once" is measured beyond it, so a loaded machine's slow
+    start is not taken for a refusal that came late."""
+    import subprocess
+    import sys
+    import time
+    start = time.monotonic()
+    subprocess.run([sys.executable, "-m", "swarm.cli", "up", "--help"], capture_output=True, timeout=300, check=True)
+    return time.monotonic() - start
+
+
 @pytest.fixture(autouse=True)
 def _own_runtime_dir(tmp_path_factory, monkeypatch):
     """Each test its own directory of runs (tools/run/registry.py), inherited by the

@@ -113,12 +113,12 @@ def test_swarm_up_fails_naming_a_robot_killed_mid_run(tmp_path):
     assert not any(alive(p) for p in pids.values())
 
 
-def test_swarm_up_refuses_a_recording_it_cannot_write_before_anything_starts(tmp_path):
+def test_swarm_up_refuses_a_recording_it_cannot_write_before_anything_starts(tmp_path, startup_s):
     (tmp_path / "a-file").write_text("")
     start = time.monotonic()
     with swarm_up(tmp_path, "diamond", "--record", str(tmp_path / "a-file" / "run.mcap")) as up:
         code, _, stderr = up.wait(timeout=120)
-    assert code == 2 and time.monotonic() - start < 5.0, stderr
+    assert code == 2 and time.monotonic() - start < startup_s + 5.0, stderr
     error = stderr.strip().splitlines()
     assert len(error) == 1 and error[0].startswith("swarm up: error: --record ") and "Not a directory" in error[0]
     assert not (up.logs / "pids.json").exists(), "nothing may start"
@@ -150,7 +150,7 @@ def test_swarm_up_on_a_taken_port_fails_in_one_line_at_once(tmp_path):
     assert not (tmp_path / "logs" / "pids.json").exists()
 
 
-def test_a_second_run_on_the_first_runs_port_leaves_it_unaffected(tmp_path):
+def test_a_second_run_on_the_first_runs_port_leaves_it_unaffected(tmp_path, startup_s):
     import subprocess
     (tmp_path / "first").mkdir()
     with swarm_up(tmp_path / "first", "diamond", "--duration", "5", "--timeout", "10", "--json") as first:
@@ -162,7 +162,7 @@ def test_a_second_run_on_the_first_runs_port_leaves_it_unaffected(tmp_path):
         took = time.monotonic() - start
         code, stdout, stderr = first.wait(timeout=300)
     assert second.returncode == 2 and f"127.0.0.1:{first.port} is taken" in second.stderr
-    assert took < 5.0, f"the second run took {took:.1f} s to refuse the port"
+    assert took < startup_s + 5.0, f"the second run took {took:.1f} s to refuse the port ({startup_s:.1f} s to start)"
     assert code == 0, stderr
     alone = subprocess.run([sys.executable, "-m", "swarm.cli", "sim", "diamond", "--duration", "5", "--json"],
                            capture_output=True, text=True, timeout=120)

@@ -20,7 +20,8 @@ from swarm.tools.run.children import started, swarm_command
 
 pytestmark = pytest.mark.integration
 
-# Every refusal below is before anything starts: well within this, s, on a loaded machine.
+# Every refusal below is before anything starts: within this (s) beyond the time the
+# command takes to start at all (the startup_s fixture).
 AT_ONCE_S = 5.0
 
 
@@ -39,26 +40,26 @@ def one_error(done: subprocess.CompletedProcess, verb: str = "up") -> str:
 
 
 @pytest.mark.parametrize("flag", ["--out", "--metrics", "--record"])
-def test_an_output_that_cannot_be_written_is_refused_before_the_run(tmp_path, flag):
+def test_an_output_that_cannot_be_written_is_refused_before_the_run(tmp_path, flag, startup_s):
     (tmp_path / "a-file").write_text("")
     logs = tmp_path / "logs"
     done, took = swarm("up", "faults", flag, str(tmp_path / "a-file" / "out"), "--logs", str(logs))
     assert f"{flag} " in one_error(done) and "Not a directory" in done.stderr
-    assert took < AT_ONCE_S and not logs.exists()
+    assert took < startup_s + AT_ONCE_S and not logs.exists()
 
 
-def test_sim_refuses_an_output_it_cannot_write_before_simulating(tmp_path):
+def test_sim_refuses_an_output_it_cannot_write_before_simulating(tmp_path, startup_s):
     done, took = swarm("sim", "diamond", "--out", str(tmp_path))   # 300 s of simulation, were it run
-    assert "--out" in one_error(done, "sim") and "is a directory" in done.stderr and took < AT_ONCE_S
+    assert "--out" in one_error(done, "sim") and "is a directory" in done.stderr and took < startup_s + AT_ONCE_S
 
 
-def test_a_taken_view_port_fails_swarm_up_at_once(tmp_path):
+def test_a_taken_view_port_fails_swarm_up_at_once(tmp_path, startup_s):
     with socket.socket() as other:
         other.bind(("127.0.0.1", 0))
         other.listen()
         port = other.getsockname()[1]
         done, took = swarm("up", "faults", "--view", str(port), "--logs", str(tmp_path / "logs"))
-    assert f"127.0.0.1:{port} is taken" in one_error(done) and took < AT_ONCE_S
+    assert f"127.0.0.1:{port} is taken" in one_error(done) and took < startup_s + AT_ONCE_S
 
 
 @pytest.mark.parametrize("args, says", [
@@ -67,9 +68,9 @@ def test_a_taken_view_port_fails_swarm_up_at_once(tmp_path):
     (("--timeout", "0"), "--timeout 0"),
     (("--timeout", "1e9"), "at most 60 s"),
 ])
-def test_a_bad_number_or_address_is_one_line_before_anything_starts(tmp_path, args, says):
+def test_a_bad_number_or_address_is_one_line_before_anything_starts(tmp_path, args, says, startup_s):
     done, took = swarm("up", "faults", *args, "--logs", str(tmp_path / "logs"))
-    assert says in one_error(done) and took < AT_ONCE_S and not (tmp_path / "logs").exists()
+    assert says in one_error(done) and took < startup_s + AT_ONCE_S and not (tmp_path / "logs").exists()
 
 
 def test_the_world_alone_refuses_a_timeout_its_robots_would_drop():
@@ -115,7 +116,7 @@ def test_swarm_up_says_its_endpoint_and_status_finds_it_without_connect(tmp_path
     assert not list((Path(os.environ["XDG_RUNTIME_DIR"]) / "swarm").glob("*.json")), "the entry outlived its run"
 
 
-def test_with_two_runs_status_lists_both_and_asks_for_one(tmp_path):
+def test_with_two_runs_status_lists_both_and_asks_for_one(tmp_path, startup_s):
     (tmp_path / "a").mkdir()
     (tmp_path / "b").mkdir()
     with swarm_up(tmp_path / "a", "faults", "--robots", "1", "--duration", "inf") as a, \
@@ -123,7 +124,7 @@ def test_with_two_runs_status_lists_both_and_asks_for_one(tmp_path):
         a.pids()
         b.pids()
         done, took = status()
-        assert done.returncode == 2 and took < AT_ONCE_S, done.stderr
+        assert done.returncode == 2 and took < startup_s + AT_ONCE_S, done.stderr
         *listed, error = done.stderr.strip().splitlines()
         assert error == "swarm status: error: 2 runs on this machine (above); give --connect with the endpoint of one"
         assert sorted(line.split()[0] for line in listed) == sorted([a.endpoint, b.endpoint])
@@ -149,10 +150,10 @@ def test_the_entry_of_a_killed_launcher_is_ignored(tmp_path):
         assert not left[0].exists(), "a stale entry is removed once seen"
 
 
-def test_status_to_a_closed_port_is_one_line_and_exit_2_at_once():
+def test_status_to_a_closed_port_is_one_line_and_exit_2_at_once(startup_s):
     port = free_port()
     done, took = status("--connect", f"tcp/127.0.0.1:{port}")
-    assert f"no router answers at tcp/127.0.0.1:{port}" in one_error(done, "status") and took < AT_ONCE_S
+    assert f"no router answers at tcp/127.0.0.1:{port}" in one_error(done, "status") and took < startup_s + AT_ONCE_S
 
 
 def test_status_watch_waits_for_a_router_that_comes_later(tmp_path):

@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 import json
 
+from swarm.config import ConfigError
 from swarm.tools.progress import Progress
 from swarm.tools.run.preflight import check_outputs
 from swarm.world.engine import simulate
@@ -23,6 +24,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 def run(args: argparse.Namespace) -> int:
     scenario = load_with_overrides(args)
+    if scenario.world.open_ended and not args.out:   # with --out, the history's own error says it
+        raise ConfigError(f"{scenario.path}: world.duration: swarm sim runs a scenario to its end; an open-ended "
+                          "run (inf) is for swarm up or swarm world, ended by Ctrl-C")
     check_outputs({"--out": args.out, "--record": args.record})   # before the run, not after it is lost
     bar = Progress(scenario.world.ticks, "tick", "sim")
 
