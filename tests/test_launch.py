@@ -135,7 +135,7 @@ def test_swarm_up_says_where_it_runs_and_a_normal_run_exits_0(tmp_path):
     assert "error" not in stderr
 
 
-def test_swarm_up_on_a_taken_port_fails_in_one_line_at_once(tmp_path):
+def test_swarm_up_on_a_taken_port_fails_in_one_line_at_once(tmp_path, startup_s):
     import subprocess
     with socket.socket() as other:
         other.bind(("127.0.0.1", 0))
@@ -144,7 +144,7 @@ def test_swarm_up_on_a_taken_port_fails_in_one_line_at_once(tmp_path):
         start = time.monotonic()
         done = subprocess.run([sys.executable, "-m", "swarm.cli", "up", "diamond", "--port", str(port),
                                "--logs", str(tmp_path / "logs")], capture_output=True, text=True, timeout=60)
-    assert done.returncode == 2 and time.monotonic() - start < 5.0
+    assert done.returncode == 2 and time.monotonic() - start < startup_s + 5.0
     lines = done.stderr.strip().splitlines()
     assert len(lines) == 1 and f"127.0.0.1:{port} is taken" in lines[0]
     assert not (tmp_path / "logs" / "pids.json").exists()

@@ -30,7 +30,6 @@ from swarm.tools.run.preflight import check_outputs, check_view
 from swarm.tools.run.registry import entry_for, registered
 from swarm.transport import Drops, Latest, client_args, decoding_callback, open_session
 from swarm.world.scenario import Scenario, add_scenario_overrides, check_history, load_with_overrides
-from swarm.world.server import check_announcement
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -185,6 +184,7 @@ def preflight(args: argparse.Namespace, scenario: Scenario) -> None:
     """What would fail a helper only once the run goes, refused in one line before anything
     starts: output files that cannot be written, a view port that is taken, an announced
     number robots would drop."""
+    from swarm.world.server import check_announcement   # the world's own check; its imports only here
     check_announcement(scenario, args.mode, args.timeout)
     check_outputs({"--out": args.out, "--metrics": args.metrics, "--record": args.record})
     if args.view is not None:
