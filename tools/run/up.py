@@ -184,7 +184,7 @@ def preflight(args: argparse.Namespace, scenario: Scenario) -> None:
     """What would fail a helper only once the run goes, refused in one line before anything
     starts: output files that cannot be written, a view port that is taken, an announced
     number robots would drop."""
-    from swarm.world.server import check_announcement   # the world's own check; its imports only here
+    from swarm.world.server import check_announcement  # the world's own check; its imports only here
     check_announcement(scenario, args.mode, args.timeout)
     check_outputs({"--out": args.out, "--metrics": args.metrics, "--record": args.record})
     if args.view is not None:
