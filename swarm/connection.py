@@ -212,6 +212,12 @@ class AdmissionWatch(threading.Thread):
         return bool(list(self.session.info.routers_zid()))
 
     def run(self) -> None:
+        try:
+            self._watch()
+        finally:
+            self.session = None   # type: ignore[assignment]  # atexit keeps this thread, not the session
+
+    def _watch(self) -> None:
         lost_since: float | None = None
         refused = 0
         while not self.ended.wait(RETRY_S):
