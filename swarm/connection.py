@@ -11,10 +11,13 @@ swarm/tls_probe.py). Each case is a `Cause` in `CAUSES`, tried in order.
 
 from __future__ import annotations
 
+import atexit
 import json
 import logging
+import os
 import socket
 import threading
+import time
 from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
@@ -30,6 +33,11 @@ log = logging.getLogger("swarm")
 PROBE_TIMEOUT_S = 1.0
 # How often a client retries an unreachable router, s.
 RETRY_S = 1.0
+# A refusal is believed only once it repeats: a router that is (re)starting answers on
+# TCP before it takes sessions, and one that was not there at the attempt may be there
+# at the probe. This many attempts, CONFIRM_S apart, all refused.
+CONFIRM_ATTEMPTS = 3
+CONFIRM_S = 0.5
 
 
 class ConnectionFailed(zenoh.ZError):  # type: ignore[misc]  # final in zenoh's stubs only; it subclasses at run time
@@ -143,16 +151,27 @@ def open_with_retry(config: zenoh.Config, stop: threading.Event | None = None,
                     tls: dict | None = None) -> zenoh.Session:
     """zenoh.open; on failure a ConnectionFailed with one line. With `stop`, an
     unreachable router is tried again every RETRY_S (logged once) until it
-    answers or stop is set."""
+    answers or stop is set. A refusal is tried again CONFIRM_ATTEMPTS times
+    before it is one (a router starting or restarting is not refusing)."""
     said = False
+    refused = 0
     while True:
         try:
             session = zenoh.open(config)
             if said:
                 log.info("connected")
+            if _admission_checked(config):
+                AdmissionWatch(session, config, tls).start()
             return session
         except zenoh.ZError as e:
             failure = diagnose(config, e, tls)
+        refused = 0 if failure.retry else refused + 1
+        if not failure.retry and refused < CONFIRM_ATTEMPTS:
+            if stop is not None and stop.wait(CONFIRM_S):
+                raise Stopped()
+            if stop is None:
+                time.sleep(CONFIRM_S)
+            continue
         if not failure.retry or stop is None:
             raise failure
         if not said:
@@ -160,3 +179,68 @@ def open_with_retry(config: zenoh.Config, stop: threading.Event | None = None,
             said = True
         if stop.wait(RETRY_S):
             raise Stopped()
+
+
+def _admission_checked(config: zenoh.Config) -> bool:
+    """A client whose router may stop admitting it: one with credentials or a certificate."""
+    endpoints = _json(config, "connect/endpoints") or ()
+    return _json(config, "mode") == "client" and (_json(config, "transport/auth/usrpwd/user") is not None
+                                                  or any(str(e).startswith("tls/") for e in endpoints))
+
+
+class AdmissionWatch(threading.Thread):
+    """A client that lost its router and is refused by the one that came back (its
+    certificate or password revoked meanwhile) would wait forever, silent: zenoh retries
+    the link without a word. Once the session has had no router for LOST_S, this opens a
+    session of its own with the same config; if that is refused CONFIRM_ATTEMPTS times
+    in a row, the process says why in one line and exits 2, as a refused start does."""
+
+    LOST_S = 2.0
+
+    def __init__(self, session: zenoh.Session, config: zenoh.Config, tls: dict | None) -> None:
+        super().__init__(name="admission-watch", daemon=True)
+        self.session, self.config, self.tls = session, config, tls
+        self.ended = threading.Event()
+        atexit.register(self.end)   # out of zenoh before the interpreter finalizes (swarm/transport.py SlowLane)
+
+    def end(self) -> None:
+        self.ended.set()
+        if self.is_alive() and self is not threading.current_thread():
+            self.join(timeout=10.0)
+
+    def _connected(self) -> bool:
+        return bool(list(self.session.info.routers_zid()))
+
+    def run(self) -> None:
+        try:
+            self._watch()
+        finally:
+            self.session = None   # type: ignore[assignment]  # atexit keeps this thread, not the session
+
+    def _watch(self) -> None:
+        lost_since: float | None = None
+        refused = 0
+        while not self.ended.wait(RETRY_S):
+            try:
+                if self.session.is_closed():
+                    return
+                if self._connected():
+                    lost_since, refused = None, 0
+                    continue
+            except zenoh.ZError:   # the session was closed meanwhile
+                return
+            now = time.monotonic()
+            lost_since = now if lost_since is None else lost_since
+            if now - lost_since < self.LOST_S:
+                continue
+            try:
+                zenoh.open(self.config).close()   # admitted: the session's own link will follow
+                refused = 0
+                continue
+            except zenoh.ZError as e:
+                failure = diagnose(self.config, e, self.tls)
+            refused = 0 if failure.retry else refused + 1
+            if refused >= CONFIRM_ATTEMPTS and not self.ended.is_set():
+                log.error("the router no longer admits this process: %s", failure)
+                logging.shutdown()
+                os._exit(2)

@@ -15,7 +15,7 @@ from processes import alive, observer, swarm_up
 
 from swarm.keys import Keys
 from swarm.messages import WorldState
-from swarm.tools.run.children import Children, LaunchFailed, free_port, read_pids, router_argv
+from swarm.tools.run.children import Children, LaunchFailed, free_port, listens_on, read_pids, router_argv
 from swarm.transport import Drops, Latest, decoding_callback
 
 pytestmark = pytest.mark.integration
@@ -113,14 +113,15 @@ def test_swarm_up_fails_naming_a_robot_killed_mid_run(tmp_path):
     assert not any(alive(p) for p in pids.values())
 
 
-def test_swarm_up_fails_at_once_naming_a_recorder_that_cannot_start(tmp_path):
+def test_swarm_up_refuses_a_recording_it_cannot_write_before_anything_starts(tmp_path, startup_s):
     (tmp_path / "a-file").write_text("")
+    start = time.monotonic()
     with swarm_up(tmp_path, "diamond", "--record", str(tmp_path / "a-file" / "run.mcap")) as up:
         code, _, stderr = up.wait(timeout=120)
-    assert code == 1
-    error = [line for line in stderr.splitlines() if "error" in line]
-    assert len(error) == 1 and "recorder left before the world's finish (exit 2)" in error[0], stderr
-    assert "Not a directory" in error[0]
+    assert code == 2 and time.monotonic() - start < startup_s + 5.0, stderr
+    error = stderr.strip().splitlines()
+    assert len(error) == 1 and error[0].startswith("swarm up: error: --record ") and "Not a directory" in error[0]
+    assert not (up.logs / "pids.json").exists(), "nothing may start"
 
 
 def test_swarm_up_says_where_it_runs_and_a_normal_run_exits_0(tmp_path):
@@ -134,7 +135,7 @@ def test_swarm_up_says_where_it_runs_and_a_normal_run_exits_0(tmp_path):
     assert "error" not in stderr
 
 
-def test_swarm_up_on_a_taken_port_fails_in_one_line_at_once(tmp_path):
+def test_swarm_up_on_a_taken_port_fails_in_one_line_at_once(tmp_path, startup_s):
     import subprocess
     with socket.socket() as other:
         other.bind(("127.0.0.1", 0))
@@ -143,23 +144,42 @@ def test_swarm_up_on_a_taken_port_fails_in_one_line_at_once(tmp_path):
         start = time.monotonic()
         done = subprocess.run([sys.executable, "-m", "swarm.cli", "up", "diamond", "--port", str(port),
                                "--logs", str(tmp_path / "logs")], capture_output=True, text=True, timeout=60)
-    assert done.returncode == 2 and time.monotonic() - start < 5.0
+    assert done.returncode == 2 and time.monotonic() - start < startup_s + 5.0
     lines = done.stderr.strip().splitlines()
     assert len(lines) == 1 and f"127.0.0.1:{port} is taken" in lines[0]
     assert not (tmp_path / "logs" / "pids.json").exists()
 
 
-def test_a_second_run_on_the_first_runs_port_leaves_it_unaffected(tmp_path):
+def test_a_second_run_on_the_first_runs_port_leaves_it_unaffected(tmp_path, startup_s):
     import subprocess
     (tmp_path / "first").mkdir()
     with swarm_up(tmp_path / "first", "diamond", "--duration", "5", "--timeout", "10", "--json") as first:
         first.pids()
+        start = time.monotonic()
         second = subprocess.run([sys.executable, "-m", "swarm.cli", "up", "diamond", "--duration", "5",
                                  "--port", str(first.port), "--logs", str(tmp_path / "second")],
                                 capture_output=True, text=True, timeout=60)
+        took = time.monotonic() - start
         code, stdout, stderr = first.wait(timeout=300)
     assert second.returncode == 2 and f"127.0.0.1:{first.port} is taken" in second.stderr
+    assert took < startup_s + 5.0, f"the second run took {took:.1f} s to refuse the port ({startup_s:.1f} s to start)"
     assert code == 0, stderr
     alone = subprocess.run([sys.executable, "-m", "swarm.cli", "sim", "diamond", "--duration", "5", "--json"],
                            capture_output=True, text=True, timeout=120)
     assert json.loads(stdout) == json.loads(alone.stdout)   # lockstep: bit for bit the lone in-process run
+
+
+def test_a_port_answered_by_another_router_is_told_from_our_own(tmp_path):
+    """What start_router checks once the port answers: that the listener is its own
+    router's, not that of another run which took the port in between."""
+    port = free_port()
+    with Children(tmp_path) as children:
+        router = children.start_router(router_argv(listen=f"tcp/127.0.0.1:{port}"), port)
+        assert listens_on(router.pid, port) is True
+        assert listens_on(os.getpid(), port) is False
+        (tmp_path / "second").mkdir()
+        with Children(tmp_path / "second") as other:   # a second router told to listen there, as in a race
+            late = other.start("router", ["router", "--listen", f"tcp/127.0.0.1:{port}"])
+            with pytest.raises(LaunchFailed, match=f"127.0.0.1:{port} is held by another process"):
+                other.check_owner(late, port, "127.0.0.1")
+        assert router.poll() is None, "the first run's router must be unaffected"

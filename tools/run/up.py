@@ -26,13 +26,17 @@ from swarm.laws import LAWS
 from swarm.messages import Run, WorldState
 from swarm.tools.progress import Progress
 from swarm.tools.run.children import Children, describe_exit, free_port, router_argv
+from swarm.tools.run.preflight import check_outputs, check_view
+from swarm.tools.run.registry import entry_for, registered
 from swarm.transport import Drops, Latest, client_args, decoding_callback, open_session
 from swarm.world.scenario import Scenario, add_scenario_overrides, check_history, load_with_overrides
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("scenario", help="scenario file or built-in name (`swarm scenarios`)")
-    parser.add_argument("--mode", choices=("lockstep", "realtime"), default="lockstep")
+    parser.add_argument("--mode", choices=("lockstep", "realtime"), default="lockstep",
+                        help="lockstep (default: every tick waits for every command; equals `swarm sim`) or "
+                             "realtime (ticks on the wall clock; late commands counted)")
     parser.add_argument("--json", action="store_true", help="print the metrics object on stdout")
     parser.add_argument("--out", metavar="FILE.npz", help="write t, q, p, q_gamma, p_gamma")
     parser.add_argument("--metrics", metavar="FILE.json", help="also write metrics and runtime counts")
@@ -50,7 +54,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--port", type=int, default=0, help="router port on 127.0.0.1 (default: a free one)")
     parser.add_argument("--logs", metavar="DIR", help="keep each process's log here")
     parser.add_argument("--view", type=int, nargs="?", const=8765, metavar="PORT",
-                        help="also serve the run live to Foxglove on ws://127.0.0.1:PORT (`swarm view`; default 8765)")
+                        help="also serve the run live to Foxglove on ws://VIEW_HOST:PORT (`swarm view`; default 8765)")
+    parser.add_argument("--view-host", default="127.0.0.1", metavar="HOST",
+                        help="--view: the address its WebSocket server binds (default 127.0.0.1; 0.0.0.0: every "
+                             "interface)")
     add_scenario_overrides(parser)
     from swarm.tools.ros2 import launch  # --ros2's flags; the room is imported only by the verbs that use it
     launch.add_arguments(parser)
@@ -74,6 +81,7 @@ class RunSpec:
     record: str | None = None
     out: str | None = None
     view: int | None = None   # `swarm view`'s WebSocket port, if one is to run
+    view_host: str = "127.0.0.1"
 
 
 def prepare(scenario: Scenario, logs: str | None, prefix: str) -> tuple[dict, Path, Path]:
@@ -109,11 +117,13 @@ def run(args: argparse.Namespace) -> int:
     scenario = load_with_overrides(args)  # fail here, in one line, on a bad file
     if args.out:
         check_history(scenario.world, scenario.robots.count, scenario.path)
+    preflight(args, scenario)
     stop, log_dir, scenario_file = prepare(scenario, args.logs, "swarm-up-")
     port = args.port or free_port()
     endpoint = f"{'tls' if args.secure else 'tcp'}/127.0.0.1:{port}"
     from swarm.tools.ros2 import launch
-    if not (args.open or launch.runs_open(args)):   # a password per process made for this run (--secure: a certificate)
+    # a password per process made for this run (--secure: a certificate)
+    if not (args.open or launch.runs_open(args)):
         configs = run_keys(scenario.robots.count, endpoint, log_dir, args.secure)
 
         def client(stem: str) -> list[str]:
@@ -122,6 +132,8 @@ def run(args: argparse.Namespace) -> int:
                              dt=scenario.world.dt, robots=scenario.robots.count)
         observer = configs["observer"]
     else:
+        configs = {}
+
         def client(stem: str) -> list[str]:
             return ["--connect", endpoint]
         router = router_argv(listen=endpoint, realtime=args.mode == "realtime", dt=scenario.world.dt,
@@ -130,12 +142,15 @@ def run(args: argparse.Namespace) -> int:
     metrics_path = Path(args.metrics) if args.metrics else log_dir / "metrics.json"
     metrics_path.unlink(missing_ok=True)   # its appearance is the world's finish (see supervise)
     spec = RunSpec(scenario_file, scenario.robots.count, metrics_path, args.mode, args.timeout, args.record, args.out,
-                   args.view)
+                   args.view, args.view_host)
     argvs = role_argvs(spec, client)
     launch.extend(argvs, args, str(scenario_file), scenario.robots.count, client)
-    with Children(log_dir) as children:
+    view_url = f"ws://{args.view_host}:{args.view}" if args.view is not None else None
+    entry = entry_for(endpoint=endpoint, log_dir=log_dir, scenario=args.scenario, mode=args.mode, view=view_url,
+                      configs=configs)
+    with Children(log_dir) as children, registered(entry):   # findable by `swarm status` & co. while it runs
         children.start_router(router, port)
-        view = f"; view ws://127.0.0.1:{args.view}" if args.view is not None else ""
+        view = f"; view {view_url}" if view_url is not None else ""
         print(f"swarm up: router {endpoint}{view}; logs in {log_dir}", file=sys.stderr, flush=True)
         for name, argv in argvs.items():
             children.start(name, argv)
@@ -196,6 +211,17 @@ def observer_args(log_dir: Path, endpoint: str) -> argparse.Namespace:
     return options
 
 
+def preflight(args: argparse.Namespace, scenario: Scenario) -> None:
+    """What would fail a helper only once the run goes, refused in one line before anything
+    starts: output files that cannot be written, a view port that is taken, an announced
+    number robots would drop."""
+    from swarm.world.server import check_announcement  # the world's own check; its imports only here
+    check_announcement(scenario, args.mode, args.timeout)
+    check_outputs({"--out": args.out, "--metrics": args.metrics, "--record": args.record})
+    if args.view is not None:
+        check_view(args.view_host, args.view)
+
+
 def _left(early: tuple[str, int], children: Children, log_dir: Path) -> int:
     """The verdict on a run that a process left before the world's finish: one line, exit 1."""
     name, code = early
@@ -224,7 +250,8 @@ def role_argvs(spec: RunSpec, client: Callable[[str], list[str]]) -> dict[str, l
     for i in range(spec.robots):
         argvs[f"robot-{i}"] = ["robot", "--id", str(i), *robot, *client(f"robot-{i}")]
     if spec.view is not None:
-        argvs["viewer"] = ["view", "--scenario", scenario, "--port", str(spec.view), *client("viewer")]
+        argvs["viewer"] = ["view", "--scenario", scenario, "--host", spec.view_host, "--port", str(spec.view),
+                           *client("viewer")]
     return argvs
 
 
