@@ -6,12 +6,13 @@ import json
 import os
 import signal
 import socket
+import subprocess
 import sys
 import time
 from pathlib import Path
 
 import pytest
-from processes import alive, observer, swarm_up
+from processes import alive, observer, swarm_command, swarm_up
 
 from swarm.keys import Keys
 from swarm.messages import WorldState
@@ -133,6 +134,19 @@ def test_swarm_up_says_where_it_runs_and_a_normal_run_exits_0(tmp_path):
     run = next(line for line in lines if line.startswith("swarm up: run "))
     assert run.endswith("(lockstep, 20 robots)") and int(run.split()[3]) >= 0
     assert "error" not in stderr
+
+
+def test_a_run_that_went_well_leaves_nothing_in_the_temp_dir(tmp_path):
+    """Without --logs, the logs and the per-run credentials (keys/) of a run that exits 0 are
+    removed; they used to pile up in /tmp, one directory a run."""
+    temp = tmp_path / "tmp"
+    temp.mkdir()
+    done = subprocess.run(swarm_command(["up", "diamond", "--duration", "1", "--robots", "3",
+                                         "--port", str(free_port())]),
+                          env={**os.environ, "TMPDIR": str(temp)}, capture_output=True, text=True, timeout=300)
+    assert done.returncode == 0, done.stderr
+    assert "logs removed (--logs DIR keeps them)" in done.stderr
+    assert not [p.name for p in temp.iterdir() if p.name.startswith("swarm-up-")]
 
 
 def test_swarm_up_on_a_taken_port_fails_in_one_line_at_once(tmp_path, startup_s):

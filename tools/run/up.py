@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import shutil
 import signal
 import subprocess
 import sys
@@ -177,13 +178,21 @@ def run(args: argparse.Namespace) -> int:
     else:
         for key, value in report["metrics"].items():
             print(f"{key:>22}: {value}")
-    print(f"swarm up: runtime {json.dumps(report['runtime'])}; logs in {log_dir}", file=sys.stderr)
     if early is not None and not (early[0] == "recorder" and early[1] != 0):   # that one is said below
+        print(f"swarm up: runtime {json.dumps(report['runtime'])}; logs in {log_dir}", file=sys.stderr)
         return _left(early, children, log_dir)
     if recorder is not None and recorder.returncode not in (0, -signal.SIGTERM):
+        print(f"swarm up: runtime {json.dumps(report['runtime'])}; logs in {log_dir}", file=sys.stderr)
         print(f"swarm up: error: the recorder failed (exit {recorder.returncode}): {children.tail('recorder', 1)}; "
               f"logs in {log_dir}", file=sys.stderr)
         return 1
+    if args.logs:
+        print(f"swarm up: runtime {json.dumps(report['runtime'])}; logs in {log_dir}", file=sys.stderr)
+        return 0
+    # a run that went well leaves nothing behind in the temp dir: not its logs, not its per-run
+    # credentials (keys/); a failed one keeps them for diagnosis, and --logs DIR keeps them always
+    shutil.rmtree(log_dir, ignore_errors=True)
+    print(f"swarm up: runtime {json.dumps(report['runtime'])}; logs removed (--logs DIR keeps them)", file=sys.stderr)
     return 0
 
 
