@@ -30,22 +30,10 @@ from swarm.tools.run.children import (
     stop,
     swarm_command,
 )
+from swarm.tools.run.children import pid_alive as alive
 from swarm.tools.run.up import observer_args, observer_config
 from swarm.transport import Drops, decoding_callback, open_session
 from swarm.world.engine import RunResult
-
-
-def alive(pid: int) -> bool:
-    try:
-        os.kill(pid, 0)
-    except ProcessLookupError:
-        return False
-    # a zombie still answers kill(0); it has exited
-    try:
-        with open(f"/proc/{pid}/stat") as f:
-            return f.read().split(")")[-1].split()[0] != "Z"
-    except FileNotFoundError:
-        return False
 
 
 def session_as(config, connect: str | None = None):

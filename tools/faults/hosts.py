@@ -16,6 +16,8 @@ import os
 import shutil
 import subprocess
 
+from swarm.tools.run.children import pid_alive
+
 PREFIX = "swh"
 
 
@@ -40,16 +42,6 @@ def unavailable() -> str | None:
     return None
 
 
-def _pid_alive(pid: int) -> bool:
-    try:
-        os.kill(pid, 0)
-    except ProcessLookupError:
-        return False
-    except PermissionError:
-        return True
-    return True
-
-
 def sweep_stale() -> list[str]:
     """Delete namespaces left by runs whose process is gone (their names carry its pid)."""
     listing = subprocess.run(["ip", "netns", "list"], capture_output=True, text=True).stdout
@@ -57,7 +49,7 @@ def sweep_stale() -> list[str]:
     for line in listing.splitlines():
         name = line.split()[0] if line.strip() else ""
         tag = name[len(PREFIX):].split("-")[0]
-        if name.startswith(PREFIX) and tag.isdigit() and not _pid_alive(int(tag)):
+        if name.startswith(PREFIX) and tag.isdigit() and not pid_alive(int(tag)):
             subprocess.run(["ip", "netns", "del", name], capture_output=True)
             removed.append(name)
     return removed

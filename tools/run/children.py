@@ -43,6 +43,22 @@ class LaunchFailed(ConfigError):
     A ConfigError, so `swarm VERB` prints it as one line with exit 2."""
 
 
+def pid_alive(pid: int) -> bool:
+    """Whether a process of this pid runs: another user's counts (kill answers EPERM), a zombie
+    does not (it has exited; kill(0) still answers for it)."""
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        return True
+    try:
+        with open(f"/proc/{pid}/stat") as f:
+            return f.read().split(")")[-1].split()[0] != "Z"
+    except (FileNotFoundError, IndexError):
+        return False
+
+
 def free_port() -> int:
     with socket.socket() as s:
         s.bind(("127.0.0.1", 0))

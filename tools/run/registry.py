@@ -25,13 +25,16 @@ from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
 from swarm.config import ConfigError
+from swarm.tools.run.children import pid_alive
 
 # An entry is a few hundred bytes; a larger file is not ours.
 MAX_ENTRY_BYTES = 64 * 1024
 # Entries read at most: far more runs than one machine holds.
 MAX_ENTRIES = 1000
-# The zenoh config of each verb's role in a run with credentials (swarm/keys.py ROLES).
-ROLE_OF = {"status": "observer", "view": "viewer", "record": "recorder", "echo": "observer", "hz": "observer"}
+# The zenoh config of each verb's role in a run with credentials (swarm/keys.py ROLES). echo and
+# hz take any key of the key table, so they read as the recorder does (every key); the observer
+# may not read a robot's cmd or sense.
+ROLE_OF = {"status": "observer", "view": "viewer", "record": "recorder", "echo": "recorder", "hz": "recorder"}
 
 
 @dataclass(frozen=True)
@@ -71,16 +74,6 @@ def runtime_dir(create: bool = True) -> Path:
     return path
 
 
-def _alive(pid: int) -> bool:
-    try:
-        os.kill(pid, 0)
-    except ProcessLookupError:
-        return False
-    except PermissionError:
-        return True
-    return True
-
-
 def _entry(path: Path) -> Entry | None:
     """The entry of a file, or None if it is not one (bounded, every field checked)."""
     try:
@@ -109,7 +102,7 @@ def entries() -> list[Entry]:
         entry = _entry(path)
         if entry is None:
             continue
-        if not _alive(entry.pid):
+        if not pid_alive(entry.pid):
             path.unlink(missing_ok=True)   # stale: its launcher was killed before it could remove it
             continue
         found.append(entry)
@@ -149,12 +142,19 @@ def the_run(verb: str) -> Entry | None:
 def discover(args: argparse.Namespace, verb: str) -> Entry | None:
     """Point args' zenoh options at the one run of this machine, unless the command
     line says where to go; the run, or None if nothing was found (args unchanged)."""
+    role = ROLE_OF.get(verb)
     if given_where(args):
+        if args.connect and not args.zenoh_config and role is not None:
+            # --connect to a run of this machine: its own credentials for this verb's role, which
+            # its router asks for (a plain run has them too, unless --open)
+            named = [e for e in entries() if e.endpoint in args.connect and role in e.configs]
+            if len(named) == 1:
+                args.connect, args.zenoh_config = [], named[0].configs[role]
+                return named[0]
         return None
     entry = the_run(verb)
     if entry is None:
         return None
-    role = ROLE_OF.get(verb)
     if entry.configs:
         if role is None or role not in entry.configs:
             raise ConfigError(f"the run at {entry.endpoint} has credentials, none of which is for swarm {verb}; "
