@@ -10,7 +10,9 @@ import pytest
 
 # Each bench's flags as docs/benchmarks.md and README.md use them (besides -h and --json).
 FLAGS = {
-    "engine": {"--robots", "--repeats", "--scenario"},
+    "engine": {"--robots", "--repeats", "--scenario", "--against"},
+    "study": {"--sizes", "--robots", "--delta", "--duration", "--workers", "--min-trials"},
+    "ros2": {"--robots", "--duration", "--repeats", "--scenario"},
     "runtime": {"--robots", "--duration", "--lockstep-duration", "--raw", "--repeats", "--scenario"},
     "recorder": {"--repeats"},
     "raycast": {"--robots", "--repeats", "--irsim-python"},
