@@ -20,7 +20,6 @@ from __future__ import annotations
 
 import argparse
 import sys
-from pathlib import Path
 
 import foxglove
 import numpy as np
@@ -32,7 +31,7 @@ from swarm.messages import BadMessage, Sense
 from swarm.tools.record.analyze import collect
 from swarm.tools.record.foxglove_scene import Look, Trails, frame_transforms, laser_scan, scene_update, timestamp
 from swarm.tools.record.mcap_file import Recording, stream_messages
-from swarm.tools.run.preflight import check_writable
+from swarm.tools.run.preflight import export_targets, same_file
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -41,32 +40,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("target", metavar="OUT.mcap|DIR", help="the export; with several recordings, a directory")
 
 
-def targets(sources: list[str], target: str) -> list[tuple[str, str]]:
-    """(recording, export) pairs: one file into `target`, several into the directory
-    `target` under their own names. Every export is checked writable before any is written."""
-    if len(sources) == 1:
-        pairs = [(sources[0], target)]
-    else:
-        if not Path(target).is_dir():
-            raise ConfigError(f"{target}: with {len(sources)} recordings the target must be a directory")
-        pairs = [(source, str(Path(target) / Path(source).name)) for source in sources]
-        names = [t for _, t in pairs]
-        twice = next((t for t in names if names.count(t) > 1), None)
-        if twice is not None:
-            raise ConfigError(f"{twice}: two recordings of that name; export them into different directories")
-    for source, out in pairs:
-        if _same_file(source, out):
-            raise ConfigError(f"{out}: is the recording being read ({source}); write the export elsewhere")
-        check_writable("target", out)
-    return pairs
-
-
 def export(source: str, target: str) -> int:
     """Write target from source, streaming: a pass for the states (tools/record/analyze.py's
     bounded Collected), then one for the senses, whose scans are written as they come and
     whose headings are kept per robot-tick; then the scenes. Memory stays bounded whatever
     source holds."""
-    if _same_file(source, target):
+    if same_file(source, target):
         raise ConfigError(f"{target}: is the recording being read ({source}); write the export elsewhere")
     recording, scenario, collected = collect(source)
     traj = collected.trajectory()
@@ -108,19 +87,11 @@ def export(source: str, target: str) -> int:
     return len(traj.t)
 
 
-def _same_file(source: str, target: str) -> bool:
-    """Whether target names source's file (by another path, a link, or itself)."""
-    try:
-        return Path(source).samefile(target)
-    except OSError:   # target does not exist yet (or source cannot be read: export says so itself)
-        return False
-
-
 def run(args: argparse.Namespace) -> int:
     if args.format == "ros2":   # the [ros2] extra's own exporter, imported only when asked for
         from swarm.tools.ros2.export import run as run_ros2
         return run_ros2(args)
-    for source, target in targets(args.sources, args.target):
+    for source, target in export_targets(args.sources, args.target):
         ticks = export(source, target)
         print(f"swarm export: wrote {ticks} scene updates and transforms to {target}", file=sys.stderr)
     return 0

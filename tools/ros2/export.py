@@ -31,6 +31,7 @@ from swarm.keys import Keys, message_type
 from swarm.messages import BadMessage, Command, Leader, Sense, WorldState
 from swarm.tools.record.mcap_file import read_recording
 from swarm.tools.ros2 import cdr
+from swarm.tools.run.preflight import export_targets
 
 # What rosbag2's MCAP writer records of a publisher's QoS: one profile, reliable and volatile,
 # keep last (rmw's enum values; durations infinite), as a ROS 2 `ros2 bag play` re-offers it.
@@ -150,9 +151,8 @@ def export(source: str, target: str) -> Exported:
 
 def run(args: argparse.Namespace) -> int:
     """`swarm export ros2 IN OUT` or `IN ... DIR` (tools/record/foxglove_export.py parses the arguments)."""
-    from swarm.tools.record.foxglove_export import targets
     cdr.typestore()   # without the [ros2] extra: one line before any file is read or written
-    for source, target in targets(args.sources, args.target):
+    for source, target in export_targets(args.sources, args.target):
         result = export(source, target)
         skipped = f"; left out {dict(result.skipped)}" if result.skipped else ""
         print(f"swarm export: wrote {sum(result.written.values())} ROS 2 messages on {len(result.written)} topics "

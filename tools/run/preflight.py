@@ -56,3 +56,31 @@ def check_view(host: str, port: int) -> None:
         raise ConfigError(f"--view-host {host}: not an address of this machine: {e}") from None
     if port_taken(port, host):
         raise ConfigError(f"--view {port}: {host}:{port} is taken by another process; choose another port")
+
+
+def export_targets(sources: list[str], target: str) -> list[tuple[str, str]]:
+    """(recording, export) pairs: one file into `target`, several into the directory
+    `target` under their own names. Every export is checked writable before any is written."""
+    if len(sources) == 1:
+        pairs = [(sources[0], target)]
+    else:
+        if not Path(target).is_dir():
+            raise ConfigError(f"{target}: with {len(sources)} recordings the target must be a directory")
+        pairs = [(source, str(Path(target) / Path(source).name)) for source in sources]
+        names = [t for _, t in pairs]
+        twice = next((t for t in names if names.count(t) > 1), None)
+        if twice is not None:
+            raise ConfigError(f"{twice}: two recordings of that name; export them into different directories")
+    for source, out in pairs:
+        if same_file(source, out):
+            raise ConfigError(f"{out}: is the recording being read ({source}); write the export elsewhere")
+        check_writable("target", out)
+    return pairs
+
+
+def same_file(source: str, target: str) -> bool:
+    """Whether target names source's file (by another path, a link, or itself)."""
+    try:
+        return Path(source).samefile(target)
+    except OSError:   # target does not exist yet (or source cannot be read: export says so itself)
+        return False
