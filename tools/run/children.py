@@ -43,6 +43,12 @@ class LaunchFailed(ConfigError):
     A ConfigError, so `swarm VERB` prints it as one line with exit 2."""
 
 
+def taken(port: int, address: str = "127.0.0.1") -> str:
+    """What a run says of a router port that another process listens on."""
+    return (f"the router's port {address}:{port} is taken by another process; "
+            "choose another --port, or none for a free one")
+
+
 def pid_alive(pid: int) -> bool:
     """Whether a process of this pid runs: another user's counts (kill answers EPERM), a zombie
     does not (it has exited; kill(0) still answers for it)."""
@@ -256,8 +262,7 @@ class Children:
         robots would join that run). check_free=False where this process cannot see the
         router's port (it listens in another network namespace)."""
         if check_free and port_taken(port, address):
-            raise LaunchFailed(f"the router's port {address}:{port} is taken by another process; "
-                               "choose another --port, or none for a free one")
+            raise LaunchFailed(taken(port, address))
         proc = self.start("router", argv, prefix)
         deadline = time.monotonic() + ROUTER_START_S
         while not wait_for_port(port, POLL_S, address):

@@ -26,7 +26,7 @@ from swarm.keys import Keys
 from swarm.laws import LAWS
 from swarm.messages import Run, WorldState
 from swarm.tools.progress import Progress
-from swarm.tools.run.children import Children, describe_exit, free_port, router_argv
+from swarm.tools.run.children import Children, describe_exit, free_port, port_taken, router_argv, taken
 from swarm.tools.run.preflight import check_outputs, check_view
 from swarm.tools.run.registry import entry_for, registered
 from swarm.transport import Drops, Latest, client_args, decoding_callback, open_session
@@ -115,6 +115,8 @@ def run(args: argparse.Namespace) -> int:
         raise ConfigError(f"--port {args.port}: a TCP port is 1 … {MAX_PORT} (0: a free one)")
     if args.open and (args.secure or args.credentials):
         raise ConfigError("--open runs without credentials; it excludes --secure and --credentials")
+    if args.port and port_taken(args.port):   # at once, not after the seconds the checks and keys take
+        raise ConfigError(taken(args.port))
     scenario = load_with_overrides(args)  # fail here, in one line, on a bad file
     if args.out:
         check_history(scenario.world, scenario.robots.count, scenario.path)
