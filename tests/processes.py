@@ -98,7 +98,9 @@ def swarm_verb(tmp_path: Path, verb: str, *args: str):
             os.killpg(proc.pid, signal.SIGKILL)
             proc.communicate()
         pids = json.loads((logs / "pids.json").read_text()) if (logs / "pids.json").exists() else {}
-        deadline = time.monotonic() + 5.0
+        # they go by themselves (PR_SET_PDEATHSIG, then their own clean exit): the deadline bounds a hang,
+        # it is no measure of how fast; a loaded machine took more than 5 s once (CI at load 15)
+        deadline = time.monotonic() + 30.0
         while any(alive(p) for p in pids.values()) and time.monotonic() < deadline:
             time.sleep(0.05)
         left = [name for name, p in pids.items() if alive(p)]

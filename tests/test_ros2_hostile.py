@@ -184,7 +184,7 @@ def test_bad_scans_and_odometry_are_bounded_by_a_ros2_robot(tmp_path):
             twists.append(sample.payload.to_bytes())
 
     # a run for its router and its leader (γ); the ROS 2 robot is robot 7 of kobuki, which this run lacks
-    with swarm_up(tmp_path, "kobuki", "--robots", "1", "--mode", "realtime", "--duration", "inf") as up, \
+    with swarm_up(tmp_path, "kobuki", "--open", "--robots", "1", "--mode", "realtime", "--duration", "inf") as up, \
             Started(tmp_path / "robot") as started:
         session = observer(up)
         leaders = threading.Event()

@@ -120,7 +120,8 @@ def test_an_odometry_pose_is_read_with_its_yaw():
 def test_swarm_up_gets_the_bridge_and_loses_the_driven_robots_processes():
     argvs = {"world": ["world"], "robot-0": ["robot"], "robot-1": ["robot"], "robot-2": ["robot"],
              "recorder": ["record", "--out", "x.mcap"]}
-    args = argparse.Namespace(ros2=True, ros_domain=4, ros2_drive="0,2", secure=False, credentials=False)
+    args = argparse.Namespace(ros2=True, ros_domain=4, ros2_drive="0,2", secure=False, credentials=False,
+                              open=False)
     extend(argvs, args, "s.toml", 3, lambda name: ["--connect", f"tcp/{name}"])
     assert set(argvs) == {"world", "robot-1", "recorder", "ros2"}
     assert argvs["ros2"] == ["ros2", "--scenario", "s.toml", "--ros-domain", "4", "--ros2-drive", "0,2",

@@ -35,12 +35,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 def runs_open(args: argparse.Namespace) -> bool:
     """Whether a --ros2 run goes without credentials: the bridge puts on <domain>/** and declares
     @ros2_lv/** tokens, which no role's ACL allows yet (docs/ros2.md, Security), so a --ros2 run is
-    an --open one, and says so; with --secure or --credentials asked for, extend refuses it."""
-    if not args.ros2 or args.open or args.secure or args.credentials:
-        return False
-    print("swarm up: --ros2 runs without credentials (the bridge has no role of its own yet; docs/ros2.md)",
-          file=sys.stderr, flush=True)
-    return True
+    an --open one, and extend says so; with --secure or --credentials asked for, extend refuses it."""
+    return bool(args.ros2 and not (args.open or args.secure or args.credentials))
 
 
 def extend(argvs: dict[str, list[str]], args: argparse.Namespace, scenario: str, robots: int,
@@ -66,6 +62,9 @@ def extend(argvs: dict[str, list[str]], args: argparse.Namespace, scenario: str,
         for robot in driven:
             del argvs[f"robot-{robot}"]
     argvs[CHILD] = [*argv, *client(CHILD)]
+    if runs_open(args):   # said once every flag is known good: an error stays one line
+        print("swarm up: --ros2 runs without credentials (the bridge has no role of its own yet; docs/ros2.md)",
+              file=sys.stderr, flush=True)
     if "recorder" in argvs:   # --record: the ROS 2 topics too, as they were on the wire
         domain = ["--ros-domain", str(args.ros_domain)] if args.ros_domain is not None else []
         argvs["recorder"][1:1] = ["--ros2", *domain]
