@@ -4,7 +4,9 @@ and γ, and answers on /robot_<i>/cmd_vel; beside the same scenario run natively
 
 The scenario is kobuki's (eight unicycles, two lasers' worth of beams, the paper's gains) made short
 enough for CI: the leader at 0.2 m/s instead of 0.1 and the cylinder at x = 1.5 m instead of 4, for
-30 s instead of 120, in which every robot of the native run is past the cylinder."""
+30 s instead of 120, in which every robot of the native run is past the cylinder. Both run in lockstep:
+in realtime on two shared cores a loaded machine's late commands, held by the world, once left a ROS 2
+robot 1 m short of the cylinder; lockstep shows the loop, not the machine (docs/ros2.md)."""
 
 from __future__ import annotations
 
@@ -59,7 +61,7 @@ def _end(npz: Path) -> tuple[np.ndarray, float]:
 
 def test_eight_ros2_robots_pass_the_obstacle_as_the_native_flock_does(tmp_path):
     scenario = short_kobuki(tmp_path / "short_kobuki.toml")
-    run = ["--mode", "realtime", "--json"]
+    run = ["--mode", "lockstep", "--json"]
     with swarm_up(tmp_path / "native", str(scenario), *run, "--out", str(tmp_path / "native.npz")) as up:
         code, out, err = up.wait(timeout=RUN_TIMEOUT_S)
     assert code == 0, err
