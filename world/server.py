@@ -378,12 +378,19 @@ class WorldServer:
             return None
         return RunScenario(run=self.run_id, digest=self.digest, toml=np.frombuffer(text, np.uint8)).pack()
 
-    def _announce_scenario(self, now: float) -> None:
-        """The scenario file, every SCENARIO_S and soon after a recorder joins (at most SCENARIO_HZ)."""
+    def _announce_scenario(self, now: float, flush: bool = False) -> None:
+        """The scenario file, every SCENARIO_S and soon after a recorder joins (at most SCENARIO_HZ).
+        flush: one that is due but held by the rate goes out now, after the wait the rate asks
+        (a recorder that joined within a second of the last announcement, and a run shorter than
+        that second, would otherwise never hear it)."""
         since = now - self.scenario_at
-        if self.scenario_payload is None or since < 1.0 / SCENARIO_HZ or (since < SCENARIO_S and
-                                                                        not self.recorder_joined):
+        if self.scenario_payload is None or (since < SCENARIO_S and not self.recorder_joined):
             return
+        if since < 1.0 / SCENARIO_HZ:
+            if not flush:
+                return
+            time.sleep(1.0 / SCENARIO_HZ - since)
+            now = time.monotonic()
         self.recorder_joined = False
         self.scenario_at = now
         self.scenario_pub.put(self.scenario_payload)
@@ -454,6 +461,7 @@ class WorldServer:
         q_out = np.empty((rows, self.n, 2))
         p_out = np.empty((rows, self.n, 2))
         g_out = np.full((rows, 2, 2), np.nan)
+        self._announce_scenario(time.monotonic(), flush=True)   # to a recorder that has just joined
         self.event("started", mode=self.mode)
         self.announce("running")
         started = next_tick = time.monotonic()
@@ -498,6 +506,7 @@ class WorldServer:
                 break
             m.step(self.velocities(k, pending, delayed, alive))
         self.counters.loop_s, self.counters.ticks = time.monotonic() - started, last
+        self._announce_scenario(time.monotonic(), flush=True)   # to one that joined in the run's last second
         metrics = m.summary(g_out[-1, 0], g_out[-1, 1])
         return RunResult(t=np.arange(last + 1 - rows, last + 1) * m.dt, q=q_out, p=p_out, q_gamma=g_out[:, 0],
                          p_gamma=g_out[:, 1], metrics=metrics)
