@@ -29,6 +29,10 @@ SCENARIO_HZ = 1.0
 # its readers (recorder, view) budget what they take.
 TICK = "tick"
 BURST = "burst"
+# A tick or burst key's messages a second that a reader budgets for (times RATE_FACTOR,
+# swarm/transport.py): lockstep runs on loopback reach a few hundred ticks a second
+# (docs/benchmarks.md) and a tick's events are a few per robot, so no run reaches it.
+MAX_TICK_HZ = 2500.0
 
 
 @dataclass(frozen=True)

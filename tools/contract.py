@@ -154,6 +154,21 @@ def laws_table() -> str:
                    law.summary) for law in LAWS.values()))
 
 
+def ros2_topics_table() -> str:
+    """The ROS 2 topics (tools/ros2/topics.py) as docs/ros2.md shows them."""
+    from swarm.tools.ros2 import topics  # the ROS 2 room only when asked for (tests/test_layering.py)
+
+    def bound(t: topics.Topic) -> str:
+        rate = f"{t.per_tick} a tick" if topics.BRIDGE in t.readers else f"{t.max_hz:g} a second"
+        size = f"{t.max_bytes:,} bytes"
+        return f"{size}; {rate}" if set(t.readers) - {topics.RECORDER} else size
+
+    rows = [(f"`{t.topic.replace('{robot}', '<i>') or '(any other)'}`", f"`{t.ros_type}`" if t.ros_type else "",
+             ", ".join(t.writers), ", ".join(t.readers), "tick" if t.pace == topics.TICK else f"{t.pace:g} Hz",
+             bound(t), t.what) for t in (*topics.TOPICS, topics.OTHER)]
+    return table(("topic", "type", "written by", "read by", "pace", "a reader takes at most", "content"), rows)
+
+
 def verbs_table() -> str:
     return table(("verb", "module", "does"), ((f"`swarm {verb}`", f"`{module}`", text)
                                               for verb, (module, text) in VERBS.items()))
@@ -172,5 +187,6 @@ def run(args: argparse.Namespace) -> int:
         print(scenario_schema_text(), end="")
         return 0
     print(f"## Keys\n\n{keys_table()}\n\n## Messages\n\n{messages_section()}\n\n## Scenario keys\n\n"
-          f"{scenario_table()}\n\n{scenario_rules()}\n\n## Laws\n\n{laws_table()}\n\n## Verbs\n\n{verbs_table()}")
+          f"{scenario_table()}\n\n{scenario_rules()}\n\n## Laws\n\n{laws_table()}\n\n## Verbs\n\n{verbs_table()}\n\n"
+          f"## ROS 2 topics\n\n{ros2_topics_table()}")
     return 0

@@ -46,6 +46,9 @@ MAX_CHUNK_BYTES = 2 * MAX_MESSAGE_BYTES
 # A record outside a chunk (a compressed chunk, metadata, an attachment) is read whole.
 MAX_RECORD_BYTES = MAX_CHUNK_BYTES + 4096
 
+# MCAP's channel ids are 16-bit: no file holds more channels than this, whatever lane made them.
+MCAP_CHANNELS = 65_535
+
 # One schema per message type, derived from its declaration (swarm/messages.py).
 SCHEMAS = {kind: cls.json_schema() for kind, cls in MESSAGES.items()}
 
@@ -71,19 +74,23 @@ class RecordingWriter:
                         for kind in SCHEMAS}
         self.writer.add_metadata("swarm", metadata)
         self.channels: dict[str, int] = {}
+        self.channel_count = 0   # every lane's (the swarm's keys, a ROS 2 lane's)
         self.sequence: dict[int, int] = {}
         self.count = 0
         self.closed = False
         self.error: OSError | None = None
 
-    def add(self, key: str, payload: bytes, log_time_ns: int, publish_time_ns: int | None = None) -> None:
+    def add(self, key: str, payload: bytes, log_time_ns: int, publish_time_ns: int | None = None) -> bool:
+        """Write one message; False if it has no channel (MCAP's ids all taken) or the file is closed."""
         if self.closed:
-            return
+            return False
         channel = self.channels.get(key)
         if channel is None:
             kind = message_type(key)
-            channel = self.writer.register_channel(key, "msgpack", self.schemas[kind] if kind else 0)
-            self.channels[key] = channel
+            new = self.register_channel(key, "msgpack", self.schemas[kind] if kind else 0, {})
+            if new is None:
+                return False
+            channel = self.channels[key] = new
             self.sequence[channel] = 0
         try:
             self.writer.add_message(channel, log_time=log_time_ns, data=payload,
@@ -94,6 +101,15 @@ class RecordingWriter:
             raise
         self.sequence[channel] += 1
         self.count += 1
+        return True
+
+    def register_channel(self, topic: str, encoding: str, schema: int, metadata: dict[str, str]) -> int | None:
+        """A new channel's id, or None once MCAP's ids are all taken (the caller counts the drop;
+        the recorder's caps keep a run well below it)."""
+        if self.channel_count >= MCAP_CHANNELS:
+            return None
+        self.channel_count += 1
+        return self.writer.register_channel(topic, encoding, schema, metadata)
 
     def fail(self, error: OSError) -> None:
         """Stop at the first write error: write nothing more (a full disk would only

@@ -20,9 +20,9 @@ import zenoh
 
 from swarm import presence, scenario_keys
 from swarm.config import read_source
-from swarm.keys import HELLO_HZ, Keys, run_key_count
+from swarm.keys import HELLO_HZ, MAX_TICK_HZ, Keys, run_key_count
 from swarm.messages import MESSAGES, BadMessage, Event, RunScenario
-from swarm.tools.record.mcap_file import RecordingWriter, metadata_for, stamp_of
+from swarm.tools.record.mcap_file import MCAP_CHANNELS, RecordingWriter, metadata_for, stamp_of
 from swarm.tools.run.registry import discover
 from swarm.transport import RATE_FACTOR, StopFlag, add_zenoh_arguments, open_session, setup_logging
 from swarm.wire import Message
@@ -50,12 +50,6 @@ def run(args: argparse.Namespace) -> int:
     return main(args, text)
 
 
-# A tick or burst key's messages a second the recorder writes at most (times
-# RATE_FACTOR): lockstep runs on loopback reach a few hundred ticks a second
-# (docs/benchmarks.md) and a tick's events are a few per robot.
-PER_TICK_KEY_HZ = 2500.0
-# MCAP's channel ids are 16-bit: no file holds more channels than this.
-MCAP_CHANNELS = 65_535
 
 
 def max_keys() -> int:
@@ -70,7 +64,7 @@ class Budget:
     """What the recorder lets into the file, per key: a message no larger than its
     type's MAX_BYTES (swarm/messages.py; an unknown key: the wire's default) and at
     most RATE_FACTOR times the key's rate a second (swarm/keys.py; a key of a tick
-    or of bursts: PER_TICK_KEY_HZ, which no run reaches), so a peer with a writer's
+    or of bursts: swarm/keys.py MAX_TICK_HZ, which no run reaches), so a peer with a writer's
     rights cannot fill the disk. What it refuses is counted by reason, for the file's metadata."""
 
     def __init__(self, keys: Keys) -> None:
@@ -82,7 +76,7 @@ class Budget:
     def admit(self, key: str, size: int, now_s: int) -> bool:
         channel = self.keys.channel_of(key) if key.startswith(self.keys.prefix + "/") else None
         limit = MESSAGES[channel.message].MAX_BYTES if channel else Message.MAX_BYTES
-        hz = channel.hz if channel and channel.hz else HELLO_HZ if channel is None else PER_TICK_KEY_HZ
+        hz = channel.hz if channel and channel.hz else HELLO_HZ if channel is None else MAX_TICK_HZ
         per_s = RATE_FACTOR * hz
         reason = "too large" if size > limit else None
         window = self.seen.get(key)
@@ -96,11 +90,14 @@ class Budget:
             window[1] += 1
             reason = "over budget" if window[1] > per_s else None
         if reason:
-            self.drops[reason] += 1
-            if self.drops[reason] == 1:
-                log.warning("recorder: dropped a message on %s: %s (further drops of this kind are only counted)",
-                            key, reason)
+            self.drop(reason, key)
         return reason is None
+
+    def drop(self, reason: str, key: str) -> None:
+        self.drops[reason] += 1
+        if self.drops[reason] == 1:
+            log.warning("recorder: dropped a message on %s: %s (further drops of this kind are only counted)",
+                        key[:200], reason)
 
     def metadata(self) -> dict[str, str]:
         return {reason: str(count) for reason, count in sorted(self.drops.items())}
@@ -141,7 +138,10 @@ def main(args: argparse.Namespace, scenario_text: str) -> int:
                 return
             payload = sample.payload.to_bytes()
             try:
-                writer.add(key, payload, time.time_ns(), stamp_of(payload))
+                if not writer.add(key, payload, time.time_ns(), stamp_of(payload)):
+                    if not writer.closed:
+                        budget.drop("too many keys", key)   # MCAP's channel ids, shared with a ROS 2 lane
+                    return
                 if key == keys.scenario and not scenario_text:
                     keep_scenario(payload)
             except OSError:

@@ -27,8 +27,9 @@ them present once something drives them), subscribes to
 cmd_vel with rmw_zenoh's subscription token and puts the first good Twist
 after each of the robot's sense messages on the robot's command key, echoing
 that sense message's tick. A Twist without rmw_zenoh's attachment, of another
-size, not finite, faster than the scenario allows, or beyond CMD_VEL_PER_TICK
-in one tick is dropped and counted.
+size, not finite, faster than the scenario allows, or beyond cmd_vel's per_tick
+(tools/ros2/topics.py) in one tick is dropped and counted. Every topic, its
+type and QoS come from that table.
 """
 
 from __future__ import annotations
@@ -45,14 +46,13 @@ from dataclasses import dataclass
 
 import zenoh
 
-from swarm import scenario_keys
 from swarm.config import ConfigError
 from swarm.keys import Keys
 from swarm.messages import Command, Leader, Sense, WorldState
-from swarm.tools.ros2 import cdr
-from swarm.tools.ros2.drive import CMD_VEL_PER_TICK, CommandLimits, parse_ranges, read_twist
-from swarm.tools.ros2.graph import DEFAULT_QOS, Graph, attached
-from swarm.tools.ros2.rmw import MAX_DOMAIN, Node, Publisher, Qos
+from swarm.tools.ros2 import cdr, topics
+from swarm.tools.ros2.drive import CommandLimits, parse_ranges, read_twist
+from swarm.tools.ros2.graph import Graph, attached
+from swarm.tools.ros2.rmw import MAX_DOMAIN, Node, Publisher
 from swarm.transport import Drops, StopFlag, add_zenoh_arguments, decoder, open_session, qos, setup_logging
 from swarm.world.scenario import load_scenario
 
@@ -61,8 +61,6 @@ log = logging.getLogger("swarm")
 # How long the publishing thread sleeps without news (s).
 IDLE_S = 0.05
 BRIDGE_NODE = "swarm_bridge"
-# /tf carries every robot each tick: a deeper queue, as tf2's own broadcasters use.
-TF_QOS = Qos(depth=100)
 
 
 def _on_sample(handle: Callable[[str, bytes | zenoh.ZBytes], None]) -> Callable[[zenoh.Sample], None]:
@@ -111,10 +109,8 @@ def domain_of(flag: int | None, environ: dict[str, str]) -> int:
 
 
 def robots_bound() -> int:
-    """The most robots a run may have, robots.count's declared bound (swarm/scenario_keys.py):
-    without --scenario, a state of more is refused, so no message makes the bridge declare
-    nodes and topics without end."""
-    return int(scenario_keys.key("robots", "count").maximum or 0)
+    """Without --scenario, a state of more robots than this is refused (tools/ros2/topics.py)."""
+    return topics.robots_bound()
 
 
 def run(args: argparse.Namespace) -> int:
@@ -157,7 +153,7 @@ class _Robot:
     def __init__(self, bridge: Bridge, robot: int) -> None:
         self.robot = robot
         self.node = bridge.node(f"robot_{robot}")
-        self.odom = bridge.publisher(self.node, f"/robot_{robot}/odom", cdr.ODOMETRY)
+        self.odom = bridge.publisher(self.node, topics.ODOM, robot)
         self.scan: Publisher | None = None   # declared with the robot's first scan: not every run has a laser
         self.last: Sense | None = None
 
@@ -190,13 +186,14 @@ class Bridge:
         self._leader: Leader | None = None
         self._senses: dict[int, Sense] = {}
         self.robots: dict[int, _Robot] = {}
-        self.published: dict[str, int] = {"scan": 0, "odom": 0, "tf": 0, "leader": 0, "clock": 0}
+        self.published = {t.name: 0 for t in topics.TOPICS if topics.BRIDGE in t.writers}
+        self._names: dict[str, str] = {}   # a publisher's key -> its topic's name
         self._shown_state: WorldState | None = None
         self._shown_leader: Leader | None = None
         self.main = self.node(BRIDGE_NODE)
-        self.tf = self.publisher(self.main, "/tf", cdr.TF_MESSAGE, TF_QOS)
-        self.leader = self.publisher(self.main, "/swarm/leader", cdr.ODOMETRY)
-        self.clock = self.publisher(self.main, "/clock", cdr.CLOCK)
+        self.tf = self.publisher(self.main, topics.TF)
+        self.leader = self.publisher(self.main, topics.LEADER)
+        self.clock = self.publisher(self.main, topics.CLOCK_TOPIC)
         self._drive_lock = threading.Lock()
         self._driven: dict[int, _Driven] = {}
         self.driven: dict[str, int] = {"commands": 0}
@@ -206,12 +203,14 @@ class Bridge:
     def node(self, name: str) -> Node:
         return self.graph.node(name)
 
-    def publisher(self, node: Node, topic: str, ros_type: str, qos: Qos = DEFAULT_QOS) -> Publisher:
-        return self.graph.publisher(node, topic, ros_type, qos)
+    def publisher(self, node: Node, topic: topics.Topic, robot: int | None = None) -> Publisher:
+        pub = self.graph.publisher(node, topic.of(robot), topic.ros_type, topic.qos)
+        self._names[pub.key] = topic.name
+        return pub
 
     def put(self, pub: Publisher, payload: bytes) -> None:
         self.graph.put(pub, payload)
-        self.published[pub.topic.rsplit("/", 1)[-1]] += 1
+        self.published[self._names[pub.key]] += 1
 
     # ---- hand-over: zenoh's threads, no work ----
 
@@ -240,7 +239,7 @@ class Bridge:
         assert limits is not None   # set whenever robots are driven
         with self._drive_lock:
             driven.taken += 1
-            if driven.taken > CMD_VEL_PER_TICK:
+            if driven.taken > topics.CMD_VEL.per_tick:
                 self.drops.add("over budget", key)
                 return
         if not attached(sample):
@@ -304,7 +303,8 @@ class Bridge:
 
         def on_cmd_vel(sample: zenoh.Sample) -> None:
             self.on_cmd_vel(robot, sample)
-        self.graph.subscription(self._robot(robot).node, f"/robot_{robot}/cmd_vel", cdr.TWIST, on_cmd_vel)
+        self.graph.subscription(self._robot(robot).node, topics.CMD_VEL.of(robot), topics.CMD_VEL.ros_type,
+                                on_cmd_vel, topics.CMD_VEL.qos)
 
     # ---- publishing: the bridge's own thread ----
 
@@ -356,7 +356,7 @@ class Bridge:
                                           float(sense.velocity[0]), float(sense.velocity[1]), omega))
         if sense.scan is not None:
             if robot.scan is None:
-                robot.scan = self.publisher(robot.node, f"/robot_{sense.robot}/scan", cdr.LASER_SCAN)
+                robot.scan = self.publisher(robot.node, topics.SCAN, sense.robot)
             self.put(robot.scan, cdr.laser_scan(sense.time, sense.robot, sense.scan))
 
     def _publish_state(self, state: WorldState) -> None:

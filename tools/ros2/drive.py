@@ -23,9 +23,6 @@ from swarm.drive import Unicycle
 CDR_LE = b"\x00\x01\x00\x00"
 TWIST_BODY = struct.Struct("<6d")
 TWIST_BYTES = len(CDR_LE) + TWIST_BODY.size
-# Twists taken per driven robot between two of its sense messages (one tick); more are a flood,
-# dropped before they are read. A controller at 4 × the tick rate still fits.
-CMD_VEL_PER_TICK = 8
 # A command's speed may exceed what the scenario allows by this fraction (rounding of the
 # controller's own arithmetic); beyond it the Twist is not a command of this robot.
 SPEED_SLACK = 1e-6

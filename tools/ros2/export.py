@@ -30,7 +30,7 @@ from mcap.writer import CompressionType, Writer
 from swarm.keys import Keys, message_type
 from swarm.messages import BadMessage, Command, Leader, Sense, WorldState
 from swarm.tools.record.mcap_file import read_recording
-from swarm.tools.ros2 import cdr
+from swarm.tools.ros2 import cdr, topics
 from swarm.tools.run.preflight import export_targets
 
 # What rosbag2's MCAP writer records of a publisher's QoS: one profile, reliable and volatile,
@@ -71,7 +71,9 @@ class _Bag:
         self.sequence: Counter[int] = Counter()
         self.written: Counter[str] = Counter()
 
-    def add(self, topic: str, ros_type: str, payload: bytes, log_time: int) -> None:
+    def add(self, row: topics.Topic, robot: int | None, payload: bytes, log_time: int) -> None:
+        """A sample of a topic of the table (tools/ros2/topics.py), of one robot for a per-robot one."""
+        topic, ros_type = row.of(robot), row.ros_type
         channel = self.channels.get(topic)
         if channel is None:
             if ros_type not in self.schemas:
@@ -129,21 +131,21 @@ def export(source: str, target: str) -> Exported:
             if isinstance(message, WorldState):
                 poses = [(i, float(message.q[i, 0]), float(message.q[i, 1]), headings.get((i, message.tick), 0.0))
                          for i in range(len(message.q)) if message.alive[i]]
-                bag.add("/tf", cdr.TF_MESSAGE, cdr.tf_message(message.time, poses), log_time)
-                bag.add("/clock", cdr.CLOCK, cdr.clock(message.time), log_time)
+                bag.add(topics.TF, None, cdr.tf_message(message.time, poses), log_time)
+                bag.add(topics.CLOCK_TOPIC, None, cdr.clock(message.time), log_time)
             elif isinstance(message, Leader):
-                bag.add("/swarm/leader", cdr.ODOMETRY, cdr.leader_odometry(message.time, message), log_time)
+                bag.add(topics.LEADER, None, cdr.leader_odometry(message.time, message), log_time)
             elif isinstance(message, Sense):
-                bag.add(f"/robot_{message.robot}/odom", cdr.ODOMETRY,
+                bag.add(topics.ODOM, message.robot,
                         cdr.robot_odometry(message.time, message.robot, message.pose, message.velocity), log_time)
                 if message.scan is not None:
-                    bag.add(f"/robot_{message.robot}/scan", cdr.LASER_SCAN,
-                            cdr.laser_scan(message.time, message.robot, message.scan), log_time)
+                    bag.add(topics.SCAN, message.robot, cdr.laser_scan(message.time, message.robot, message.scan),
+                            log_time)
             else:
                 v = message.velocity
                 payload = (cdr.twist(float(v[0]), float(v[1])) if message.model == "unicycle"
                            else cdr.planar_twist(float(v[0]), float(v[1])))
-                bag.add(f"/robot_{message.robot}/cmd_vel", cdr.TWIST, payload, log_time)
+                bag.add(topics.CMD_VEL, message.robot, payload, log_time)
         writer.finish()
     result.written = bag.written
     return result

@@ -7,10 +7,13 @@ keeps a ROS 2 message's (rosbag2's own MCAP storage does the same): the
 sequence number as the message's ``sequence``, the source timestamp as its
 ``publish_time`` and the publisher's GID in the channel's metadata, one
 channel per key and publisher. A sample without that attachment is dropped
-and counted, as rmw_zenoh's own subscribers drop it. Bounded as the recorder bounds the swarm's keys: a
-sample larger than MAX_BYTES, more than RATE_FACTOR × MAX_HZ a second on one
-key, or a key beyond MAX_CHANNELS is dropped and counted (the file's
-``ros2 drops`` metadata).
+and counted, as rmw_zenoh's own subscribers drop it. Bounded as the recorder
+bounds the swarm's keys, by the topic table (tools/ros2/topics.py; a key of no
+declared topic by its OTHER row): a sample larger than its topic's max_bytes,
+more than RATE_FACTOR × its recorder_hz a second on one key, more than
+OTHER_KEYS keys of undeclared topics, or a channel beyond the table's
+max_channels (or MCAP's channel ids, which the swarm's own keys share) is
+dropped and counted (the file's ``ros2 drops`` metadata).
 """
 
 from __future__ import annotations
@@ -24,31 +27,42 @@ from collections import Counter
 import zenoh
 from mcap.writer import Writer
 
-from swarm.messages import Sense
 from swarm.tools.record.mcap_file import RecordingWriter
+from swarm.tools.ros2 import topics
 from swarm.tools.ros2.bridge import domain_of
-from swarm.tools.ros2.rmw import ATTACHMENT_SIZE, Attachment, WireError
+from swarm.tools.ros2.rmw import ATTACHMENT_SIZE, Attachment, WireError, dds_type_name, demangle
 from swarm.transport import RATE_FACTOR
 
 log = logging.getLogger("swarm")
 
-# A ROS 2 sample is never more than what it is made of: a scan at most a sense message.
-MAX_BYTES = Sense.MAX_BYTES
-# Samples a second on one key, times RATE_FACTOR: /tf and /clock once a tick, a scan once a tick,
-# and lockstep runs on loopback reach a few hundred ticks a second (as the recorder's tick keys).
-MAX_HZ = 2500.0
-# Channels (key and publisher) at most: a few per robot for the largest run the bridge serves.
-MAX_CHANNELS = 10_000
+
+
+def topic_of_key(key: str) -> topics.Topic:
+    """The declared topic of an rmw_zenoh key ``<domain>/<topic>/<DDS type>/<hash>`` (OTHER if none)."""
+    parts = key.split("/")
+    if len(parts) < 4:
+        return topics.OTHER
+    dds = parts[-2]
+    for row in topics.TOPICS:
+        if dds_type_name(row.ros_type) == dds:
+            found = topics.topic_of("/" + demangle("/".join(parts[1:-2])), row.ros_type)
+            if found is not topics.OTHER:
+                return found
+    return topics.OTHER
 
 
 class Ros2Lane:
     """What of the ROS 2 keys goes into a recording; call add under the recorder's lock."""
 
-    def __init__(self, writer: Writer, domain: int) -> None:
-        self.writer = writer
+    def __init__(self, recording: RecordingWriter, domain: int, robots: int | None = None) -> None:
+        self.recording = recording
+        self.writer: Writer = recording.writer
         self.domain = domain
+        self.max_channels = topics.max_channels(robots)
+        self.other_keys = 0
         self.channels: dict[tuple[str, str], int] = {}
-        self.seen: dict[str, list[int]] = {}   # key -> [this second, samples in it]
+        # key -> [this second, samples in it, its topic's max_bytes, samples a second it may bring]
+        self.seen: dict[str, list[int]] = {}
         self.drops: Counter[str] = Counter()
         self.count = 0
 
@@ -59,19 +73,21 @@ class Ros2Lane:
                         key[:200], reason)
 
     def admit(self, key: str, size: int, now_s: int) -> bool:
-        if size > MAX_BYTES:
-            self._drop("too large", key)
-            return False
         window = self.seen.get(key)
         if window is None:
-            if len(self.seen) >= MAX_CHANNELS:
+            topic = topic_of_key(key)
+            if len(self.seen) >= self.max_channels or (topic is topics.OTHER and self.other_keys >= topics.OTHER_KEYS):
                 self._drop("too many keys", key)
                 return False
-            window = self.seen[key] = [now_s, 0]
+            self.other_keys += topic is topics.OTHER
+            window = self.seen[key] = [now_s, 0, topic.max_bytes, int(RATE_FACTOR * topic.recorder_hz())]
+        if size > window[2]:
+            self._drop("too large", key)
+            return False
         if window[0] != now_s:
             window[0], window[1] = now_s, 0
         window[1] += 1
-        if window[1] > RATE_FACTOR * MAX_HZ:
+        if window[1] > window[3]:
             self._drop("over budget", key)
             return False
         return True
@@ -88,10 +104,12 @@ class Ros2Lane:
         gid = parsed.gid.hex()
         channel = self.channels.get((key, gid))
         if channel is None:
-            if len(self.channels) >= MAX_CHANNELS:
+            new = None if len(self.channels) >= self.max_channels else \
+                self.recording.register_channel(key, "cdr", 0, {"gid": gid, "attachment": "rmw_zenoh"})
+            if new is None:
                 self._drop("too many keys", key)
                 return
-            channel = self.writer.register_channel(key, "cdr", 0, {"gid": gid, "attachment": "rmw_zenoh"})
+            channel = new
             self.channels[(key, gid)] = channel
         # MCAP's sequence is a uint32 and publish_time a uint64: a hostile int64 is folded, not refused
         sequence = parsed.sequence % 2**32
@@ -107,7 +125,7 @@ def subscribe(session: zenoh.Session, writer: RecordingWriter, domain_flag: int 
               failed: threading.Event) -> Ros2Lane:
     """The recorder's subscriber on ``<domain>/**``: each admitted sample written under the
     recorder's lock; a write error sets failed (the recorder then stops, as for its own keys)."""
-    lane = Ros2Lane(writer.writer, domain_of(domain_flag, dict(os.environ)))
+    lane = Ros2Lane(writer, domain_of(domain_flag, dict(os.environ)))
 
     def on_sample(sample: zenoh.Sample) -> None:
         key = str(sample.key_expr)

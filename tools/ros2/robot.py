@@ -14,8 +14,10 @@ It says hello and holds the robot's liveliness token as `swarm robot` does
 STALE_TICKS ticks it puts a zero Twist and says so in one line; it steps
 again once all three are back.
 
-Every ROS 2 message is hostile: more than MAX_SAMPLES_PER_S a second on a
-topic, a sample without rmw_zenoh's attachment, a scan beyond MAX_SCAN_BYTES or MAX_BEAMS, one whose geometry is not a
+Every ROS 2 message is hostile, bounded by its type's row of the topic table
+(tools/ros2/topics.py, whatever topic it comes on): more than max_hz a second
+on a topic, a sample larger than max_bytes or without rmw_zenoh's attachment,
+a scan of more beams than a scenario may declare, one whose geometry is not a
 scanner's, an odometry that is not finite or lies outside the world's
 bounds is dropped and counted. Beams that are not finite or not within
 [range_min, range_max] (REP 117's NaN and ±inf among them) read as misses,
@@ -46,7 +48,7 @@ from swarm.keys import Keys
 from swarm.limits import leader_problem, within
 from swarm.messages import Leader, Scan, Sense
 from swarm.robot import Brain
-from swarm.tools.ros2 import cdr
+from swarm.tools.ros2 import cdr, topics
 from swarm.tools.ros2.bridge import domain_of
 from swarm.tools.ros2.graph import Graph, attached
 from swarm.transport import Drops, StopFlag, decoding_callback, open_session, setup_logging
@@ -56,18 +58,11 @@ log = logging.getLogger("swarm")
 
 # Scans, odometry or γ older than this many ticks stop the robot (a zero Twist).
 STALE_TICKS = 5
-# A scan of more beams, or of more bytes on the wire, is not one of a laser this robot carries
-# (an URG-04LX has 682 beams, a 0.25° 360° scanner 1440): dropped before it is decoded.
-MAX_BEAMS = 16384
-MAX_SCAN_BYTES = 2 * 4 * MAX_BEAMS + 1024      # ranges and intensities of float32, a header
-MAX_ODOM_BYTES = 4096                          # an Odometry is ~ 700 bytes with its frame names
-MAX_RANGE_M = 1000.0                           # no laser of a ground robot sees further
+# No laser of a ground robot sees further (m); the world's range is bounded by the world's size.
+MAX_RANGE_M = 1000.0
 # A scan's beams may span 2π up to float32 rounding of angle_increment (LaserScan holds float32).
 FULL_CIRCLE_SLACK = 1e-5
 WATCH_S = 0.1   # how often the main thread looks for silence
-# Samples a second one topic may bring; more are dropped before they are read. Above any laser's
-# scan rate (an URG-04LX scans at 10 Hz, a UTM-30LX at 40) and any base's odometry (a Kobuki's 50 Hz).
-MAX_SAMPLES_PER_S = 200
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -94,9 +89,9 @@ def config_of(args: argparse.Namespace, dt: float) -> RosRobotConfig:
     if not namespace.startswith("/"):
         namespace = "/" + namespace
     return RosRobotConfig(robot=args.robot, domain=domain_of(args.ros_domain, dict(os.environ)), namespace=namespace,
-                          scans=tuple(resolve(namespace, t) for t in (args.scan or ["scan"])),
-                          odom=resolve(namespace, args.odom or "odom"),
-                          cmd_vel=resolve(namespace, args.cmd_vel or "cmd_vel"), dt=dt, prefix=args.prefix)
+                          scans=tuple(resolve(namespace, t) for t in (args.scan or [topics.SCAN.name])),
+                          odom=resolve(namespace, args.odom or topics.ODOM.name),
+                          cmd_vel=resolve(namespace, args.cmd_vel or topics.CMD_VEL.name), dt=dt, prefix=args.prefix)
 
 
 def run(args: argparse.Namespace) -> int:
@@ -120,7 +115,7 @@ def scan_of(message: Any) -> tuple[Scan | None, str, int]:
     start, increment = float(message.angle_min), float(message.angle_increment)
     low, high = float(message.range_min), float(message.range_max)
     n = len(ranges)
-    if not 1 <= n <= MAX_BEAMS:
+    if not 1 <= n <= topics.beams_bound():
         return None, "beam count", 0
     if not (math.isfinite(start) and math.isfinite(increment) and increment != 0.0 and abs(start) <= 2 * math.pi):
         return None, "scan geometry", 0
@@ -188,7 +183,7 @@ class RosRobot:
         self.lock = threading.Lock()
         self.stale_s = STALE_TICKS * config.dt
         self.node = graph.node(f"swarm_robot_{config.robot}", config.namespace)
-        self.twist_pub = graph.publisher(self.node, config.cmd_vel, cdr.TWIST)
+        self.twist_pub = graph.publisher(self.node, config.cmd_vel, topics.CMD_VEL.ros_type, topics.CMD_VEL.qos)
         self.scans: dict[str, tuple[float, Scan]] = {}
         self.pose: tuple[float, np.ndarray] | None = None
         self.pose_stamp = -math.inf   # the newest odometry's header stamp (s)
@@ -200,29 +195,29 @@ class RosRobot:
         self._rate_lock = threading.Lock()
         self._windows: dict[str, list[int]] = {}   # key -> [this second, samples in it]
         for topic in config.scans:
-            graph.subscription(self.node, topic, cdr.LASER_SCAN, self._scan_callback(topic))
-        graph.subscription(self.node, config.odom, cdr.ODOMETRY, self.on_odom)
+            graph.subscription(self.node, topic, topics.SCAN.ros_type, self._scan_callback(topic), topics.SCAN.qos)
+        graph.subscription(self.node, config.odom, topics.ODOM.ros_type, self.on_odom, topics.ODOM.qos)
 
     def _scan_callback(self, topic: str) -> Callable[[zenoh.Sample], None]:
         def on_scan(sample: zenoh.Sample) -> None:
             self.on_scan(topic, sample)
         return on_scan
 
-    def _over_budget(self, key: str) -> bool:
+    def _over_budget(self, key: str, max_hz: float) -> bool:
         second = int(time.monotonic())
         with self._rate_lock:
             window = self._windows.setdefault(key, [second, 0])   # keys: only the few subscribed to
             if window[0] != second:
                 window[0], window[1] = second, 0
             window[1] += 1
-            return window[1] > MAX_SAMPLES_PER_S
+            return window[1] > max_hz
 
-    def _payload(self, sample: zenoh.Sample, limit: int) -> bytes | None:
+    def _payload(self, sample: zenoh.Sample, topic: topics.Topic) -> bytes | None:
         key = str(sample.key_expr)
-        if self._over_budget(key):
+        if self._over_budget(key, topic.max_hz):
             self.drops.add("over budget", key)
             return None
-        if len(sample.payload) > limit:
+        if len(sample.payload) > topic.max_bytes:
             self.drops.add("too large", key)
             return None
         if not attached(sample):
@@ -231,11 +226,11 @@ class RosRobot:
         return sample.payload.to_bytes()
 
     def on_scan(self, topic: str, sample: zenoh.Sample) -> None:
-        payload = self._payload(sample, MAX_SCAN_BYTES)
+        payload = self._payload(sample, topics.SCAN)
         if payload is None:
             return
         try:
-            message = cdr.deserialize(payload, cdr.LASER_SCAN)
+            message = cdr.deserialize(payload, topics.SCAN.ros_type)
             scan, why, misses = scan_of(message)
         except cdr.WireError:
             self.drops.add("not CDR", str(sample.key_expr))
@@ -254,11 +249,11 @@ class RosRobot:
                     self._step()
 
     def on_odom(self, sample: zenoh.Sample) -> None:
-        payload = self._payload(sample, MAX_ODOM_BYTES)
+        payload = self._payload(sample, topics.ODOM)
         if payload is None:
             return
         try:
-            message = cdr.deserialize(payload, cdr.ODOMETRY)
+            message = cdr.deserialize(payload, topics.ODOM.ros_type)
             pose, why = pose_of(message)
         except cdr.WireError:
             self.drops.add("not CDR", str(sample.key_expr))
