@@ -2,6 +2,16 @@
 
 A bar drawn into a log file is a stream of carriage returns that no one
 reads; a line every ten seconds says the job is alive and how far it got.
+Work made of a few long steps (a bench's runs) says each step as it begins
+(step()), at once, whatever the interval, and nothing in between.
+
+The rate behind "about N s left" is counted from when the work began: the
+first step() or, for work that only counts, the first time the count moves
+(from then on, the units done since over the time since).
+Counted from the start of the clock it would include what came before the
+first unit (processes starting, a pool forking, trials resumed from a file)
+and put the first estimates far too high (a 4 s start-up before a 10 s line:
+67 % too high) or too low.
 """
 
 from __future__ import annotations
@@ -9,6 +19,7 @@ from __future__ import annotations
 import sys
 import time
 from collections.abc import Callable
+from types import TracebackType
 from typing import TextIO
 
 # A non-terminal stderr gets a progress line this often, s.
@@ -16,50 +27,89 @@ LINE_S = 10.0
 
 
 class Progress:
-    """update(n) / set(n) / postfix(text) / close(), like the part of tqdm we use."""
+    """update(n) / set(n) / postfix(text) / step(text) / close(), like the part of tqdm we use;
+    a context manager that closes."""
 
     def __init__(self, total: int | None, unit: str, desc: str, stream: TextIO | None = None,
                  clock: Callable[[], float] = time.monotonic, every: float = LINE_S,
-                 terminal: bool | None = None) -> None:
+                 terminal: bool | None = None, initial: int = 0) -> None:
         self.stream = stream or sys.stderr
         self.terminal = self.stream.isatty() if terminal is None else terminal
         self.total, self.unit, self.desc = total, unit, desc
         self.clock, self.every = clock, every
-        self.n = 0
-        self.text = ""
+        self.n = initial
+        self.text = self.doing = ""   # postfix(): a figure of the work; step(): what it does now
         self.started = self.said = clock()
+        self.began: tuple[float, int] | None = None   # (time, count) the rate is counted from
         self.lines = 0
         self.bar = None
         if self.terminal:
             from tqdm import tqdm  # only where a bar is drawn (the light install has no tqdm)
-            self.bar = tqdm(total=total, unit=unit, desc=desc, file=self.stream, leave=False)
+            self.bar = tqdm(total=total, unit=unit, desc=desc, file=self.stream, leave=False, initial=initial)
+
+    def __enter__(self) -> Progress:
+        return self
+
+    def __exit__(self, kind: type[BaseException] | None, error: BaseException | None,
+                 trace: TracebackType | None) -> None:
+        self.close()
 
     def update(self, n: int = 1) -> None:
         self.set(self.n + n)
 
     def set(self, n: int) -> None:
+        if self.began is None and n != self.n:
+            self._begin(n)   # the units done by now were done before the rate's first instant
         self.n = n
         if self.bar is not None:
             self.bar.n = n
             self.bar.refresh()
-        elif self.clock() - self.said >= self.every:
+        elif not self.doing and self.clock() - self.said >= self.every:   # a step says itself
             self._line()
+
+    def _begin(self, n: int) -> None:
+        self.began = (self.clock(), n)
+        if self.bar is not None:   # tqdm's own rate: (n - initial) / (now - start_t), on its clock (time.time)
+            self.bar.initial, self.bar.start_t = n, time.time()
 
     def postfix(self, text: str) -> None:
         self.text = text
+        self._show()
+
+    def step(self, text: str) -> None:
+        """What the work does now (n of total already done): a line at once off a terminal."""
+        if self.began is None:
+            self._begin(self.n)
+        self.doing = text
+        self._show()
+        if self.bar is None:
+            self._line()
+
+    def _suffix(self) -> str:
+        return "; ".join(t for t in (self.doing, self.text) if t)
+
+    def _show(self) -> None:
         if self.bar is not None:
-            self.bar.set_postfix_str(text, refresh=True)
+            self.bar.set_postfix_str(self._suffix(), refresh=True)
+
+    def left_s(self) -> float | None:
+        """Seconds to the end at the rate since the work began; None before a rate is known."""
+        if not self.total or self.began is None:
+            return None
+        since, done = self.clock() - self.began[0], self.n - self.began[1]
+        return (self.total - self.n) * since / done if done > 0 and since > 0 else None
 
     def _line(self) -> None:
         self.said = self.clock()
         elapsed = self.said - self.started
         if self.total:
             done = f"{self.n}/{self.total} {self.unit}s ({100.0 * self.n / self.total:.0f}%)"
-            rate = self.n / elapsed if elapsed > 0 else 0.0
-            left = f", about {(self.total - self.n) / rate:.0f} s left" if rate > 0 else ""
+            left_s = self.left_s()
+            left = "" if left_s is None or self.n >= self.total else f", about {left_s:.0f} s left"
         else:
             done, left = f"{self.n} {self.unit}s", ""
-        print(f"{self.desc}: {done} after {elapsed:.0f} s{left}{'; ' + self.text if self.text else ''}",
+        suffix = self._suffix()
+        print(f"{self.desc}: {done} after {elapsed:.0f} s{left}{'; ' + suffix if suffix else ''}",
               file=self.stream, flush=True)
         self.lines += 1
 
@@ -73,5 +123,8 @@ class Progress:
     def close(self) -> None:
         if self.bar is not None:
             self.bar.close()
+            self.bar = None
         elif self.lines:   # a job long enough to have said something says that it ended
+            self.doing = ""   # the last step is over
             self._line()
+            self.lines = 0

@@ -95,8 +95,8 @@ def _sweep(args: argparse.Namespace, plan: Plan, client: Any) -> int:
     out = Path(args.out or f"sweep-{plan.name}")
     log = sweep_store.TrialLog(out, plan, args.resume)
     pending = [t for t in plan.trials if t.key not in log.rows]
-    progress = Progress(len(plan.trials), "trial", f"sweep {plan.name}")
-    progress.set(len(plan.trials) - len(pending))
+    # the trials done before are its initial count, not work of this run's rate
+    progress = Progress(len(plan.trials), "trial", f"sweep {plan.name}", initial=len(plan.trials) - len(pending))
     if log.rows or log.dropped:
         progress.write(f"sweep {plan.name}: resuming: {len(log.rows)} of {len(plan.trials)} trials done"
                        + (f"; {log.dropped} unreadable lines of {log.path} skipped" if log.dropped else ""))
