@@ -110,6 +110,25 @@ def swarm_verb(tmp_path: Path, verb: str, *args: str):
         assert not left, f"orphaned processes: {left}"
 
 
+def descendants(pid: int) -> set[int]:
+    """The pids of pid's children, theirs, and so on, as /proc has them now (a pool's forkserver
+    and its workers under a study)."""
+    parents: dict[int, list[int]] = {}
+    for stat in Path("/proc").glob("[0-9]*/stat"):
+        try:
+            fields = stat.read_text().rsplit(")", 1)[1].split()
+        except (OSError, IndexError):   # gone while we looked
+            continue
+        parents.setdefault(int(fields[1]), []).append(int(stat.parent.name))
+    found, todo = set(), [pid]
+    while todo:
+        for child in parents.get(todo.pop(), []):
+            if child not in found:
+                found.add(child)
+                todo.append(child)
+    return found
+
+
 def observer(up: SwarmUp):
     """A client session on the run's router (once it is up), multicast scouting off, with
     the run's observer credentials unless it is `--open`: it reads what an observer may,

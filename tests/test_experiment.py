@@ -1,6 +1,15 @@
-"""A small version of the paper's multi-obstacle study (Sec. VI, Fig. 8)."""
+"""A small version of the paper's multi-obstacle study (Sec. VI, Fig. 8), and Ctrl-C on one."""
+
+import os
+import re
+import signal
+import subprocess
+import threading
+import time
 
 import numpy as np
+import pytest
+from processes import alive, descendants, spawn, swarm_command
 
 from swarm.tools.studies.experiment import Study, Trial, batches, run_experiment, run_trials
 from swarm.world.layouts import lattice, min_gap, random_layout
@@ -56,3 +65,55 @@ def test_batches_keep_one_swarm_size_and_every_worker_busy():
     assert sorted(i for g in groups for i in g) == list(range(len(trials)))
     assert all(len({trials[i].robots for i in g}) == 1 and len(g) <= 8 for g in groups)
     assert max(len(g) for g in batches(trials[:6], size=64, workers=2)) == 3
+
+
+# A study long enough to be cut: 60 trials of 10 robots over the paper's 300 s, one per pool task.
+STUDY = ["experiment", "lattice", "--delta", "1.4", "--robots", "10", "--trials", "60", "--workers", "2",
+         "--batch", "1"]
+
+
+@pytest.mark.integration
+@pytest.mark.parametrize("to", ["process", "group"])
+def test_ctrl_c_stops_the_pool_and_prints_the_finished_trials_as_a_partial_table(to):
+    """SIGINT once a progress line says trials are done (to the study alone, or to its whole
+    process group as a terminal's Ctrl-C): exit 130, the table of the trials finished so far
+    marked partial, and none of the pool's processes left."""
+    proc = spawn(swarm_command(STUDY), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    assert proc.stdout is not None and proc.stderr is not None   # both piped
+    stdout, stderr = proc.stdout, proc.stderr
+    lines: list[str] = []
+    reader = threading.Thread(target=lambda: lines.extend(iter(stderr.readline, "")), daemon=True)
+    reader.start()
+    try:
+        deadline, seen = time.monotonic() + 240.0, 0
+        while not seen:
+            assert proc.poll() is None and time.monotonic() < deadline, "".join(lines)
+            seen = max((int(m[1]) for line in list(lines) if (m := re.match(r"lattice: (\d+)/60 trials", line))),
+                       default=0)
+            time.sleep(0.05)
+        pool = descendants(proc.pid)
+        assert pool, "the study has no pool"
+        if to == "group":
+            os.killpg(proc.pid, signal.SIGINT)
+        else:
+            proc.send_signal(signal.SIGINT)
+        assert proc.wait(timeout=60) == 130   # a generous bound: seconds, on a loaded machine
+        out = stdout.read()
+        reader.join(timeout=10)
+    finally:
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGKILL)
+            proc.wait()
+    err = "".join(lines)
+    assert "Traceback" not in err, err
+    cut = re.search(r"^partial: (\d+) of 60 trials finished \(interrupted\)$", out, re.MULTILINE)
+    assert cut, out
+    finished = int(cut[1])
+    assert seen <= finished < 60
+    assert f"interrupted: {finished} of 60 trials finished" in err
+    row = re.search(r"^\| 1\.4 \| 10 \| (\d+) \| (\d\.\d\d) ± ", out, re.MULTILINE)
+    assert row and int(row[1]) == finished, out
+    deadline = time.monotonic() + 30.0   # the forkserver leaves once its parent has gone
+    while any(alive(p) for p in pool) and time.monotonic() < deadline:
+        time.sleep(0.05)
+    assert not [p for p in pool if alive(p)], "orphaned pool processes"

@@ -16,9 +16,8 @@ import argparse
 import dataclasses
 import json
 import os
+import sys
 from collections.abc import Iterable, Sequence
-from concurrent.futures import ProcessPoolExecutor
-from contextlib import ExitStack
 from pathlib import Path
 
 import numpy as np
@@ -27,6 +26,7 @@ from swarm.escape import METHODS as ESCAPE_METHODS
 from swarm.laws import LAWS
 from swarm.tools.markdown import table
 from swarm.tools.progress import Progress
+from swarm.tools.studies.sweep_run import pooled
 from swarm.tools.studies.trial_metrics import trial_metrics
 from swarm.world.batch import simulate_batch
 from swarm.world.engine import RunResult, simulate
@@ -40,6 +40,8 @@ DURATION = {"lattice": 300.0, "random-layout": 500.0, "pocket": 400.0, "box": 20
 # a trap is its own scenario, obstacles included, with only count and seed changed.
 BASE = "diamond"
 TRAPS = {"pocket": "pocket", "box": "kobuki_box"}
+# `swarm experiment`'s exit code when Ctrl-C cut it short (128 + SIGINT, as a shell reports it).
+INTERRUPTED_EXIT = 130
 # Trials per batch: numpy's per-call cost is shared by more trials up to a few
 # hundred (docs/benchmarks.md, "Experiments"); a batch of 256 trials of 20
 # robots without paths (world/batch.py) holds a few MB.
@@ -194,14 +196,27 @@ def run_experiment(study: Study) -> dict:
     duration = study.duration or DURATION[study.name]
     trials = [Trial(study.name, d, n, study.seed + k, study.law, duration, study.base, study.escape)
               for d in deltas for n in study.robots for k in range(study.trials)]
-    rows = run_trials(trials, study.workers, study.batch, study.name)
+    partial = None
+    try:
+        rows = run_trials(trials, study.workers, study.batch, study.name)
+    except Interrupted as cut:
+        rows, partial = cut.rows, {"trials": len(cut.rows), "of": len(trials)}
     groups: dict[tuple, list] = {}
     for row in rows:
         groups.setdefault((row["delta"], row["robots"]), []).append(row)
     escape = trial_scenario(trials[0]).escape
-    return {"experiment": study.name, "law": study.law, "duration": duration, "seed": study.seed,
-            "escape": dataclasses.asdict(escape) if escape.enabled else None,
-            "results": [summarise(groups[key]) for key in sorted(groups)]}
+    report = {"experiment": study.name, "law": study.law, "duration": duration, "seed": study.seed,
+              "escape": dataclasses.asdict(escape) if escape.enabled else None,
+              "results": [summarise(groups[key]) for key in sorted(groups)]}
+    return report if partial is None else {**report, "partial": partial}
+
+
+class Interrupted(Exception):
+    """Ctrl-C during a study: the rows of the trials that finished before it, in trial order."""
+
+    def __init__(self, rows: list[dict], total: int) -> None:
+        super().__init__(f"interrupted: {len(rows)} of {total} trials finished")
+        self.rows, self.total = rows, total
 
 
 def batches(trials: Sequence[Trial], size: int, workers: int) -> list[list[int]]:
@@ -222,25 +237,34 @@ def run_trials(trials: Sequence[Trial], workers: int, batch: int, name: str = ""
     batched=True steps even batches of one through world/batch.py (`swarm bench study`)."""
     batched = batch > 1 if batched is None else batched
     groups = batches(trials, batch, workers) if batched else [[i] for i in range(len(trials))]
-    parts = [[trials[i] for i in group] for group in groups]
-    task = run_batch if batched else _one
+    chunks = max(1, len(groups) // (max(1, workers) * 16))
+    rows_of: dict[int, list[dict]] = {}
     bar = Progress(len(trials), "trial", name)
-    rows: list[dict] = []
-    with ExitStack() as stack:
-        if workers > 1:
-            pool = stack.enter_context(ProcessPoolExecutor(workers))
-            chunks = max(1, len(parts) // (workers * 16))
-            done: Iterable[list[dict]] = pool.map(task, parts, chunksize=chunks)
-        else:
-            done = map(task, parts)
-        for part in done:
-            rows += part
-            bar.update(len(part))
+
+    def done(result: tuple[int, list[dict]]) -> None:
+        rows_of[result[0]] = result[1]
+        bar.update(len(result[1]))
+
+    try:
+        pooled(_run_part, ((k, batched, [trials[i] for i in group]) for k, group in enumerate(groups)), workers,
+               done, chunks)
+    except KeyboardInterrupt:   # the pool is gone; what finished is kept, in trial order
+        bar.close()
+        finished = sorted(((i, row) for k, rows in rows_of.items() for i, row in zip(groups[k], rows, strict=True)),
+                          key=lambda pair: pair[0])
+        raise Interrupted([row for _, row in finished], len(trials)) from None
     bar.close()
     ordered: list[dict] = [{}] * len(trials)
-    for i, row in zip((i for group in groups for i in group), rows, strict=True):
-        ordered[i] = row
+    for k, rows in rows_of.items():
+        for i, row in zip(groups[k], rows, strict=True):
+            ordered[i] = row
     return ordered
+
+
+def _run_part(part: tuple[int, bool, list[Trial]]) -> tuple[int, list[dict]]:
+    """A pool task: (its index, batched, its trials) -> (its index, their rows)."""
+    index, batched, trials = part
+    return index, run_batch(trials) if batched else _one(trials)
 
 
 def _one(trials: Sequence[Trial]) -> list[dict]:
@@ -263,17 +287,24 @@ def example_paths(report: dict, base: str) -> tuple[Trial, Scenario, RunResult]:
 def run(args: argparse.Namespace) -> int:
     study = Study.from_args(args)
     report = run_experiment(study)
-    if args.plots:
+    partial = report.get("partial")
+    if partial is not None:   # Ctrl-C: the table of what finished, said to be partial; no figures
+        print(f"swarm experiment: interrupted: {partial['trials']} of {partial['of']} trials finished; the table "
+              "has those" + (", no figures" if args.plots else ""), file=sys.stderr)
+    elif args.plots:
         from swarm.tools.figures import experiment_figures
         experiment_figures(report, example_paths(report, study.base), Path(args.plots))
         if args.baseline and report.get("escape"):
             from swarm.tools.figures import escape_comparison
             escape_comparison(json.loads(Path(args.baseline).read_text()), report, Path(args.plots))
+    code = 0 if partial is None else INTERRUPTED_EXIT
     if args.json:
         print(json.dumps(report))
-        return 0
+        return code
     escape = f", escape {report['escape']['method']}" if report.get("escape") else ""
     print(f"{report['experiment']}, law {report['law']}{escape}, {report['duration']:.0f} s")
+    if partial is not None:
+        print(f"partial: {partial['trials']} of {partial['of']} trials finished (interrupted)")
     cells = []
     for r in report["results"]:
         md = (f"{r['min_distance_mean']:.3f} ± {r['min_distance_std']:.3f}" if r["min_distance_mean"] is not None
@@ -285,4 +316,4 @@ def run(args: argparse.Namespace) -> int:
                       md, r["collisions"], ve, pe))
     print(table(("delta", "n", "trials", "pass rate", "min distance (m)", "collisions", "max vel. error (m/s)",
                  "max pos. error (m)"), cells, "rrrrrrrr"))
-    return 0
+    return code

@@ -9,7 +9,7 @@ from __future__ import annotations
 import multiprocessing
 import signal
 from collections.abc import Callable, Iterable, Sequence
-from typing import Any
+from typing import Any, TypeVar
 
 from swarm.tools.studies.trial_metrics import trial_metrics
 from swarm.world.batch import simulate_batch
@@ -19,6 +19,8 @@ from swarm.world.scenario import Scenario
 # A task: (trial key, scenario) pairs; its result: (trial key, metrics) pairs.
 Task = Sequence[tuple[str, Scenario]]
 Rows = list[tuple[str, dict[str, Any]]]
+T = TypeVar("T")
+R = TypeVar("R")
 
 
 def run_batch(scenarios: Sequence[Scenario]) -> list[RunResult]:
@@ -44,13 +46,21 @@ def _ignore_sigint() -> None:
 
 
 def run_local(tasks: Iterable[Task], workers: int, done: Callable[[Rows], None]) -> None:
-    """Every task, in a pool of this many processes (1: in this process); done(rows)
-    as each task finishes, in the order they finish."""
+    """Every task of a sweep, as pooled() runs them."""
+    pooled(run_task, tasks, workers, done)
+
+
+def pooled(run: Callable[[T], R], tasks: Iterable[T], workers: int, done: Callable[[R], None],
+           chunksize: int = 1) -> None:
+    """run(task) of every task, in a pool of this many processes (1: in this process);
+    done(result) as each task finishes, in the order they finish. Ctrl-C (KeyboardInterrupt
+    here; the workers ignore SIGINT) terminates the workers at once, the tasks they were
+    running lost, and goes on up: done() has had every task that finished."""
     if workers <= 1:
         for task in tasks:
-            done(run_task(task))
+            done(run(task))
         return
     # forkserver: the pool's processes are not forks of a parent that may hold a tqdm thread
     with multiprocessing.get_context("forkserver").Pool(workers, initializer=_ignore_sigint) as pool:
-        for rows in pool.imap_unordered(run_task, tasks):
-            done(rows)
+        for result in pool.imap_unordered(run, tasks, chunksize):
+            done(result)
