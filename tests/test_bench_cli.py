@@ -1,7 +1,9 @@
-"""`swarm bench NAME`: each bench its own subcommand with only its own flags."""
+"""`swarm bench NAME`: each bench its own subcommand with only its own flags; progress on
+stderr, the result once on stdout (a table, or one JSON document with --json)."""
 
 from __future__ import annotations
 
+import json
 import re
 import subprocess
 import sys
@@ -67,3 +69,46 @@ def test_the_documented_runtime_command_line_parses():
     assert args.bench.__name__ == "run_runtime"
     flood = parser.parse_args(["flood", "--scenario", "free", "--robots", "20", "--duration", "10", "--repeats", "2"])
     assert (flood.robots, flood.scenario, flood.bench.__name__) == (20, "free", "run_flood")
+
+
+def _progress_lines(err: str, bench: str) -> list[str]:
+    return [line for line in err.splitlines() if line.startswith(f"bench {bench}: ")]
+
+
+def test_a_bench_with_json_prints_one_json_document_and_its_progress_on_stderr():
+    done = _swarm("bench", "engine", "--robots", "5", "8", "--repeats", "1", "--json")
+    assert done.returncode == 0, done.stderr
+    rows = json.loads(done.stdout)   # the whole of stdout: nothing else mixed in
+    assert [r["robots"] for r in rows] == [5, 8] and all(r["engine_steps_per_s"] > 0 for r in rows)
+    lines = _progress_lines(done.stderr, "engine")
+    assert lines[0].startswith("bench engine: 0/2 repeats (0%) after ") and "5 robots" in lines[0], done.stderr
+    assert lines[1].startswith("bench engine: 1/2 repeats (50%) after ") and "8 robots" in lines[1], done.stderr
+    assert lines[-1].startswith("bench engine: 2/2 repeats (100%) after "), done.stderr
+    assert len(lines) == 3
+
+
+def test_a_bench_without_json_prints_its_table_alone_on_stdout():
+    done = _swarm("bench", "spawn", "--robots", "50", "100")
+    assert done.returncode == 0, done.stderr
+    table = done.stdout.splitlines()
+    assert table[0].startswith("| robots | placement (grid) |") and len(table) == 2 + 2
+    assert all(line.startswith("|") for line in table), done.stdout
+    assert [line.split("|")[1].strip() for line in table[2:]] == ["50", "100"]
+    lines = _progress_lines(done.stderr, "spawn")
+    assert [line.split(" after ")[0] for line in lines] == [
+        "bench spawn: 0/2 sizes (0%)", "bench spawn: 1/2 sizes (50%)", "bench spawn: 2/2 sizes (100%)"], done.stderr
+
+
+@pytest.mark.integration
+def test_the_recorder_bench_is_a_table_or_one_json_document():
+    """A bench of processes (a router and `swarm record`): was JSON lines without --json."""
+    done = _swarm("bench", "recorder", "--repeats", "1", "--json")
+    assert done.returncode == 0, done.stderr
+    rows = json.loads(done.stdout)
+    assert [r["path"] for r in rows] == ["MCAP writer alone", "publisher -> router -> swarm record"]
+    assert rows[1]["sent"] == 20000 and rows[1]["recorded"] + rows[1]["lost"] == 20000
+    lines = _progress_lines(done.stderr, "recorder")
+    assert "through a router into swarm record" in lines[1] and lines[-1].startswith("bench recorder: 2/2 runs")
+    table = _swarm("bench", "recorder", "--repeats", "1")
+    assert table.returncode == 0, table.stderr
+    assert table.stdout.startswith("| path |") and "{" not in table.stdout

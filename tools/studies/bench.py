@@ -5,12 +5,18 @@ run and reports medians over repeats and their ratio, since absolute times on
 a shared 2-core machine are noisy. Each is a subcommand with only its own
 flags (BENCHES: its arguments and its function); the processes of the runs
 it measures are started by tools/run/children.py.
+
+While it runs, a bench says each of its runs on stderr as it begins (what it
+runs, n of m done, elapsed, time left: tools/progress.py); its result is
+written once, at the end, on stdout: a table, or with --json one JSON
+document and nothing else.
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import math
 import signal
 import statistics
 import subprocess
@@ -27,6 +33,7 @@ import numpy as np
 
 from swarm.keys import Keys
 from swarm.tools import markdown
+from swarm.tools.progress import Progress
 from swarm.tools.run.children import Children, free_port, read_pids, router_argv, started, swarm_command
 from swarm.tools.studies import study_bench
 from swarm.tools.studies.flood import put_for
@@ -52,8 +59,14 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         summary = (run_bench.__doc__ or "").split("\n\n")[0].replace("\n", " ")
         sub = benches.add_parser(name, help=summary, description=summary)
         add(sub)
-        sub.add_argument("--json", action="store_true", help="print the rows as JSON")
+        sub.add_argument("--json", action="store_true",
+                         help="print the result as one JSON document instead of a table (progress stays on stderr)")
         sub.set_defaults(bench=run_bench)
+
+
+def progress(name: str, total: int, unit: str = "run") -> Progress:
+    """The progress of `swarm bench NAME` on stderr: total units, each said as it begins (step())."""
+    return Progress(total, unit, f"bench {name}")
 
 
 def _scenario(p: argparse.ArgumentParser, default: str = "diamond") -> None:
@@ -111,6 +124,7 @@ def _scan_steps(lidar: LidarWorld, world: WorldModel, steps: int) -> None:
 def bench_engine(args: argparse.Namespace) -> list[dict]:
     base = load_scenario(args.scenario)
     rows = []
+    bar = progress("engine", len(args.robots) * args.repeats, "repeat")
     for n in args.robots:
         scenario = scaled(base, n)
         sim = Engine(scenario)
@@ -122,12 +136,15 @@ def bench_engine(args: argparse.Namespace) -> list[dict]:
         loop = partial(_loop_steps, scenario, q_loop, p_loop, sim)
         engine_rates: list[float] = []
         loop_rates: list[float] = []
-        for _ in range(args.repeats):
+        for k in range(args.repeats):
+            bar.step(f"{n} robots: engine and loop twin, repeat {k + 1} of {args.repeats}")
             engine_rates.append(_rate(engine, 0.5))
             loop_rates.append(_rate(loop, 0.5))
+            bar.update()
         e, l = statistics.median(engine_rates), statistics.median(loop_rates)
         rows.append({"robots": n, "engine_steps_per_s": round(e, 1), "loop_steps_per_s": round(l, 2),
                      "speedup": round(e / l, 1)})
+    bar.close()
     return rows
 
 
@@ -145,9 +162,12 @@ def bench_soak(args: argparse.Namespace) -> dict:
                 raise RuntimeError(f"swarm up failed: {proc.communicate()[1].strip()[-2000:]}")
             samples: list[tuple[float, dict[str, float | None]]] = []
             start = time.monotonic()
-            while time.monotonic() - start < args.minutes * 60 and proc.poll() is None:
-                samples.append((time.monotonic() - start, {name: rss_mb(pid) for name, pid in pids.items()}))
-                time.sleep(args.interval)
+            with progress("soak", max(1, math.ceil(args.minutes * 60 / args.interval)), "sample") as bar:
+                while time.monotonic() - start < args.minutes * 60 and proc.poll() is None:
+                    bar.step(f"{robots} robots, every process's RSS at {time.monotonic() - start:.0f} s")
+                    samples.append((time.monotonic() - start, {name: rss_mb(pid) for name, pid in pids.items()}))
+                    bar.update()
+                    time.sleep(args.interval)
             proc.send_signal(signal.SIGTERM)   # an open-ended run finishes on it, with its metrics
             _, err = proc.communicate(timeout=60)
         if proc.returncode != 0:
@@ -231,8 +251,13 @@ def bench_flood(args: argparse.Namespace) -> list[dict]:
     """The cost of a flood from one robot: the same run without and with it, alternated."""
     n = args.robots
     rows = []
-    for _ in range(args.repeats):
-        rows += [flood_run(args.scenario, n, False, args.duration), flood_run(args.scenario, n, True, args.duration)]
+    with progress("flood", 2 * args.repeats) as bar:
+        for k in range(args.repeats):
+            for flood in (False, True):
+                bar.step(f"{n} robots, {'a' if flood else 'no'} flood on robot 2's key, repeat {k + 1} of "
+                         f"{args.repeats}")
+                rows.append(flood_run(args.scenario, n, flood, args.duration))
+                bar.update()
     return rows
 
 
@@ -281,7 +306,14 @@ def bench_view(args: argparse.Namespace) -> list[dict]:
     """The cost of a live view: the same run without a view, with an idle one and with a
     connected client, in turn, `--repeats` times."""
     n = args.robots
-    return [view_run(args.scenario, n, case, args.duration) for _ in range(args.repeats) for case in VIEW_CASES]
+    rows = []
+    with progress("view", len(VIEW_CASES) * args.repeats) as bar:
+        for k in range(args.repeats):
+            for case in VIEW_CASES:
+                bar.step(f"{n} robots, view: {case}, repeat {k + 1} of {args.repeats}")
+                rows.append(view_run(args.scenario, n, case, args.duration))
+                bar.update()
+    return rows
 
 
 def bench_spawn(args: argparse.Namespace) -> list[dict]:
@@ -292,7 +324,9 @@ def bench_spawn(args: argparse.Namespace) -> list[dict]:
     from swarm.world.spawn_loop import spawn_twin
     base = load_scenario(args.scenario)
     rows = []
+    bar = progress("spawn", len(args.robots), "size")
     for n in args.robots:
+        bar.step(f"placing {n} robots, the twin's too" if n <= 4000 else f"placing {n} robots")
         scenario = scaled(base, n)
         obstacles = ObstacleArrays.from_scenario(scenario.obstacles)
         start = time.perf_counter()
@@ -307,6 +341,8 @@ def bench_spawn(args: argparse.Namespace) -> list[dict]:
         rows.append({"robots": n, "placement_s": round(grid_s, 3),
                      "twin_placement_s": round(twin_s, 3) if twin_s is not None else None,
                      "steps_per_s": round(steps, 1)})
+        bar.update()
+    bar.close()
     return rows
 
 
@@ -314,12 +350,15 @@ def bench_tls(args: argparse.Namespace) -> list[dict]:
     """The cost of encryption: `swarm up --secure` (mutual TLS, per-process ACL) against
     plain TCP, runs interleaved so that the machine's drift hits both alike."""
     rows = []
+    bar = progress("tls", len(args.robots) * 2 * args.repeats * 2)
     for n in args.robots:
         for mode in ("lockstep", "realtime"):
             runs: dict[str, list[dict]] = {"tcp": [], "tls": []}
-            for _ in range(args.repeats):
-                runs["tcp"].append(run_up(args.scenario, mode, n, args.duration))
-                runs["tls"].append(run_up(args.scenario, mode, n, args.duration, "--secure"))
+            for k in range(args.repeats):
+                for link, extra in (("tcp", ()), ("tls", ("--secure",))):
+                    bar.step(f"{n} robots, {mode}, {link}, repeat {k + 1} of {args.repeats}")
+                    runs[link].append(run_up(args.scenario, mode, n, args.duration, *extra))
+                    bar.update()
             for link, done in runs.items():
                 rows.append({"robots": n, "mode": mode, "link": link,
                              "ticks_per_s": statistics.median(r["ticks_per_s"] for r in done),
@@ -327,6 +366,7 @@ def bench_tls(args: argparse.Namespace) -> list[dict]:
                              "p50_ms": statistics.median(r["p50_ms"] for r in done),
                              "p99_ms": statistics.median(r["p99_ms"] for r in done),
                              "runs": len(done)})
+    bar.close()
     return rows
 
 
@@ -349,15 +389,19 @@ def bench_recorder(args: argparse.Namespace) -> list[dict]:
     names = Keys()
     keys = [names.sense(k % 100) for k in range(count)]
     rows = []
+    bar = progress("recorder", 1 + args.repeats)
     with tempfile.TemporaryDirectory(prefix="swarm-bench-") as tmp:
         # baseline: the MCAP writer alone, in this process
+        bar.step(f"{count} messages into the MCAP writer alone")
         start = time.perf_counter()
         writer = RecordingWriter(Path(tmp) / "direct.mcap", {"scenario": ""})
         for key, payload in zip(keys, payloads, strict=False):
             writer.add(key, payload, time.time_ns())
         writer.close()
         rows.append({"path": "MCAP writer alone", "messages_per_s": round(count / (time.perf_counter() - start))})
+        bar.update()
         for attempt in range(args.repeats):
+            bar.step(f"{count} messages through a router into swarm record, repeat {attempt + 1} of {args.repeats}")
             port = free_port()
             endpoint = f"tcp/127.0.0.1:{port}"
             out = Path(tmp) / f"rec{attempt}.mcap"
@@ -382,6 +426,8 @@ def bench_recorder(args: argparse.Namespace) -> list[dict]:
             rows.append({"path": "publisher -> router -> swarm record", "sent": count, "recorded": len(messages),
                          "lost": count - len(messages), "messages_per_s": round(len(messages) / max(span, sent_s)),
                          "need_per_s": NEED_MESSAGES_PER_S})
+            bar.update()
+    bar.close()
     return rows
 
 
@@ -392,7 +438,9 @@ def bench_raycast(args: argparse.Namespace) -> list[dict]:
 
     base = load_scenario("diamond_lidar")
     rows = []
+    bar = progress("raycast", len(args.robots), "size")
     for n in args.robots:
+        bar.step(f"{n} robots: raycaster and per-ray loop twin" + (", ir-sim" if args.irsim_python else ""))
         scenario = scaled(base, n)
         world = WorldModel(scenario)
         lidar = world.lidar
@@ -419,6 +467,8 @@ def bench_raycast(args: argparse.Namespace) -> list[dict]:
             else:
                 row["irsim_rays_per_s"] = f"failed: {done.stderr.strip().splitlines()[-1:]}"
         rows.append(row)
+        bar.update()
+    bar.close()
     return rows
 
 
@@ -492,16 +542,21 @@ def bench_engine_against(args: argparse.Namespace) -> list[dict]:
     """This engine's steps/s beside a pinned commit's, alternating run by run, medians of --repeats."""
     tree = baseline_tree(args.against)
     rows = []
+    bar = progress("engine", len(args.robots) * args.repeats * 2)
     for n in args.robots:
         base: list[float] = []
         this: list[float] = []
         for k in range(args.repeats):
             # ABBA: whichever runs second in a pair is not always the same one
             for which in ((tree, None) if k % 2 == 0 else (None, tree)):
+                bar.step(f"{n} robots, {args.against if which is tree else 'this tree'}'s engine, "
+                         f"repeat {k + 1} of {args.repeats}")
                 (base if which is tree else this).append(_engine_rate(which, n, args.scenario))
+                bar.update()
         b, t = statistics.median(base), statistics.median(this)
         rows.append({"robots": n, "against": args.against, "baseline_steps_per_s": round(b, 1),
                      "steps_per_s": round(t, 1), "ratio": round(t / b, 2), "baseline_runs": base, "runs": this})
+    bar.close()
     return rows
 
 
@@ -553,9 +608,10 @@ def run_runtime(args: argparse.Namespace) -> int:
 
 def run_recorder(args: argparse.Namespace) -> int:
     """Messages/s that `swarm record` writes without loss, against the bare MCAP writer."""
-    rows = bench_recorder(args)
-    print(json.dumps(rows) if args.json else "\n".join(json.dumps(r) for r in rows))
-    return 0
+    return _report(args, bench_recorder(args), ("path", "sent", "recorded", "lost", "messages/s", "needed/s"),
+                   "lrrrrr", lambda r: (r["path"], r.get("sent", ""), r.get("recorded", ""), r.get("lost", ""),
+                                        f"{r['messages_per_s']:,}", f"{r['need_per_s']:,}" if "need_per_s" in r
+                                        else ""))
 
 
 def _raycast_args(p: argparse.ArgumentParser) -> None:
@@ -640,8 +696,20 @@ def run_view(args: argparse.Namespace) -> int:
 
 def run_ros2(args: argparse.Namespace) -> int:
     """World CPU per tick and late commands without and with the ROS 2 bridge (`swarm up --ros2`)."""
-    from swarm.tools.ros2.bench import bench_ros2, table  # the [ros2] extra, only for this bench
-    rows = bench_ros2(args, watched_up)
+    from swarm.tools.ros2.bench import CASES, bench_ros2, table  # the [ros2] extra, only for this bench
+    bar = progress("ros2", len(CASES) * args.repeats)
+
+    @contextmanager
+    def said(scenario: str, robots: int, seconds: float, prefix: str,
+             *extra: str) -> Iterator[tuple[dict[str, int], zenoh.Session, Latest[WorldState]]]:
+        """watched_up, each run said as it begins: bench_ros2 makes len(CASES) per repeat."""
+        bar.step(f"{robots} robots, {'with' if extra else 'without'} the bridge")
+        with watched_up(scenario, robots, seconds, prefix, *extra) as run:
+            yield run
+        bar.update()
+
+    with bar:
+        rows = bench_ros2(args, said)
     print(json.dumps(rows) if args.json else table(rows))
     return 0
 
@@ -656,7 +724,17 @@ def _soak_args(p: argparse.ArgumentParser) -> None:
 
 def run_soak(args: argparse.Namespace) -> int:
     """An open-ended realtime run; every process's RSS over time."""
-    print(json.dumps(bench_soak(args), indent=None if args.json else 1))
+    r = bench_soak(args)
+    if args.json:
+        print(json.dumps(r))
+        return 0
+    print(f"{r['robots']} robots, realtime, {r['minutes']} min, {r['samples']} samples: "
+          f"{100 * r['late_fraction']:.2f}% late commands, {r['ticks_per_s']} ticks/s, {r['skipped_ticks']} skipped")
+    roles = [(name, f"{mb} MB", f"{r['rss_mb_last'].get(name)} MB", f"{r['growth_mb'].get(name, '')} MB")
+             for name, mb in r["rss_mb_after_1_min"].items()]
+    print(markdown.table(("process", "RSS after 1 min", "RSS last", "growth"),
+                         [*roles, ("robots (largest)", "", f"{r['robot_rss_mb_last_max']} MB",
+                                   f"{r['robot_growth_mb_max']} MB")], "lrrr"))
     return 0
 
 

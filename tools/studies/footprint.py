@@ -18,6 +18,7 @@ import time
 from pathlib import Path
 
 from swarm.config import ConfigError
+from swarm.tools.progress import Progress
 from swarm.tools.run.children import Children, free_port, router_argv
 from swarm.tools.studies.procstat import rss_mb
 
@@ -72,7 +73,9 @@ def _robot_rss(light: Path, full: Path, logs: Path, samples: int = 5) -> dict:
 
 def bench_footprint() -> dict:
     root = _source_root()
-    with tempfile.TemporaryDirectory(prefix="swarm-footprint-") as tmp:
+    bar = Progress(5, "step", "bench footprint")
+    with bar, tempfile.TemporaryDirectory(prefix="swarm-footprint-") as tmp:
+        bar.step("building the wheel from a copy of the tracked files")
         tmp_path = Path(tmp)
         source = tmp_path / "source"
         files = subprocess.run(["git", "ls-files"], cwd=root, capture_output=True, text=True,
@@ -84,14 +87,23 @@ def bench_footprint() -> dict:
         subprocess.run([sys.executable, "-m", "pip", "wheel", "--no-deps", "-q", "-w", str(tmp_path / "wheels"),
                         str(source)], check=True, capture_output=True, timeout=600)
         wheel = next((tmp_path / "wheels").glob("swarm_flocking-*.whl"))
+        bar.update()
+        bar.step("a fresh venv, nothing installed")
         bare = _tree_bytes(_site(_venv(tmp_path / "bare", None, "")))
+        bar.update()
+        bar.step("a fresh venv with the base install")
         light = _venv(tmp_path / "light", wheel, "")
+        bar.update()
+        bar.step("a fresh venv with [full]")
         full = _venv(tmp_path / "full", wheel, "[full]")
+        bar.update()
         sizes = {name: round((_tree_bytes(_site(venv)) - bare) / 2**20, 1) for name, venv in
                  (("light", light), ("full", full))}
         packages = {name: sorted(p.name.split("-")[0] for p in _site(venv).glob("*.dist-info"))
                     for name, venv in (("light", light), ("full", full))}
         (tmp_path / "logs").mkdir()
+        bar.step("a realtime run, robot 0 from the light venv and robot 1 from the full one")
         rss = _robot_rss(light, full, tmp_path / "logs")
+        bar.update()
     return {"install_mb": sizes, "robot_rss_mb": rss, "packages": packages,
             "install_ratio": round(sizes["full"] / sizes["light"], 1)}

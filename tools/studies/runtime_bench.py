@@ -22,6 +22,7 @@ import numpy as np
 
 from swarm.keys import Keys
 from swarm.messages import Command, now_ns
+from swarm.tools.progress import Progress
 from swarm.tools.run.children import Children, free_port, read_pids, router_argv, started, swarm_command
 from swarm.tools.run.up import observer_args
 from swarm.tools.studies.procstat import cpu_s, pss_mb, rss_mb
@@ -167,14 +168,18 @@ def bench_runtime(args: argparse.Namespace) -> list[dict]:
     cases = [("lockstep", n0, args.lockstep_duration)] + [("realtime", n, args.duration)
                                                           for n in args.robots or [20, 50, 100, 150, 200]]
     rows = []
+    bar = Progress(len(cases) * args.repeats * 2, "run", "bench runtime")
     for mode, n, duration in cases:
         runs: dict[str, list[dict]] = {"swarm": [], "floor": []}
-        for _ in range(args.repeats):
-            runs["floor"].append(run_floor(args.scenario, mode, n, duration))
-            runs["swarm"].append(run_up(args.scenario, mode, n, duration))
+        for k in range(args.repeats):
+            for system, run in (("floor", run_floor), ("swarm", run_up)):
+                bar.step(f"{n} robots, {mode}, {duration:g} s, {system}, repeat {k + 1} of {args.repeats}")
+                runs[system].append(run(args.scenario, mode, n, duration))
+                bar.update()
         rows += [median_row(runs["floor"]), median_row(runs["swarm"])]
         if args.raw:
             with open(args.raw, "a") as f:
                 for r in runs["floor"] + runs["swarm"]:
                     f.write(json.dumps(r) + "\n")
+    bar.close()
     return rows

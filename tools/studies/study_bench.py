@@ -19,6 +19,7 @@ import sys
 import time
 
 from swarm.tools import markdown
+from swarm.tools.progress import Progress
 from swarm.tools.studies.experiment import Trial, run_trials
 
 SIZES = (1, 8, 64, 256)
@@ -56,8 +57,11 @@ def run_case(case: dict) -> dict:
 
 def bench_study(args: argparse.Namespace) -> list[dict]:
     rows: list[dict] = []
-    for label, batch in [("--batch 1", 1), *(("batched", t) for t in args.sizes)]:
+    cases = [("--batch 1", 1), *(("batched", t) for t in args.sizes)]
+    bar = Progress(len(cases), "case", "bench study")
+    for label, batch in cases:
         trials = case_trials(args, batch)
+        bar.step(f"{trials} trials of {args.robots} robots, {label}" + (f" of {batch}" if label == "batched" else ""))
         case = {"delta": args.delta, "robots": args.robots, "duration": args.duration, "trials": trials,
                 "workers": args.workers, "batch": batch, "batched": label == "batched"}
         out = subprocess.run([sys.executable, "-m", "swarm.tools.studies.study_bench", json.dumps(case)],
@@ -72,6 +76,8 @@ def bench_study(args: argparse.Namespace) -> list[dict]:
                      "trials_per_cpu_min": round(cpu_rate, 1),
                      "cpu_speedup": round(cpu_rate / first["trials_per_cpu_min"], 1),
                      "rss_mb": round(measured["rss_mb"], 1), "worker_rss_mb": round(measured["worker_rss_mb"], 1)})
+        bar.update()
+    bar.close()
     return rows
 
 
