@@ -79,12 +79,14 @@ def rate_limits(keys: Keys, robots: int, per_second: float | None) -> list[dict[
     return [{"id": "swarm-rates", "flows": ["ingress"], "messages": ["put"], "rules": rules}]
 
 
-def add_zenoh_arguments(parser: argparse.ArgumentParser, mode_flag: str = "--mode") -> None:
+def add_zenoh_arguments(parser: argparse.ArgumentParser, mode_flag: str = "--mode",
+                        mode_default: str = "client if --connect is given, else peer") -> None:
     """The zenoh options. Processes whose --mode is their run mode (world, up)
-    pass mode_flag="--zenoh-mode"."""
+    pass mode_flag="--zenoh-mode"; one whose session mode defaults otherwise (the
+    router) says its default in mode_default."""
     group = parser.add_argument_group("zenoh")
     group.add_argument(mode_flag, dest="zenoh_mode", choices=("peer", "client", "router"),
-                       help="zenoh session mode (default: client if --connect is given, else peer)")
+                       help=f"zenoh session mode (default: {mode_default})")
     group.add_argument("--connect", action="append", default=[], metavar="ENDPOINT",
                        help="endpoint to connect to, e.g. tcp/127.0.0.1:7447 (repeatable)")
     group.add_argument("--listen", action="append", default=[], metavar="ENDPOINT",

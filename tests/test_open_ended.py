@@ -62,3 +62,19 @@ def test_a_stalled_realtime_world_skips_the_ticks_it_missed(tmp_path):
     burst = [t for t, _, _ in watch.rows if resumed <= t <= resumed + 1.0]
     assert len(burst) <= 1.0 / period + 10, \
         f"{len(burst)} states in the first 1 s after the stall ({period:.3f} s a tick)"
+
+
+@pytest.mark.parametrize("verb", ["sim", "up", "world"])
+def test_an_open_ended_run_with_out_says_to_drop_out_at_once(tmp_path, verb):
+    """The same line from every verb that takes --out (`swarm world` says it before waiting for robots)."""
+    done = subprocess.run([sys.executable, "-m", "swarm.cli", verb, "faults", "--duration", "inf", "--out",
+                           str(tmp_path / "x.npz")], capture_output=True, text=True, timeout=60)
+    assert done.returncode == 2 and len(done.stderr.strip().splitlines()) == 1, done.stderr
+    assert "open-ended" in done.stderr and "drop --out" in done.stderr and "swarm up or" not in done.stderr
+    assert not (tmp_path / "x.npz").exists()
+
+
+def test_an_open_ended_sim_without_out_does_not_mention_out():
+    done = subprocess.run([sys.executable, "-m", "swarm.cli", "sim", "faults", "--duration", "inf"],
+                          capture_output=True, text=True, timeout=60)
+    assert done.returncode == 2 and "--out" not in done.stderr and "swarm up or swarm world" in done.stderr

@@ -90,8 +90,8 @@ class WorldParams:
 def check_history(world: WorldParams, robots: int, path: str) -> None:
     """Refuse, before allocating, a per-tick history this machine could not hold."""
     if world.open_ended:
-        raise ConfigError(f"{path}: world.duration: an open-ended run (inf) keeps no per-tick history; "
-                          "run it with swarm up or swarm world, without --out")
+        raise ConfigError(f"{path}: world.duration: an open-ended run (inf) keeps no per-tick history for --out; "
+                          "drop --out (--record or --metrics keep what an open-ended run has)")
     if world.history_bytes(robots) > MAX_HISTORY_BYTES:
         raise ConfigError(f"{path}: world.duration: {world.ticks} ticks of {robots} robots need "
                           f"{world.history_bytes(robots) / 2**30:.1f} GiB of history (at most "

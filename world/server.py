@@ -88,7 +88,8 @@ HELLOS_PER_S = 2 * HELLO_HZ
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("scenario", help="scenario file or built-in name (`swarm scenarios`)")
     parser.add_argument("--mode", dest="run_mode", choices=("lockstep", "realtime"),
-                        default="lockstep", help="lockstep (deterministic) or realtime (wall clock)")
+                        default="lockstep", help="lockstep (default: every tick waits for every command; "
+                                                 "deterministic) or realtime (ticks on the wall clock)")
     parser.add_argument("--timeout", type=float, default=2.0, metavar="S",
                         help="lockstep: how long to wait for a tick's commands before marking robots late")
     parser.add_argument("--start-timeout", type=float, default=120.0, metavar="S",
@@ -104,6 +105,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 def run(args: argparse.Namespace) -> int:
     setup_logging("world")
     scenario = load_with_overrides(args)
+    if args.out:   # before waiting for anyone, not when the run begins
+        check_history(scenario.world, scenario.robots.count, scenario.path)
     check_announcement(scenario, args.run_mode, args.timeout)
     return main(args, scenario)
 

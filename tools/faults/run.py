@@ -49,7 +49,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--plan", required=True, metavar="PLAN",
                         help="fault plan file, or a built-in plan's name (partition, degrade, router, world, suite)")
     parser.add_argument("--json", action="store_true", help="print the report as JSON instead of a table")
-    parser.add_argument("--mode", choices=("lockstep", "realtime"), default="realtime")
+    parser.add_argument("--mode", choices=("lockstep", "realtime"), default="realtime",
+                        help="realtime (default: ticks on the wall clock; late commands counted) or "
+                             "lockstep (every tick waits for every command)")
     parser.add_argument("--timeout", type=float, default=2.0, metavar="S",
                         help="lockstep: how long the world waits for a tick's commands")
     parser.add_argument("--record", metavar="FILE.mcap", help="also record the run")

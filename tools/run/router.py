@@ -25,7 +25,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="limit every key of robot ids 0 … N-1 and of the world, leader and recorder "
                              "(swarm/keys.py): slow keys at their own rate, tick keys at --rate-limit, "
                              "or without it at a rate no lockstep run reaches")
-    add_zenoh_arguments(parser)
+    add_zenoh_arguments(parser, mode_default="router")
 
 
 # One rule per key: more robots than this on one router is a typo (zenoh would hold the rules anyway).
