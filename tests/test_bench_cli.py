@@ -112,3 +112,14 @@ def test_the_recorder_bench_is_a_table_or_one_json_document():
     table = _swarm("bench", "recorder", "--repeats", "1")
     assert table.returncode == 0, table.stderr
     assert table.stdout.startswith("| path |") and "{" not in table.stdout
+
+
+def test_the_study_bench_counts_its_pool_workers():
+    """A case of `swarm bench study` in its own interpreter: its pool's workers are its children,
+    so their memory and CPU are in getrusage(RUSAGE_CHILDREN) (a forkserver's workers were not)."""
+    case = {"delta": 1.4, "robots": 3, "duration": 5.0, "trials": 4, "workers": 2, "batch": 1, "batched": False}
+    done = subprocess.run([sys.executable, "-m", "swarm.tools.studies.study_bench", json.dumps(case)],
+                          capture_output=True, text=True, timeout=120)
+    assert done.returncode == 0, done.stderr
+    measured = json.loads(done.stdout.splitlines()[-1])
+    assert measured["worker_rss_mb"] > 10.0, measured   # a Python with numpy is tens of MB

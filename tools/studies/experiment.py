@@ -246,8 +246,9 @@ def run_trials(trials: Sequence[Trial], workers: int, batch: int, name: str = ""
         bar.update(len(result[1]))
 
     try:
+        # fork, as the study always ran: `swarm bench study` counts its workers' CPU and memory
         pooled(_run_part, ((k, batched, [trials[i] for i in group]) for k, group in enumerate(groups)), workers,
-               done, chunks)
+               done, chunks, start="fork")
     except KeyboardInterrupt:   # the pool is gone; what finished is kept, in trial order
         bar.close()
         finished = sorted(((i, row) for k, rows in rows_of.items() for i, row in zip(groups[k], rows, strict=True)),

@@ -51,16 +51,20 @@ def run_local(tasks: Iterable[Task], workers: int, done: Callable[[Rows], None])
 
 
 def pooled(run: Callable[[T], R], tasks: Iterable[T], workers: int, done: Callable[[R], None],
-           chunksize: int = 1) -> None:
+           chunksize: int = 1, start: str = "forkserver") -> None:
     """run(task) of every task, in a pool of this many processes (1: in this process);
     done(result) as each task finishes, in the order they finish. Ctrl-C (KeyboardInterrupt
     here; the workers ignore SIGINT) terminates the workers at once, the tasks they were
-    running lost, and goes on up: done() has had every task that finished."""
+    running lost, and goes on up: done() has had every task that finished.
+
+    start: multiprocessing's start method. forkserver (a sweep's): the pool's processes
+    are not forks of a parent that may hold a tqdm thread. fork: they are this process's
+    own children, reaped when the pool ends, so that getrusage(RUSAGE_CHILDREN) counts
+    them (`swarm bench study`); a forkserver's workers are its children, not ours."""
     if workers <= 1:
         for task in tasks:
             done(run(task))
         return
-    # forkserver: the pool's processes are not forks of a parent that may hold a tqdm thread
-    with multiprocessing.get_context("forkserver").Pool(workers, initializer=_ignore_sigint) as pool:
+    with multiprocessing.get_context(start).Pool(workers, initializer=_ignore_sigint) as pool:
         for result in pool.imap_unordered(run, tasks, chunksize):
             done(result)
