@@ -730,11 +730,14 @@ def run_soak(args: argparse.Namespace) -> int:
         return 0
     print(f"{r['robots']} robots, realtime, {r['minutes']} min, {r['samples']} samples: "
           f"{100 * r['late_fraction']:.2f}% late commands, {r['ticks_per_s']} ticks/s, {r['skipped_ticks']} skipped")
-    roles = [(name, f"{mb} MB", f"{r['rss_mb_last'].get(name)} MB", f"{r['growth_mb'].get(name, '')} MB")
-             for name, mb in r["rss_mb_after_1_min"].items()]
+
+    def mb(value: float | None) -> str:
+        return "" if value is None else f"{value:.1f} MB"
+    roles = [(name, mb(after), mb(r["rss_mb_last"].get(name)), mb(r["growth_mb"].get(name)))
+             for name, after in r["rss_mb_after_1_min"].items()]
     print(markdown.table(("process", "RSS after 1 min", "RSS last", "growth"),
-                         [*roles, ("robots (largest)", "", f"{r['robot_rss_mb_last_max']} MB",
-                                   f"{r['robot_growth_mb_max']} MB")], "lrrr"))
+                         [*roles, ("robots (largest)", "", mb(r["robot_rss_mb_last_max"]),
+                                   mb(r["robot_growth_mb_max"]))], "lrrr"))
     return 0
 
 
