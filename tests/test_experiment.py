@@ -67,6 +67,25 @@ def test_batches_keep_one_swarm_size_and_every_worker_busy():
     assert max(len(g) for g in batches(trials[:6], size=64, workers=2)) == 3
 
 
+def test_an_interrupted_study_reports_exactly_the_trials_that_finished():
+    """Ctrl-C (here a KeyboardInterrupt from a timer) in a one-worker study of one cell: the
+    partial report is the report of a study of just the trials that had finished (seeds 0..K-1)."""
+    def interrupt(_signum, _frame):
+        raise KeyboardInterrupt
+
+    study = _args(deltas=(1.4,), trials=40, duration=60.0, batch=1)
+    previous = signal.signal(signal.SIGALRM, interrupt)
+    try:
+        signal.setitimer(signal.ITIMER_REAL, 3.0)   # about 10 of the 40 trials, unloaded
+        report = run_experiment(study)
+    finally:
+        signal.setitimer(signal.ITIMER_REAL, 0)
+        signal.signal(signal.SIGALRM, previous)
+    partial = report.pop("partial")
+    assert partial["of"] == 40 and 0 < partial["trials"] < 40, partial
+    assert report == run_experiment(_args(deltas=(1.4,), trials=partial["trials"], duration=60.0, batch=1))
+
+
 # A study long enough to be cut: 60 trials of 10 robots over the paper's 300 s, one per pool task.
 STUDY = ["experiment", "lattice", "--delta", "1.4", "--robots", "10", "--trials", "60", "--workers", "2",
          "--batch", "1"]
