@@ -76,7 +76,7 @@ def test_an_interrupted_study_reports_exactly_the_trials_that_finished():
     study = _args(deltas=(1.4,), trials=40, duration=60.0, batch=1)
     previous = signal.signal(signal.SIGALRM, interrupt)
     try:
-        signal.setitimer(signal.ITIMER_REAL, 3.0)   # about 10 of the 40 trials, unloaded
+        signal.setitimer(signal.ITIMER_REAL, 3.0)   # 17 of the 40 trials on an idle-ish machine
         report = run_experiment(study)
     finally:
         signal.setitimer(signal.ITIMER_REAL, 0)
