@@ -86,6 +86,21 @@ def test_an_interrupted_study_reports_exactly_the_trials_that_finished():
     assert report == run_experiment(_args(deltas=(1.4,), trials=partial["trials"], duration=60.0, batch=1))
 
 
+@pytest.mark.parametrize("args, says", [
+    (["--duration", "inf"], "runs every trial to its end"), (["--duration", "0"], "world.duration: must be positive"),
+    (["--duration", "nan"], "world.duration: must be finite"), (["--duration", "0.05"], "not a whole number of dt"),
+    (["--robots", "0"], "robots.count: must be at least 1"), (["--trials", "0"], "must be at least 1"),
+    (["--delta", "-1"], "obstacles.gap: must be positive"), (["--seed", "-1"], "world.seed: must be at least 0"),
+    (["--workers", "0"], "must be at least 1")])
+def test_a_bad_number_is_one_line_before_any_trial(args, says):
+    """Each was a traceback, a hang (--duration -1), or a study run with another number (--duration 0 ran
+    the paper's 300 s); --duration inf spoke of --out, which experiment has not."""
+    done = subprocess.run(swarm_command(["experiment", "lattice", "--trials", "1", "--robots", "1", *args]),
+                          capture_output=True, text=True, timeout=60)
+    assert done.returncode == 2 and len(done.stderr.strip().splitlines()) == 1, done.stderr
+    assert says in done.stderr and "--out" not in done.stderr and done.stdout == "", done.stderr
+
+
 # A study long enough to be cut: 60 trials of 10 robots over the paper's 300 s, one per pool task.
 STUDY = ["experiment", "lattice", "--delta", "1.4", "--robots", "10", "--trials", "60", "--workers", "2",
          "--batch", "1"]

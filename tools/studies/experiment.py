@@ -22,16 +22,19 @@ from pathlib import Path
 
 import numpy as np
 
+from swarm.config import ConfigError, Table
 from swarm.escape import METHODS as ESCAPE_METHODS
 from swarm.laws import LAWS
+from swarm.scenario_keys import key
 from swarm.tools.markdown import table
 from swarm.tools.progress import Progress
+from swarm.tools.studies.sweep_keys import OBSTACLE_LAYOUT_KEYS, SWEEP_KEYS
 from swarm.tools.studies.sweep_run import pooled
 from swarm.tools.studies.trial_metrics import trial_metrics
 from swarm.world.batch import simulate_batch
 from swarm.world.engine import RunResult, simulate
 from swarm.world.layouts import OBSTACLE_RADIUS, lattice, random_layout
-from swarm.world.scenario import Circle, Scenario, load_scenario
+from swarm.world.scenario import Circle, Overrides, Scenario, load_scenario
 
 # The paper's durations: 300 s for the lattice, 500 s for random layouts; the
 # traps keep their scenario's own (pocket.toml 400 s, kobuki_box.toml 200 s).
@@ -56,7 +59,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--robots", type=int, nargs="+", default=[1, 10, 20])
     parser.add_argument("--trials", type=int, default=100)
     parser.add_argument("--law", choices=tuple(LAWS), default="sakai")
-    parser.add_argument("--workers", type=int, default=os.cpu_count() or 1)
+    parser.add_argument("--workers", type=_positive, default=os.cpu_count() or 1)
     parser.add_argument("--seed", type=int, default=0, help="first trial seed")
     parser.add_argument("--batch", type=_positive, default=BATCH, metavar="T",
                         help=f"trials stepped together in one engine, per pool task (default {BATCH}; fewer "
@@ -187,13 +190,44 @@ class Study:
                    args.law, args.workers, args.seed, args.duration, base, args.escape, args.batch)
 
 
+def _declared(flag: str, value: object, table: str, name: str) -> None:
+    """value checked against the declaration of table.name, the key flag stands for: one line."""
+    declared = next((k for k in (*SWEEP_KEYS, *OBSTACLE_LAYOUT_KEYS) if (k.table, k.name) == (table, name)), None)
+    Table({name: value}, table, flag).key(declared or key(table, name))
+
+
+def check_study(study: Study, deltas: Sequence[float | None], duration: float) -> None:
+    """Every number of the study against the key it stands for (swarm/scenario_keys.py,
+    tools/studies/sweep_keys.py), before any trial runs: a bad one is one line (ConfigError)."""
+    _declared("--trials", study.trials, "sweep", "seeds")       # a sweep's seeds are a study's trials
+    for n in study.robots:
+        _declared("--robots", n, "robots", "count")
+    for delta in deltas:
+        if delta is not None:
+            _declared("--delta", delta, "obstacles", "gap")
+    # the base scenario with the study's duration and its first and last seed: bounds, and a whole number of dt
+    for seed in (study.seed, study.seed + study.trials - 1):
+        scenario = load_scenario(study.base, Overrides(seed=seed, duration=duration))
+    if scenario.world.open_ended:
+        raise ConfigError(f"{scenario.path}: world.duration: swarm experiment runs every trial to its end; an "
+                          "open-ended run (inf) is for swarm up or swarm world, ended by Ctrl-C")
+    if study.name == "random-layout":   # every trial's layout, as trial_scenario draws it: a gap too wide fails here
+        for delta in deltas:
+            for seed in range(study.seed, study.seed + study.trials):
+                try:
+                    random_layout(np.random.default_rng([seed, 1]), min_gap=float(delta or 0.0))
+                except ValueError as e:
+                    raise ConfigError(f"--delta {delta}: seed {seed}: {e}") from None
+
+
 def run_experiment(study: Study) -> dict:
     deltas: Sequence[float | None]
     if study.name in TRAPS:
         deltas = [None]   # a trap has no gap to vary
     else:
         deltas = study.deltas or ([round(1.0 + 0.1 * k, 1) for k in range(11)] if study.name == "lattice" else [1.4])
-    duration = study.duration or DURATION[study.name]
+    duration = DURATION[study.name] if study.duration is None else study.duration
+    check_study(study, deltas, duration)
     trials = [Trial(study.name, d, n, study.seed + k, study.law, duration, study.base, study.escape)
               for d in deltas for n in study.robots for k in range(study.trials)]
     partial = None
