@@ -74,6 +74,14 @@ def test_an_open_ended_run_with_out_says_to_drop_out_at_once(tmp_path, verb):
     assert not (tmp_path / "x.npz").exists()
 
 
+def test_an_open_ended_fault_run_is_refused_at_once():
+    """It ran on with a progress line of n/9223372036854775807 ticks, and reported nothing when stopped."""
+    done = subprocess.run([sys.executable, "-m", "swarm.cli", "faults", "faults", "--plan", "partition", "--duration",
+                           "inf"], capture_output=True, text=True, timeout=60)
+    assert done.returncode == 2 and len(done.stderr.strip().splitlines()) == 1, done.stderr
+    assert "open-ended" in done.stderr and "--out" not in done.stderr
+
+
 def test_an_open_ended_sim_without_out_does_not_mention_out():
     done = subprocess.run([sys.executable, "-m", "swarm.cli", "sim", "faults", "--duration", "inf"],
                           capture_output=True, text=True, timeout=60)

@@ -201,6 +201,9 @@ class Faults:
 
 def run(args: argparse.Namespace) -> int:
     scenario = load_with_overrides(args)
+    if scenario.world.open_ended:   # it would run on with nothing to report, and a tick count of 2**63
+        raise ConfigError(f"{scenario.path}: world.duration: swarm faults reports what each fault did at the run's "
+                          "end; an open-ended run (inf) is for swarm up or swarm world, ended by Ctrl-C")
     plan = load_plan(args.plan)
     plan.validate_for(scenario.robots.count, scenario.world.duration, bool(args.record))
     if args.hosts:
