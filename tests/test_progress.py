@@ -3,6 +3,7 @@
 import io
 import subprocess
 import sys
+import time
 
 from swarm.tools.progress import Progress
 
@@ -99,3 +100,22 @@ def test_sim_writes_no_bar_into_a_pipe():
     done = subprocess.run([sys.executable, "-m", "swarm.cli", "sim", "free", "--duration", "2", "--json"],
                           capture_output=True, text=True, check=True)
     assert done.stderr == ""
+
+
+def test_a_long_step_is_said_again_on_its_beat_and_not_after_the_end():
+    """beat=S: a step still running after S s says so again (its own thread, on the real clock here)."""
+    out = io.StringIO()
+    bar = Progress(3, "run", "bench soak", stream=out, terminal=False, beat=0.05)
+    bar.step("20 robots, a long run")
+    deadline = time.monotonic() + 30.0
+    while len(out.getvalue().splitlines()) < 3 and time.monotonic() < deadline:
+        time.sleep(0.01)
+    lines = out.getvalue().splitlines()
+    assert len(lines) >= 3 and all(line.startswith("bench soak: 0/3 runs (0%) after ") and
+                                   line.endswith("; 20 robots, a long run") for line in lines), lines
+    bar.update()   # the step is over: no beat until the next one
+    bar.close()
+    said = out.getvalue()
+    assert said.splitlines()[-1].startswith("bench soak: 1/3 runs (33%) after ")
+    time.sleep(0.2)
+    assert out.getvalue() == said and bar.beating is None

@@ -3,7 +3,8 @@
 A bar drawn into a log file is a stream of carriage returns that no one
 reads; a line every ten seconds says the job is alive and how far it got.
 Work made of a few long steps (a bench's runs) says each step as it begins
-(step()), at once, whatever the interval, and nothing in between.
+(step()), at once, whatever the interval; with beat=S, a step still running
+after S seconds says so again every S seconds (a thread of its own).
 
 The rate behind "about N s left" is counted from when the work began: the
 first step() or, for work that only counts, the first time the count moves
@@ -17,6 +18,7 @@ and put the first estimates far too high (a 4 s start-up before a 10 s line:
 from __future__ import annotations
 
 import sys
+import threading
 import time
 from collections.abc import Callable
 from types import TracebackType
@@ -24,6 +26,8 @@ from typing import TextIO
 
 # A non-terminal stderr gets a progress line this often, s.
 LINE_S = 10.0
+# A long step (a bench's run) is said again this often while it runs, s.
+BEAT_S = 60.0
 
 
 class Progress:
@@ -32,7 +36,7 @@ class Progress:
 
     def __init__(self, total: int | None, unit: str, desc: str, stream: TextIO | None = None,
                  clock: Callable[[], float] = time.monotonic, every: float = LINE_S,
-                 terminal: bool | None = None, initial: int = 0) -> None:
+                 terminal: bool | None = None, initial: int = 0, beat: float | None = None) -> None:
         self.stream = stream or sys.stderr
         self.terminal = self.stream.isatty() if terminal is None else terminal
         self.total, self.unit, self.desc = total, unit, desc
@@ -42,6 +46,10 @@ class Progress:
         self.started = self.said = clock()
         self.began: tuple[float, int] | None = None   # (time, count) the rate is counted from
         self.lines = 0
+        self.lock = threading.Lock()   # the beat's thread and the caller's both write lines
+        self.beat, self.closed = beat, threading.Event()
+        self.beating: threading.Thread | None = None
+        self.in_step = False   # between a step() and the count moving: what the beat says
         self.bar = None
         if self.terminal:
             from tqdm import tqdm  # only where a bar is drawn (the light install has no tqdm)
@@ -60,7 +68,7 @@ class Progress:
     def set(self, n: int) -> None:
         if self.began is None and n != self.n:
             self._begin(n)   # the units done by now were done before the rate's first instant
-        self.n = n
+        self.n, self.in_step = n, False
         if self.bar is not None:
             self.bar.n = n
             self.bar.refresh()
@@ -80,10 +88,20 @@ class Progress:
         """What the work does now (n of total already done): a line at once off a terminal."""
         if self.began is None:
             self._begin(self.n)
-        self.doing = text
+        self.doing, self.in_step = text, True
         self._show()
         if self.bar is None:
             self._line()
+            if self.beat is not None and self.beating is None:
+                self.beating = threading.Thread(target=self._beat, name="progress-beat", daemon=True)
+                self.beating.start()
+
+    def _beat(self) -> None:
+        """While a step runs, its line again every beat seconds without a new line."""
+        assert self.beat is not None   # started only with one
+        while not self.closed.wait(min(self.beat, 1.0)):
+            if self.in_step and self.clock() - self.said >= self.beat:
+                self._line()
 
     def _suffix(self) -> str:
         return "; ".join(t for t in (self.doing, self.text) if t)
@@ -100,6 +118,10 @@ class Progress:
         return (self.total - self.n) * since / done if done > 0 and since > 0 else None
 
     def _line(self) -> None:
+        with self.lock:
+            self._say()
+
+    def _say(self) -> None:
         self.said = self.clock()
         elapsed = self.said - self.started
         if self.total:
@@ -121,6 +143,10 @@ class Progress:
             print(line, file=self.stream, flush=True)
 
     def close(self) -> None:
+        self.closed.set()
+        if self.beating is not None:
+            self.beating.join()
+            self.beating = None
         if self.bar is not None:
             self.bar.close()
             self.bar = None

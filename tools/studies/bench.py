@@ -7,7 +7,8 @@ flags (BENCHES: its arguments and its function); the processes of the runs
 it measures are started by tools/run/children.py.
 
 While it runs, a bench says each of its runs on stderr as it begins (what it
-runs, n of m done, elapsed, time left: tools/progress.py); its result is
+runs, n of m done, elapsed, time left: tools/progress.py) and again every
+BEAT_S while it lasts; its result is
 written once, at the end, on stdout: a table, or with --json one JSON
 document and nothing else.
 """
@@ -33,7 +34,7 @@ import numpy as np
 
 from swarm.keys import Keys
 from swarm.tools import markdown
-from swarm.tools.progress import Progress
+from swarm.tools.progress import BEAT_S, Progress
 from swarm.tools.run.children import Children, free_port, read_pids, router_argv, started, swarm_command
 from swarm.tools.studies import study_bench
 from swarm.tools.studies.flood import put_for
@@ -65,8 +66,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def progress(name: str, total: int, unit: str = "run") -> Progress:
-    """The progress of `swarm bench NAME` on stderr: total units, each said as it begins (step())."""
-    return Progress(total, unit, f"bench {name}")
+    """The progress of `swarm bench NAME` on stderr: total units, each said as it begins (step())
+    and again every BEAT_S while it runs."""
+    return Progress(total, unit, f"bench {name}", beat=BEAT_S)
 
 
 def _scenario(p: argparse.ArgumentParser, default: str = "diamond") -> None:

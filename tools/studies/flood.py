@@ -19,7 +19,7 @@ import zenoh
 
 from swarm.keys import Keys
 from swarm.messages import Hello, WorldState
-from swarm.tools.progress import Progress
+from swarm.tools.progress import BEAT_S, Progress
 from swarm.tools.run.children import free_port
 from swarm.tools.studies.procstat import cpu_s
 from swarm.transport import Drops, Latest, decoding_callback, open_session
@@ -99,7 +99,7 @@ def hello_flood_run(scenario: str, robots: int, mode: str, flood: bool, seconds:
 def bench_hello_flood(scenario: str, robots: int, seconds: float, repeats: int) -> list[dict]:
     """Realtime and lockstep, each without and with the flood, alternated, `repeats` times."""
     rows = []
-    with Progress(repeats * 2 * 2, "run", "bench flood --secure") as bar:
+    with Progress(repeats * 2 * 2, "run", "bench flood --secure", beat=BEAT_S) as bar:
         for k in range(repeats):
             for mode in ("realtime", "lockstep"):
                 for flood in (False, True):

@@ -18,7 +18,7 @@ import time
 from pathlib import Path
 
 from swarm.config import ConfigError
-from swarm.tools.progress import Progress
+from swarm.tools.progress import BEAT_S, Progress
 from swarm.tools.run.children import Children, free_port, router_argv
 from swarm.tools.studies.procstat import rss_mb
 
@@ -73,7 +73,7 @@ def _robot_rss(light: Path, full: Path, logs: Path, samples: int = 5) -> dict:
 
 def bench_footprint() -> dict:
     root = _source_root()
-    bar = Progress(5, "step", "bench footprint")
+    bar = Progress(5, "step", "bench footprint", beat=BEAT_S)
     with bar, tempfile.TemporaryDirectory(prefix="swarm-footprint-") as tmp:
         bar.step("building the wheel from a copy of the tracked files")
         tmp_path = Path(tmp)

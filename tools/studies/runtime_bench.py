@@ -22,7 +22,7 @@ import numpy as np
 
 from swarm.keys import Keys
 from swarm.messages import Command, now_ns
-from swarm.tools.progress import Progress
+from swarm.tools.progress import BEAT_S, Progress
 from swarm.tools.run.children import Children, free_port, read_pids, router_argv, started, swarm_command
 from swarm.tools.run.up import observer_args
 from swarm.tools.studies.procstat import cpu_s, pss_mb, rss_mb
@@ -168,7 +168,7 @@ def bench_runtime(args: argparse.Namespace) -> list[dict]:
     cases = [("lockstep", n0, args.lockstep_duration)] + [("realtime", n, args.duration)
                                                           for n in args.robots or [20, 50, 100, 150, 200]]
     rows = []
-    bar = Progress(len(cases) * args.repeats * 2, "run", "bench runtime")
+    bar = Progress(len(cases) * args.repeats * 2, "run", "bench runtime", beat=BEAT_S)
     for mode, n, duration in cases:
         runs: dict[str, list[dict]] = {"swarm": [], "floor": []}
         for k in range(args.repeats):

@@ -19,7 +19,7 @@ import sys
 import time
 
 from swarm.tools import markdown
-from swarm.tools.progress import Progress
+from swarm.tools.progress import BEAT_S, Progress
 from swarm.tools.studies.experiment import Trial, run_trials
 
 SIZES = (1, 8, 64, 256)
@@ -58,7 +58,7 @@ def run_case(case: dict) -> dict:
 def bench_study(args: argparse.Namespace) -> list[dict]:
     rows: list[dict] = []
     cases = [("--batch 1", 1), *(("batched", t) for t in args.sizes)]
-    bar = Progress(len(cases), "case", "bench study")
+    bar = Progress(len(cases), "case", "bench study", beat=BEAT_S)
     for label, batch in cases:
         trials = case_trials(args, batch)
         bar.step(f"{trials} trials of {args.robots} robots, {label}" + (f" of {batch}" if label == "batched" else ""))
