@@ -21,8 +21,10 @@ FLOOD_S = 10.0
 
 
 def _finished(up, pids: dict, metrics: Path) -> dict:
-    """After the attacks: nobody died, the run finishes with exit 0; its metrics and runtime."""
+    """After the attacks: nobody died, and the open-ended run, ended by SIGTERM, finishes with
+    exit 0; its metrics and runtime."""
     assert all(alive(pid) for pid in pids.values()), "a process died"
+    os.kill(up.proc.pid, signal.SIGTERM)
     code, _, stderr = up.wait(timeout=120)
     assert code == 0, stderr
     return json.loads(metrics.read_text())
@@ -32,7 +34,7 @@ def test_robot_2s_own_credentials_cannot_crash_stall_or_speed_up_the_swarm(tmp_p
     """--secure: with robot 2's own credentials, a 1e200 command, a 16 MB map and a
     10 s flood at the highest rate a BLOCK publisher reaches, in one run."""
     metrics = tmp_path / "metrics.json"
-    with swarm_up(tmp_path, "faults", "--secure", "--mode", "realtime", "--duration", "30",
+    with swarm_up(tmp_path, "faults", "--secure", "--mode", "realtime", "--duration", "inf",
                   "--metrics", str(metrics)) as up:
         pids = up.pids()
         keys = up.logs / "keys"
@@ -92,7 +94,7 @@ def test_a_1e308_leader_and_a_forged_tick_change_nothing_lasting(tmp_path):
     """Unsecured, anyone may put anything: a leader of 1e308 and a sense for robot 3 with
     tick 2^63; robot 3 goes on commanding the world's ticks after them."""
     metrics = tmp_path / "metrics.json"
-    with swarm_up(tmp_path, "faults", "--open", "--mode", "realtime", "--duration", "15",
+    with swarm_up(tmp_path, "faults", "--open", "--mode", "realtime", "--duration", "inf",
                   "--metrics", str(metrics)) as up:
         pids = up.pids()
         with observer(up) as session:
@@ -103,7 +105,7 @@ def test_a_1e308_leader_and_a_forged_tick_change_nothing_lasting(tmp_path):
             forged_at, forged_tick = time.monotonic(), states.tick
             session.put(KEYS.sense(3), Sense(robot=3, tick=2**63, time=0.0, dt=0.1, pose=np.zeros(3),
                                              velocity=np.zeros(2), points=np.zeros((0, 2))).pack())
-            time.sleep(1.5)
+            states.until_tick(forged_tick + 40)   # 4 s of the run after the forgeries
             report = _finished(up, pids, metrics)
             commands_3, rows = list(states.commands[3]), list(states.rows)
     assert report["metrics"]["collisions"] == 0

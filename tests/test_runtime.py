@@ -202,7 +202,7 @@ def test_lockstep_up_with_kobuki_unicycles_equals_sim(tmp_path):
 
 def test_when_the_leader_dies_the_robots_come_to_rest(tmp_path):
     out = tmp_path / "up.npz"
-    with swarm_up(tmp_path, "free", "--mode", "realtime", "--duration", "40", "--out", str(out)) as up:
+    with swarm_up(tmp_path, "free", "--mode", "realtime", "--duration", "28", "--out", str(out)) as up:
         pids = up.pids()
         with observer(up) as session:
             watch = Watch(session)
@@ -217,13 +217,13 @@ def test_when_the_leader_dies_the_robots_come_to_rest(tmp_path):
     p = np.load(out)["p"]
     speed = np.linalg.norm(p, axis=2)
     assert np.median(speed[killed_at - 5]) > 0.05          # flocking with the leader before
-    assert np.max(speed[-1]) < 0.01                        # at rest 30 s later, not drifting on
+    assert np.max(speed[-1]) < 0.01                        # at rest 20 s later, not drifting on
 
 
 def test_a_hung_robot_is_reported_lost_and_no_other(tmp_path):
     """SIGSTOP robot 5: its liveliness lease runs out and the world reports it lost. How soon
     (about the 1 s lease) is a latency: the "lost after" column of `swarm faults` measures it."""
-    with swarm_up(tmp_path, "diamond", "--mode", "realtime", "--duration", "40") as up:
+    with swarm_up(tmp_path, "diamond", "--mode", "realtime", "--duration", "inf") as up:
         pids = up.pids()
         with observer(up) as session:
             watch = Watch(session)
@@ -235,6 +235,9 @@ def test_a_hung_robot_is_reported_lost_and_no_other(tmp_path):
                 time.sleep(0.02)
             noticed = time.monotonic() - stopped
             os.kill(pids["robot-5"], signal.SIGCONT)
+            seen = watch.tick
+            watch.until_tick(seen + 20)   # the others, and robot 5 back, run on; then the run is ended
+            os.kill(up.proc.pid, signal.SIGTERM)
             code, _, stderr = up.wait(timeout=300)
             lost = watch.kinds("lost")
         assert code == 0, stderr

@@ -26,14 +26,13 @@ def test_eq32_inverts_eq31(p, heading):
 def test_exact_arc_matches_fine_integration_of_eq30(w, heading):
     centre = np.zeros((4, 2))
     exact, turned = integrate_unicycle(centre, heading, w, 0.1)
-    c, h = centre.copy(), heading.copy()
     steps = 20000
-    for _ in range(steps):   # midpoint rule on eq. (30)
-        mid = h + 0.5 * w[:, 1] * (0.1 / steps)
-        c = c + (0.1 / steps) * w[:, :1] * np.stack([np.cos(mid), np.sin(mid)], axis=1)
-        h = h + w[:, 1] * (0.1 / steps)
+    h = 0.1 / steps
+    # midpoint rule on eq. (30): the heading at the middle of each of the steps, summed
+    mid = heading[:, None] + w[:, 1:] * h * (np.arange(steps) + 0.5)
+    c = centre + h * w[:, :1] * np.stack([np.cos(mid).sum(axis=1), np.sin(mid).sum(axis=1)], axis=1)
     np.testing.assert_allclose(exact, c, atol=1e-9)
-    np.testing.assert_allclose(turned, h, atol=1e-12)
+    np.testing.assert_allclose(turned, heading + w[:, 1] * 0.1, atol=1e-12)
 
 
 def test_the_offset_point_moves_with_eq31_for_a_short_step():
