@@ -15,7 +15,7 @@ SCENARIO = str(SCENARIOS / "faults.toml")
 NO_HOSTS = hosts.unavailable()
 
 
-def run_plan(tmp_path, plan, *extra, duration=35):
+def run_plan(tmp_path, plan, *extra, duration=29):
     with swarm_verb(tmp_path, "faults", SCENARIO, "--plan", str(SCENARIOS / "plans" / f"{plan}.toml"), "--json",
                     "--duration", str(duration), *extra) as (proc, logs):
         out, err = proc.communicate(timeout=300)
