@@ -2,6 +2,7 @@
 depend on how busy the machine is.
 
     python tests/beside_load.py --loops 4 --repeat 10 -- tests/test_hostile.py tests/test_view.py
+    python tests/beside_load.py --loops 4 --repeat 10 --sensitive     # the tests that once depended on it
 
 Each busy loop is a plain Python process spinning on one core. They are stopped however this
 script ends (a test failure, Ctrl-C, SIGTERM) and, should it be SIGKILLed, each loop notices its
@@ -26,6 +27,27 @@ BUSY_LOOP = ("import os\n"
              "        pass\n")
 
 
+# The tests that once asserted a rate, a latency or a count that a busy machine could miss
+# (the review behind docs/reliability.md "The tests beside a busy machine"); each now asserts
+# behaviour, or a margin from the run's own measured tick period. The lockstep == sim tests of
+# test_runtime.py are not among them: in lockstep the world waits, whatever the load.
+SENSITIVE = (
+    "tests/test_hostile.py",
+    "tests/test_view.py",
+    "tests/test_runtime.py::test_a_killed_robot_stays_as_a_body_and_the_others_avoid_it",
+    "tests/test_runtime.py::test_bad_input_is_dropped_and_counted_and_nothing_else_is_lost",
+    "tests/test_runtime.py::test_every_subscriber_drops_and_counts_garbage_and_the_run_is_unchanged",
+    "tests/test_runtime.py::test_sigterm_stops_every_child",
+    "tests/test_runtime.py::test_when_the_leader_dies_the_robots_come_to_rest",
+    "tests/test_runtime.py::test_a_hung_robot_is_reported_lost_and_no_other",
+    "tests/test_lifecycle.py",
+    "tests/test_world_restart.py",
+    "tests/test_open_ended.py",
+    "tests/test_fault_tools.py",
+    "tests/test_scenario_mutations.py",
+)
+
+
 def start_loops(count: int) -> list[subprocess.Popen]:
     return [subprocess.Popen([sys.executable, "-c", BUSY_LOOP], stdin=subprocess.DEVNULL,
                              start_new_session=True) for _ in range(count)]
@@ -48,8 +70,13 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--loops", type=int, default=4, help="busy-loop processes beside the tests (default 4)")
     parser.add_argument("--repeat", type=int, default=1, help="run the tests this many times in a row (default 1)")
     parser.add_argument("--keep-going", action="store_true", help="go on repeating after a failed repetition")
+    parser.add_argument("--sensitive", action="store_true",
+                        help="run the formerly timing-sensitive tests (SENSITIVE), after any pytest arguments")
     parser.add_argument("pytest_args", nargs="*", help="after --: the arguments for pytest")
     args = parser.parse_args(argv)
+    if args.sensitive:
+        root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+        args.pytest_args = [*args.pytest_args, *(os.path.join(root, test) for test in SENSITIVE)]
     if args.loops < 0 or args.repeat < 1:
         parser.error("--loops must be >= 0 and --repeat >= 1")
     signal.signal(signal.SIGTERM, _terminate)
