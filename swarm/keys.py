@@ -55,11 +55,12 @@ class Channel:
 
 
 CHANNELS = (
-    Channel("sense", f"robot/{ROBOT}/sense", "sense", "world", ("robot", "viewer"),
+    Channel("sense", f"robot/{ROBOT}/sense", "sense", "world", ("robot", "viewer", "bridge"),
             "tick, time, own odometry pose and velocity, laser scan or ideal closest points", TICK),
     Channel("cmd", f"robot/{ROBOT}/cmd", "cmd", "robot", ("world",), "tick echoed, velocity command", TICK),
-    Channel("leader", "leader", "leader", "leader", ("robot", "world", "viewer"), "time, q_gamma, p_gamma", TICK),
-    Channel("state", "world/state", "state", "world", ("leader", "observer", "viewer"),
+    Channel("leader", "leader", "leader", "leader", ("robot", "world", "viewer", "bridge"), "time, q_gamma, p_gamma",
+            TICK),
+    Channel("state", "world/state", "state", "world", ("leader", "observer", "viewer", "bridge"),
             "tick, time, every robot's pose and velocity, run counters", TICK),
     Channel("events", "world/events", "event", "world", ("observer", "viewer"),
             "collisions, robots joined / lost / late / stopped, start and finish", BURST),
@@ -79,12 +80,15 @@ CHANNELS = (
 @dataclass(frozen=True)
 class Role:
     """A kind of process: whether it holds a liveliness token and whether it
-    watches everyone's (``alive/{role}/{id}``), and whether it reads every key."""
+    watches everyone's (``alive/{role}/{id}``), and whether it reads every key.
+    A ros2 role exists only in a deployment with a ROS 2 side (a ROS domain):
+    its rights there are tools/ros2/acl.py's, from the ROS 2 topic table."""
 
     name: str
     token: bool
     watches: bool = False
     reads_all: bool = False
+    ros2: bool = False
 
 
 ROLES = {r.name: r for r in (
@@ -94,6 +98,10 @@ ROLES = {r.name: r for r in (
     Role("observer", token=False, watches=True),
     Role("robot", token=True, watches=True),    # the same, and follows a run only while a world is there
     Role("viewer", token=False, watches=True),  # a live view: subscribes only, holds no token
+    # `swarm ros2`: reads as a view does, holds no token of its own (a driven robot's, granted per run)
+    Role("bridge", token=False, ros2=True),
+    # the ROS 2 nodes of a ROS 2 machine (rmw_zenoh): no swarm key, only the ROS 2 side's topics
+    Role("ros2-peer", token=False, ros2=True),
 )}
 
 

@@ -132,8 +132,10 @@ def test_bad_twists_on_cmd_vel_are_dropped_and_counted_by_the_bridge(tmp_path):
         with lock:
             commands.append(Command.unpack(sample.payload.to_bytes()))
 
-    with swarm_up(tmp_path, "kobuki", "--robots", "2", "--mode", "realtime", "--duration", "inf", "--ros2",
-                  "--ros2-drive", "0") as up:
+    # --open: the test plays a ROS 2 peer that also reads robot 0's command key (tests/test_ros2_secure.py
+    # has the run under credentials)
+    with swarm_up(tmp_path, "kobuki", "--open", "--robots", "2", "--mode", "realtime", "--duration", "inf",
+                  "--ros2", "--ros2-drive", "0") as up:
         session = observer(up)
         try:
             session.declare_subscriber(KEYS.cmd(0), keep)

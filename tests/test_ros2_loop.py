@@ -67,7 +67,8 @@ def test_eight_ros2_robots_pass_the_obstacle_as_the_native_flock_does(tmp_path):
     assert code == 0, err
     native = _metrics(out)
 
-    with swarm_up(tmp_path / "ros", str(scenario), *run, "--out", str(tmp_path / "ros.npz"), "--ros2",
+    # --open: the brains connect without bundles (tests/test_ros2_secure.py runs one with its own)
+    with swarm_up(tmp_path / "ros", str(scenario), *run, "--out", str(tmp_path / "ros.npz"), "--open", "--ros2",
                   "--ros2-drive", f"0..{ROBOTS - 1}") as up, Started(tmp_path / "robots") as robots:
         up.pids()
         assert not any(name.startswith("robot-") for name in up.pids()), "a driven robot got a swarm robot process"

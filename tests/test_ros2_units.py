@@ -21,7 +21,7 @@ from rosbags.typesys.stores.ros2_jazzy import geometry_msgs__msg__Quaternion as 
 
 from swarm.messages import Scan  # noqa: E402
 from swarm.tools.ros2.drive import CommandLimits, parse_ranges, read_twist  # noqa: E402
-from swarm.tools.ros2.launch import extend  # noqa: E402
+from swarm.tools.ros2.launch import extend, side_of  # noqa: E402
 from swarm.tools.ros2.robot import merge, pose_of, scan_of  # noqa: E402
 
 WRITER = get_typestore(Stores.ROS2_JAZZY)
@@ -117,22 +117,29 @@ def test_an_odometry_pose_is_read_with_its_yaw():
     assert pose_of(message) == (None, "not finite")
 
 
-def test_swarm_up_gets_the_bridge_and_loses_the_driven_robots_processes():
+def test_swarm_up_gets_the_bridge_and_loses_the_driven_robots_processes(monkeypatch):
     argvs = {"world": ["world"], "robot-0": ["robot"], "robot-1": ["robot"], "robot-2": ["robot"],
              "recorder": ["record", "--out", "x.mcap"]}
-    args = argparse.Namespace(ros2=True, ros_domain=4, ros2_drive="0,2", secure=False, credentials=False,
-                              open=False)
-    extend(argvs, args, "s.toml", 3, lambda name: ["--connect", f"tcp/{name}"])
+    args = argparse.Namespace(ros2=True, ros_domain=4, ros2_drive="0,2")
+    side = side_of(args, 3)
+    assert side is not None and (side.domain, side.robots, side.drive) == (4, 3, (0, 2))
+    extend(argvs, side, "s.toml", lambda name: ["--connect", f"tcp/{name}"])
     assert set(argvs) == {"world", "robot-1", "recorder", "ros2"}
+    # the bridge's log is ros2.log, its credentials the bridge role's
     assert argvs["ros2"] == ["ros2", "--scenario", "s.toml", "--ros-domain", "4", "--ros2-drive", "0,2",
-                             "--connect", "tcp/ros2"]
+                             "--connect", "tcp/bridge"]
     assert argvs["recorder"] == ["record", "--ros2", "--ros-domain", "4", "--out", "x.mcap"]
+    # without --ros-domain, $ROS_DOMAIN_ID, said to the bridge as a flag: the run's ACL grants that domain
+    monkeypatch.setenv("ROS_DOMAIN_ID", "7")
+    side = side_of(argparse.Namespace(ros2=True, ros_domain=None, ros2_drive=None), 3)
+    assert side is not None and (side.domain, side.drive) == (7, ())
+    assert side_of(argparse.Namespace(ros2=False, ros_domain=None, ros2_drive=None), 3) is None
 
 
 @pytest.mark.parametrize("argv, needle", [
     (["up", "kobuki", "--ros2-drive", "0"], "--ros-domain and --ros2-drive need --ros2"),
     (["up", "kobuki", "--ros2", "--ros2-drive", "0..8"], "robot 8 is not one of the run's 8"),
-    (["up", "kobuki", "--ros2", "--secure"], "the bridge has no role of its own yet"),
+    (["up", "kobuki", "--ros2", "--ros-domain", "233"], "--ros-domain: 233 is not in 0 … 232"),
     (["robot", "--id", "0", "--scenario", "kobuki", "--scan", "front"], "need --ros2"),
     (["robot", "--id", "0", "--scenario", "kobuki", "--ros2", "--scan", "a b"], "not a ROS 2 topic name"),
     (["ros2", "--connect", "tcp/127.0.0.1:9", "--ros2-drive", "0"], "--ros2-drive needs --scenario"),

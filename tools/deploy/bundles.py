@@ -39,13 +39,16 @@ from collections.abc import Iterator
 from contextlib import contextmanager
 from dataclasses import asdict, dataclass
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from swarm.keys import ROLES, Keys
 from swarm.tools.deploy import staging
 from swarm.tools.deploy.certs import ROOT_DAYS, Authority
 from swarm.tools.deploy.staging import DeployError
 from swarm.transport import LEASE_MS, MAX_MESSAGE_BYTES, RETRY, rate_limits
+
+if TYPE_CHECKING:   # the ROS 2 room is imported only by a deployment with a ROS 2 side
+    from swarm.tools.ros2.acl import Grant, Side
 
 __all__ = ["DeployError", "Deployment", "add", "owned", "processes", "revoke", "role_rules", "rotate",
            "write_keys"]
@@ -73,26 +76,48 @@ def _subscribes(keys: list[str]) -> list[dict[str, Any]]:
     return [_rule("ingress", SUBSCRIBE, keys), _rule("egress", DATA, keys)]
 
 
-def role_rules(role: str, ident: str, prefix: str) -> list[dict[str, Any]]:
+def role_rules(role: str, ident: str, prefix: str, side: Side | None = None) -> list[dict[str, Any]]:
     """A process's rules, from the key table (swarm/keys.py): what its role writes and
-    reads, its own liveliness token, and everyone's tokens if it watches them."""
+    reads, its own liveliness token, and everyone's tokens if it watches them; with a
+    ROS 2 side, what the ROS 2 topic table gives it there (tools/ros2/acl.py)."""
     keys, spec = Keys(prefix), ROLES[role]
     rules = []
     writes = keys.writes(role, ident)
     if writes:
         rules += _publishes(writes, keys.prefix)
-    rules += _subscribes(keys.reads(role, ident))
+    reads = keys.reads(role, ident)
+    if reads:
+        rules += _subscribes(reads)
     if spec.token:
         rules.append(_rule("ingress", TOKEN, [keys.alive(role, ident)]))
     if spec.watches:
         rules += [_rule("ingress", WATCH, [keys.all_alive]), _rule("egress", TOKEN, [keys.all_alive])]
+    if side is not None:
+        from swarm.tools.ros2.acl import grant
+        rules += _ros2_rules(grant(role, ident, side, keys.prefix), side, keys.prefix)
     return rules
 
 
-def processes(robots: int) -> list[tuple[str, str, str]]:
+def _ros2_rules(grant: Grant, side: Side, prefix: str) -> list[dict[str, Any]]:
+    rules = []
+    if grant.writes:
+        rules += _publishes(grant.writes, str(side.domain))
+    if grant.commands:
+        rules += _publishes(grant.commands, prefix)
+    if grant.reads:
+        rules += _subscribes(grant.reads)
+    if grant.tokens:
+        rules.append(_rule("ingress", TOKEN, grant.tokens))
+    if grant.watches:
+        rules += [_rule("ingress", WATCH, grant.watches), _rule("egress", TOKEN, grant.watches)]
+    return rules
+
+
+def processes(robots: int, ros2: bool = False) -> list[tuple[str, str, str]]:
     """(name, role, id) of every process that gets credentials; the name is its
-    certificate's common name, its ACL subject and its bundle's directory."""
-    fixed = [(role, role, "0") for role in ROLES if role != "robot"]
+    certificate's common name, its ACL subject and its bundle's directory. The ros2
+    roles (the bridge, a ROS 2 machine's nodes) only in a deployment with a ROS 2 side."""
+    fixed = [(role, role, "0") for role, spec in ROLES.items() if role != "robot" and (ros2 or not spec.ros2)]
     return fixed + [(f"robot-{i}", "robot", str(i)) for i in range(robots)]
 
 
@@ -170,6 +195,8 @@ class Deployment:
     rate_limit: float | None = None
     days: float = DAYS
     listen: str | None = None   # where the router binds, if not the address clients use (e.g. tls/0.0.0.0:7447)
+    ros_domain: int | None = None   # a ROS 2 side (tools/ros2/acl.py): its ROS_DOMAIN_ID
+    ros2_drive: tuple[int, ...] = ()   # robots the bridge drives from ROS 2's cmd_vel
 
     def __post_init__(self) -> None:
         if not isinstance(self.robots, int) or isinstance(self.robots, bool) \
@@ -189,6 +216,29 @@ class Deployment:
             raise DeployError(f"--rate-limit {self.rate_limit!r}: a rate in Hz above 0 and at most "
                               f"{MAX_RATE_HZ:g} (omit it for no limit)")
         check_days(self.days)
+        self._check_ros2()
+
+    def _check_ros2(self) -> None:
+        domain, drive = self.ros_domain, self.ros2_drive
+        from swarm.tools.ros2.rmw import MAX_DOMAIN
+        if domain is not None and (isinstance(domain, bool) or not isinstance(domain, int)
+                                   or not 0 <= domain <= MAX_DOMAIN):
+            raise DeployError(f"--ros-domain {domain!r}: a ROS domain id from 0 to {MAX_DOMAIN}")
+        if not isinstance(drive, (list, tuple)) or len(drive) > self.robots \
+                or not all(isinstance(i, int) and not isinstance(i, bool) and 0 <= i < self.robots for i in drive) \
+                or len(set(drive)) != len(drive):
+            raise DeployError(f"--ros2-drive: distinct robot ids from 0 to {self.robots - 1}")
+        if drive and domain is None:
+            raise DeployError("--ros2-drive needs --ros-domain (the ROS 2 side the bridge drives robots from)")
+        object.__setattr__(self, "ros2_drive", tuple(sorted(drive)))   # a JSON list read back, in order
+
+    @property
+    def side(self) -> Side | None:
+        """The ROS 2 side, or None for a deployment without one."""
+        if self.ros_domain is None:
+            return None
+        from swarm.tools.ros2.acl import Side
+        return Side(self.ros_domain, self.robots, self.ros2_drive)
 
     @classmethod
     def from_json(cls, text: bytes, where: Path) -> Deployment:
@@ -219,10 +269,10 @@ class Deployment:
         return address.rsplit(":", 1)[0]
 
     def names(self) -> list[str]:
-        return [name for name, _, _ in processes(self.robots)]
+        return [name for name, _, _ in processes(self.robots, self.side is not None)]
 
     def role_of(self, name: str) -> tuple[str, str]:
-        for stem, role, ident in processes(self.robots):
+        for stem, role, ident in processes(self.robots, self.side is not None):
             if stem == name:
                 return role, ident
         raise DeployError(f"no process called {name!r} in this deployment (one of: router, "
@@ -434,7 +484,7 @@ def _write_password_bundle(store: Store, deployment: Deployment, name: str, pass
 
 
 def _members(deployment: Deployment, revoked: set[str]) -> list[tuple[str, str, str]]:
-    return [p for p in processes(deployment.robots) if p[0] not in revoked]
+    return [p for p in processes(deployment.robots, deployment.side is not None) if p[0] not in revoked]
 
 
 def _write_router(store: Store, deployment: Deployment, revoked: set[str]) -> Path:
@@ -444,7 +494,7 @@ def _write_router(store: Store, deployment: Deployment, revoked: set[str]) -> Pa
     rules, subjects, policies = [], [], []
     for name, role, ident in members:
         ids = []
-        for k, rule in enumerate(role_rules(role, ident, deployment.prefix)):
+        for k, rule in enumerate(role_rules(role, ident, deployment.prefix, deployment.side)):
             ids.append(f"{name}-{k}")
             rules.append({"id": ids[-1], "permission": "allow", **rule})
         subject = {"cert_common_names": [name]} if deployment.scheme == "tls" else {"usernames": [name]}
@@ -508,12 +558,14 @@ def _changing(out: Path, deployment: Deployment, revoked: set[str]) -> Iterator[
 
 def write_keys(robots: int, router: str, out: Path, prefix: str = "swarm", rate_limit: float | None = None,
                days: float = DAYS, plaintext: bool = False, listen: str | None = None,
-               force: bool = False) -> dict[str, Path]:
+               force: bool = False, ros_domain: int | None = None,
+               ros2_drive: tuple[int, ...] = ()) -> dict[str, Path]:
     """Everything a deployment needs, from scratch, into out: a new directory or an
     empty one, or (force) one that holds a deployment, whose CA and bundles are
-    replaced while every file the tool did not write stays. Returns each process's
-    zenoh config ("router" and every process name)."""
-    deployment = Deployment(robots, router, prefix, rate_limit, days, listen)
+    replaced while every file the tool did not write stays. With ros_domain, a ROS 2
+    side (the bridge driving ros2_drive). Returns each process's zenoh config
+    ("router" and every process name)."""
+    deployment = Deployment(robots, router, prefix, rate_limit, days, listen, ros_domain, tuple(ros2_drive))
     _check_plaintext(deployment, plaintext)
     previous: set[str] = set()
     if staging.inspect(out) and any(out.iterdir()):

@@ -11,9 +11,9 @@ import argparse
 import sys
 from pathlib import Path
 
-from swarm.tools.deploy.bundles import DAYS, PLAINTEXT_FLAG, DeployError, add, revoke, rotate, write_keys
+from swarm.tools.deploy.bundles import DAYS, MAX_ROBOTS, PLAINTEXT_FLAG, DeployError, add, revoke, rotate, write_keys
 
-NAMES = "world, leader, recorder, observer, viewer, robot-I"
+NAMES = "world, leader, recorder, observer, viewer, robot-I (with --ros-domain: bridge, ros2-peer)"
 
 
 def _out(parser: argparse.ArgumentParser) -> None:
@@ -39,6 +39,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     keys.add_argument("--rate-limit", type=float, metavar="HZ",
                       help="realtime runs: the router lets through at most HZ puts per second on each robot's "
                            "command and sense key, the leader's and the state's (e.g. 4 / dt)")
+    keys.add_argument("--ros-domain", type=int, metavar="D",
+                      help="a ROS 2 side on ROS domain D: bundles for the bridge (`swarm ros2`) and a ROS 2 "
+                           "machine's nodes (ros2-peer), and each robot's ROS 2 topics (docs/ros2.md, Security)")
+    keys.add_argument("--ros2-drive", metavar="I,J,...", dest="ros2_drive",
+                      help="with --ros-domain: robots (ids, or ranges as 0..7) the bridge drives from ROS 2's "
+                           "cmd_vel (`swarm ros2 --ros2-drive`)")
     keys.add_argument(PLAINTEXT_FLAG, dest="plaintext", action="store_true",
                       help="allow a tcp/ router endpoint: user/password authentication, and every payload "
                            "readable and alterable on the network")
@@ -75,9 +81,21 @@ def _say(text: str) -> None:
     print(f"swarm deploy: {text}", file=sys.stderr)
 
 
+def _driven(args: argparse.Namespace) -> tuple[int, ...]:
+    if args.ros2_drive is None or not 0 <= args.robots <= MAX_ROBOTS:   # a bad --robots: keys says so
+        return ()
+    if args.ros_domain is None:
+        raise DeployError("--ros2-drive needs --ros-domain (the ROS 2 side the bridge drives robots from)")
+    from swarm.tools.ros2.drive import parse_ranges
+    try:
+        return tuple(sorted(parse_ranges(args.ros2_drive, args.robots)))
+    except ValueError as e:
+        raise DeployError(f"--ros2-drive: {e}") from None
+
+
 def _keys(args: argparse.Namespace) -> None:
     written = write_keys(args.robots, args.router, args.out, args.prefix, args.rate_limit, args.days,
-                         args.plaintext, args.listen, args.force)
+                         args.plaintext, args.listen, args.force, args.ros_domain, _driven(args))
     if args.router.startswith("tcp/"):
         _say(f"warning: {args.router} is plain TCP: every payload crosses the network readable and alterable")
     _say(f"wrote {len(written)} bundles to {args.out / 'hosts'}; the CA stays in {args.out / 'ca'}")

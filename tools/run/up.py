@@ -20,6 +20,7 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 from types import FrameType
+from typing import TYPE_CHECKING
 
 from swarm.config import ConfigError
 from swarm.keys import Keys
@@ -31,6 +32,9 @@ from swarm.tools.run.preflight import check_outputs, check_view
 from swarm.tools.run.registry import entry_for, registered
 from swarm.transport import Drops, Latest, client_args, decoding_callback, open_session
 from swarm.world.scenario import Scenario, add_scenario_overrides, check_history, load_with_overrides
+
+if TYPE_CHECKING:
+    from swarm.tools.ros2.acl import Side
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -121,13 +125,14 @@ def run(args: argparse.Namespace) -> int:
     if args.out:
         check_history(scenario.world, scenario.robots.count, scenario.path)
     preflight(args, scenario)
+    from swarm.tools.ros2 import launch
+    side = launch.side_of(args, scenario.robots.count)   # --ros2: the ROS 2 side the credentials grant
     stop, log_dir, scenario_file = prepare(scenario, args.logs, "swarm-up-")
     port = args.port or free_port()
     endpoint = f"{'tls' if args.secure else 'tcp'}/127.0.0.1:{port}"
-    from swarm.tools.ros2 import launch
     # a password per process made for this run (--secure: a certificate)
-    if not (args.open or launch.runs_open(args)):
-        configs = run_keys(scenario.robots.count, endpoint, log_dir, args.secure)
+    if not args.open:
+        configs = run_keys(scenario.robots.count, endpoint, log_dir, args.secure, side=side)
 
         def client(stem: str) -> list[str]:
             return ["--zenoh-config", str(configs[stem])]
@@ -147,7 +152,7 @@ def run(args: argparse.Namespace) -> int:
     spec = RunSpec(scenario_file, scenario.robots.count, metrics_path, args.mode, args.timeout, args.record, args.out,
                    args.view, args.view_host)
     argvs = role_argvs(spec, client)
-    launch.extend(argvs, args, str(scenario_file), scenario.robots.count, client)
+    launch.extend(argvs, side, str(scenario_file), client)
     view_url = f"ws://{args.view_host}:{args.view}" if args.view is not None else None
     entry = entry_for(endpoint=endpoint, log_dir=log_dir, scenario=args.scenario, mode=args.mode, view=view_url,
                       configs=configs)
@@ -198,11 +203,14 @@ def run(args: argparse.Namespace) -> int:
     return 0
 
 
-def run_keys(robots: int, endpoint: str, log_dir: Path, secure: bool, listen: str | None = None) -> dict[str, Path]:
+def run_keys(robots: int, endpoint: str, log_dir: Path, secure: bool, listen: str | None = None,
+             side: Side | None = None) -> dict[str, Path]:
     """Every process's zenoh config for one local run, in log_dir's keys/ (`swarm deploy
-    keys`; plain TCP with a password each unless secure). A --logs reused gets new keys."""
+    keys`; plain TCP with a password each unless secure), with a ROS 2 side's (--ros2: its
+    domain, the robots the bridge drives). A --logs reused gets new keys."""
     from swarm.tools.deploy.bundles import write_keys
-    return write_keys(robots, endpoint, log_dir / "keys", plaintext=not secure, listen=listen, force=True)
+    return write_keys(robots, endpoint, log_dir / "keys", plaintext=not secure, listen=listen, force=True,
+                      ros_domain=None if side is None else side.domain, ros2_drive=() if side is None else side.drive)
 
 
 def observer_config(log_dir: Path) -> Path | None:
