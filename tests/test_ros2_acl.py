@@ -38,12 +38,13 @@ def test_every_topic_is_granted_to_its_writers_and_readers_as_the_table_says():
         assert (set(driven) <= peer_writes) == (topics.CONTROLLER in topic.writers), topic.name
         assert (set(driven) <= bridge_reads) == (topics.BRIDGE in topic.readers), topic.name
         assert not (set(every) - set(driven)) & (peer_writes | bridge_reads) or not topic.per_robot
-        for i in range(ROBOTS):
-            writes, reads = _keys("robot", str(i))
-            own = set(acl.topic_keys(SIDE, topic, [i])) if topic.per_robot else set()
-            host = {topics.BRAIN, topics.DRIVER}
-            assert (own <= writes) == bool(host & set(topic.writers)) or not own, (topic.name, i)
-            assert (own <= reads) == bool(host & set(topic.readers)) or not own, (topic.name, i)
+    host = {topics.BRAIN, topics.DRIVER}
+    for i in range(ROBOTS):   # robot I's host: its rows' types below /robot_I, whatever it names the topics
+        writes, reads = _keys("robot", str(i))
+        space = f"/robot_{i}"
+        assert writes == {acl.typed_in(SIDE, space, t) for t in topics.TOPICS if host & set(t.writers) and t.per_robot}
+        assert reads == {acl.typed_in(SIDE, space, t) for t in topics.TOPICS if host & set(t.readers) and t.per_robot}
+        assert writes and reads
     assert {k.split("/")[0] for k in bridge_writes | bridge_reads | peer_writes | peer_reads} == {"3"}
 
 

@@ -152,8 +152,13 @@ def test_a_robot_brains_credentials_reach_only_its_own_ros2_topics(tmp_path):
             session_as(configs["robot-1"]) as brain:
         witness = _witness(recorder)
         graph = Witness(peer, [], [f"@ros2_lv/{DOMAIN}/**"])
-        allowed = {ros_key(topics.CMD_VEL, 1), ros_key(topics.SCAN, 1)}   # its brain's and its drivers'
+        twist = dds_type_name(topics.CMD_VEL.ros_type)
+        renamed = f"{DOMAIN}/robot_1/commands/velocity/{twist}/{HASH}"   # a Kobuki's, `--cmd-vel commands/velocity`
+        allowed = {ros_key(topics.CMD_VEL, 1), ros_key(topics.SCAN, 1), renamed}   # its brain's and its drivers'
         refused = {ros_key(topics.CMD_VEL, 0), ros_key(topics.SCAN, 0), ros_key(topics.TF),
+                   renamed.replace("robot_1", "robot_0"), renamed.replace("robot_1", "robot_10"),
+                   f"{DOMAIN}/robot_1/chatter/std_msgs::msg::dds_::String_/{HASH}",   # no row's type
+                   f"{DOMAIN}/cmd_vel/{twist}/{HASH}",   # outside its namespace
                    ros_key(topics.CMD_VEL, 1, OTHER_DOMAIN), KEYS.cmd(0)}
         own, other = token(acl.namespace(1), "swarm_robot_1"), token(acl.namespace(0), "swarm_robot_0")
         held = [brain.liveliness().declare_token(key) for key in (own, other, token("/", "robot_1"))]

@@ -13,8 +13,10 @@ for liveliness tokens). Who writes and reads which topic is the table's
   robots only, whose command keys it writes and whose swarm tokens it
   holds; its tokens are its nodes' in the root namespace.
 * ``robot-I``: its host runs the table's BRAIN (`swarm robot --ros2`) and
-  DRIVER (the robot's own laser and base drivers, on the same bundle): robot
-  I's per-robot topics only, tokens in robot I's namespace ``/robot_I``.
+  DRIVER (the robot's own laser and base drivers, on the same bundle): the
+  types of their per-robot rows, on any topic below robot I's namespace
+  ``/robot_I`` (the brain's --scan, --odom and --cmd-vel may rename them
+  there), and tokens of nodes in that namespace only.
 * ``ros2-peer`` (the ROS 2 nodes of a ROS 2 machine, rmw_zenoh): subscribes to
   every topic the bridge publishes, publishes the table's CONTROLLER topics
   (cmd_vel) of the driven robots only, and declares and watches any token
@@ -72,6 +74,12 @@ def namespace(robot: int) -> str:
     return space
 
 
+def typed_in(side: Side, space: str, topic: topics.Topic) -> str:
+    """Every topic of a row's type below a namespace: a robot's drivers and brain may name theirs
+    (`--scan scan_front`, a Kobuki's `commands/velocity`), as the brain reads them by type."""
+    return f"{side.domain}/{space.strip('/')}/**/{dds_type_name(topic.ros_type)}/*"
+
+
 def tokens_in(side: Side, space: str) -> str:
     """Every token of the nodes of one namespace, in the default enclave."""
     return f"{ADMIN_SPACE}/{side.domain}/*/*/*/*/{ROOT}/{mangle(space)}/**"
@@ -96,11 +104,11 @@ def grant(role: str, ident: str, side: Side, prefix: str) -> Grant:
         got.commands += [keys.cmd(i) for i in driven]
         got.tokens += [keys.alive("robot", i) for i in driven]
     elif role == "robot":
-        own = [int(ident)]
+        space = namespace(int(ident))
         for host in (topics.BRAIN, topics.DRIVER):
-            got.writes += [k for row in _rows(host, writes=True) if row.per_robot for k in topic_keys(side, row, own)]
-            got.reads += [k for row in _rows(host, writes=False) if row.per_robot for k in topic_keys(side, row, own)]
-        got.tokens.append(tokens_in(side, namespace(own[0])))
+            got.writes += [typed_in(side, space, row) for row in _rows(host, writes=True) if row.per_robot]
+            got.reads += [typed_in(side, space, row) for row in _rows(host, writes=False) if row.per_robot]
+        got.tokens.append(tokens_in(side, space))
     elif role == "ros2-peer":
         for row in _rows(topics.BRIDGE, writes=True):
             got.reads += topic_keys(side, row, everyone)
