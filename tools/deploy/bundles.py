@@ -2,10 +2,11 @@
 
 `write_keys` makes a private CA and, per process, a key and a certificate
 whose common name is the process (`world`, `leader`, `recorder`,
-`observer`, `viewer`, `robot-0` …), and a router certificate for the
-router's host. The router listens on TLS only, requires a client
-certificate and grants each common name exactly what its role needs
-(default: deny): robot i may publish only swarm/robot/i/cmd and its own
+`observer`, `viewer`, `robot-0` …; with a ROS 2 side, `--ros-domain`,
+also `bridge` and `ros2-peer`, whose rules tools/ros2/acl.py derives from
+the ROS 2 topic table), and a router certificate for the router's host.
+The router listens on TLS only, requires a client certificate and grants
+each common name exactly what its role needs (default: deny): robot i may publish only swarm/robot/i/cmd and its own
 liveliness token, and subscribe only to swarm/robot/i/sense and the
 leader. Every host gets a bundle, DIR/hosts/<name>/, with its key, its
 certificate, the CA certificate and its zenoh config (which embeds them, so
