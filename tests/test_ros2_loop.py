@@ -1,6 +1,7 @@
 """The closed loop through ROS 2 only: `swarm up --ros2 --ros2-drive 0..7` with eight `swarm robot --ros2`
 processes, each of which hears of the swarm nothing but its own ROS 2 topics (/robot_<i>/scan, /odom)
 and γ, and answers on /robot_<i>/cmd_vel; beside the same scenario run natively (eight `swarm robot`).
+The ROS 2 run has the run's per-run credentials: each brain its robot's bundle, the bridge its own.
 
 The scenario is kobuki's (eight unicycles, two lasers' worth of beams, the paper's gains) made short
 enough for CI: the leader at 0.2 m/s instead of 0.1 and the cylinder at x = 1.5 m instead of 4, for
@@ -67,14 +68,15 @@ def test_eight_ros2_robots_pass_the_obstacle_as_the_native_flock_does(tmp_path):
     assert code == 0, err
     native = _metrics(out)
 
-    # --open: the brains connect without bundles (tests/test_ros2_secure.py runs one with its own)
-    with swarm_up(tmp_path / "ros", str(scenario), *run, "--out", str(tmp_path / "ros.npz"), "--open", "--ros2",
+    # under the run's credentials: each brain with its robot's bundle, the bridge with its own
+    with swarm_up(tmp_path / "ros", str(scenario), *run, "--out", str(tmp_path / "ros.npz"), "--ros2",
                   "--ros2-drive", f"0..{ROBOTS - 1}") as up, Started(tmp_path / "robots") as robots:
         up.pids()
         assert not any(name.startswith("robot-") for name in up.pids()), "a driven robot got a swarm robot process"
         for i in range(ROBOTS):
+            bundle = up.logs / "keys" / "hosts" / f"robot-{i}" / "zenoh.json5"
             robots.start(f"robot-{i}", ["robot", "--id", str(i), "--ros2", "--scenario", str(scenario),
-                                        "--connect", up.endpoint])
+                                        "--zenoh-config", str(bundle)])
         code, out, err = up.wait(timeout=RUN_TIMEOUT_S)
         for proc in robots.procs.values():
             proc.send_signal(signal.SIGTERM)
