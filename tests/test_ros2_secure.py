@@ -172,11 +172,15 @@ def test_a_robot_brains_credentials_reach_only_its_own_ros2_topics(tmp_path):
         del held
 
 
+@pytest.mark.parametrize("controller", ["brain", "peer"])
 @pytest.mark.parametrize("secure", [[], ["--secure"]], ids=["passwords", "tls"])
-def test_swarm_up_ros2_runs_under_credentials_and_a_ros2_brain_drives_robot_0(tmp_path, secure):
+def test_swarm_up_ros2_runs_under_credentials_and_a_ros2_controller_drives_robot_0(tmp_path, secure, controller):
     """`swarm up --ros2 --ros2-drive 0` with per-run credentials (the default, no --open) and with
-    --secure: robot 0 is driven by a `swarm robot --ros2` process with robot 0's bundle, through the
-    bridge's."""
+    --secure: robot 0 is driven through the bridge's bundle by a `swarm robot --ros2` process with
+    robot 0's bundle (brain), or by Twists put with the run's ros2-peer bundle (peer: what a ROS 2
+    machine's controller would connect with)."""
+    from test_ros2_hostile import TWIST, Sender, twist  # rosbags' Twists with rmw_zenoh's attachment
+
     npz = tmp_path / "run.npz"
     with swarm_up(tmp_path, "kobuki", "--robots", "2", "--duration", "8", "--json", "--out", str(npz), "--ros2",
                   "--ros2-drive", "0", *secure) as up, Started(tmp_path / "brain") as brain:
@@ -186,11 +190,20 @@ def test_swarm_up_ros2_runs_under_credentials_and_a_ros2_brain_drives_robot_0(tm
         deployment = json.loads((keys / "deploy.json").read_text())
         assert deployment["ros_domain"] == 0 and deployment["ros2_drive"] == [0]
         assert deployment["router"].startswith("tls/" if secure else "tcp/")
-        brain.start("brain", ["robot", "--id", "0", "--ros2", "--scenario", str(up.logs / "scenario.toml"),
-                              "--zenoh-config", str(keys / "hosts/robot-0/zenoh.json5")])
-        code, out, err = up.wait(timeout=120)
+        if controller == "brain":
+            brain.start("brain", ["robot", "--id", "0", "--ros2", "--scenario", str(up.logs / "scenario.toml"),
+                                  "--zenoh-config", str(keys / "hosts/robot-0/zenoh.json5")])
+            code, out, err = up.wait(timeout=120)
+        else:
+            with session_as(keys / "hosts/ros2-peer/zenoh.json5") as peer:
+                cmd_vel = Sender(peer, f"{DOMAIN}/robot_0/cmd_vel/{TWIST}")
+                deadline = time.monotonic() + 120
+                while up.proc.poll() is None and time.monotonic() < deadline:
+                    cmd_vel.put(twist(0.1, 0.0))
+                    time.sleep(0.02)
+                code, out, err = up.wait(timeout=30)
         bridge_log = up.log("ros2")
-    assert code == 0, err + bridge_log + brain.log("brain")
+    assert code == 0, err + bridge_log + (brain.log("brain") if controller == "brain" else "")
     assert "runs without credentials" not in err
     driven = json.loads(next(line for line in bridge_log.splitlines() if '"driven"' in line).split(" INFO ", 1)[1])
     assert driven["driven"]["commands"] > 20, driven
