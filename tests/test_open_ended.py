@@ -1,4 +1,5 @@
-"""An open-ended run (duration = inf) ends when the operator stops it, as any run ends."""
+"""An open-ended run (duration = inf) ends when the operator stops it, as any run ends; a finite
+run stopped early finishes the same way, with the ticks it ran."""
 
 import json
 import os
@@ -7,6 +8,7 @@ import subprocess
 import sys
 import time
 
+import numpy as np
 import pytest
 from processes import Watch, observer, swarm_up
 
@@ -62,3 +64,24 @@ def test_a_stalled_realtime_world_skips_the_ticks_it_missed(tmp_path):
     burst = [t for t, _, _ in watch.rows if resumed <= t <= resumed + 1.0]
     assert len(burst) <= 1.0 / period + 10, \
         f"{len(burst)} states in the first 1 s after the stall ({period:.3f} s a tick)"
+
+
+def test_an_interrupted_finite_run_keeps_the_metrics_of_the_ticks_it_ran(tmp_path):
+    """Ctrl-C on a finite `swarm up`: the world finishes the run at the tick it was at, so its
+    metrics, its --metrics file and its --out history are those of the ticks run, and the exit
+    code still says it was interrupted."""
+    metrics, out = tmp_path / "metrics.json", tmp_path / "up.npz"
+    with swarm_up(tmp_path, "faults", "--mode", "realtime", "--duration", "300", "--json",
+                  "--metrics", str(metrics), "--out", str(out)) as up:
+        up.pids()
+        with observer(up) as session:
+            Watch(session).until_tick(30)
+            os.kill(up.proc.pid, signal.SIGINT)
+            code, stdout, stderr = up.wait(timeout=120)
+    assert code == 128 + signal.SIGINT, stderr
+    report = json.loads(metrics.read_text())
+    assert json.loads(stdout) == report["metrics"] and report["metrics"]["robots"] == 8
+    ticks = report["metrics"]["ticks"]
+    assert report["runtime"]["interrupted"] is True and 30 <= ticks < 3000
+    assert f"after {ticks} of 3000 ticks" in stderr
+    assert np.load(out)["q"].shape == (ticks + 1, 8, 2)   # the ticks it ran, no unwritten rows

@@ -156,6 +156,7 @@ class Counters:
     delayed: int = 0
     stale: int = 0
     skipped: int = 0
+    interrupted: bool = False   # a finite run the operator ended before its last tick
     latency: LatencyHistogram = field(default_factory=lambda: LatencyHistogram())
 
     def as_dict(self, drops: dict) -> dict:
@@ -163,7 +164,7 @@ class Counters:
         return {"loop_s": self.loop_s, "ticks_per_s": self.ticks / self.loop_s if self.loop_s else 0.0,
                 "expected_commands": self.expected, "late_commands": self.late,
                 "delayed_commands": self.delayed, "stale_commands": self.stale, "skipped_ticks": self.skipped,
-                "drops": drops, "sense_to_command": percentiles}
+                "interrupted": self.interrupted, "drops": drops, "sense_to_command": percentiles}
 
 
 class WorldServer:
@@ -467,12 +468,13 @@ class WorldServer:
         started = next_tick = time.monotonic()
         last = -1
         for k in range(ticks + 1):
-            if stop and open_ended:   # the operator ends an open-ended run: it finishes as any run does
-                log.info("stopped at tick %d: finishing", k)
+            if stop:   # the operator ends the run: it finishes as any run does, with the ticks it ran
+                if last < 0:
+                    log.warning("stopped before the first tick")
+                    return None
+                self.counters.interrupted = not open_ended
+                log.info("stopped at tick %d%s: finishing", k, "" if open_ended else f" of {ticks}")
                 break
-            if stop:
-                log.warning("stopped at tick %d of %d", k, ticks)
-                return None
             last = k
             snapshot = m.snapshot()
             for robot, obj in m.metrics.new_contacts if k > 0 else ():
@@ -507,6 +509,8 @@ class WorldServer:
             m.step(self.velocities(k, pending, delayed, alive))
         self.counters.loop_s, self.counters.ticks = time.monotonic() - started, last
         self._announce_scenario(time.monotonic(), flush=True)   # to one that joined in the run's last second
+        if history and last < ticks:   # interrupted: the ticks it ran
+            rows, q_out, p_out, g_out = last + 1, q_out[:last + 1], p_out[:last + 1], g_out[:last + 1]
         metrics = m.summary(g_out[-1, 0], g_out[-1, 1])
         return RunResult(t=np.arange(last + 1 - rows, last + 1) * m.dt, q=q_out, p=p_out, q_gamma=g_out[:, 0],
                          p_gamma=g_out[:, 1], metrics=metrics)

@@ -100,10 +100,10 @@ def prepare(scenario: Scenario, logs: str | None, prefix: str) -> tuple[dict, Pa
     if not LAWS[scenario.controller.law].robot_process:
         raise ConfigError(f"{scenario.path}: controller.law: {scenario.controller.law!r} needs neighbours' "
                           "velocities, which robot processes cannot sense; use `swarm sim`")
-    stop: dict[str, int | None] = {"signal": None}
+    stop: dict[str, int | None] = {"signal": None, "count": 0}
 
     def on_signal(signum: int, _frame: FrameType | None) -> None:
-        stop["signal"] = signum
+        stop["signal"], stop["count"] = signum, (stop["count"] or 0) + 1
 
     signal.signal(signal.SIGTERM, on_signal)
     signal.signal(signal.SIGINT, on_signal)
@@ -170,9 +170,12 @@ def run(args: argparse.Namespace) -> int:
                 recorder.wait(timeout=10.0)
             except subprocess.TimeoutExpired:
                 pass
-    if stop["signal"] is not None and not scenario.world.open_ended:
-        print(f"swarm up: stopped by signal {stop['signal']}; logs in {log_dir}", file=sys.stderr)
-        return 128 + stop["signal"]
+    signum = stop["signal"]
+    interrupted = signum is not None and not scenario.world.open_ended
+    if signum is not None and interrupted and (code != 0 or not metrics_path.exists()):
+        # before the first tick, or a second signal that did not wait for the world's finish
+        print(f"swarm up: stopped by signal {signum}; logs in {log_dir}", file=sys.stderr)
+        return 128 + signum
     if code != 0:
         if early is not None:   # the cause, rather than what the world made of it
             return _left(early, children, log_dir)
@@ -185,6 +188,11 @@ def run(args: argparse.Namespace) -> int:
     else:
         for key, value in report["metrics"].items():
             print(f"{key:>22}: {value}")
+    if signum is not None and interrupted:
+        print(f"swarm up: stopped by signal {signum} after {report['metrics']['ticks']} of {scenario.world.ticks} "
+              f"ticks; the metrics are of the ticks run; runtime {json.dumps(report['runtime'])}; logs in {log_dir}",
+              file=sys.stderr)
+        return 128 + signum
     if early is not None and not (early[0] == "recorder" and early[1] != 0):   # that one is said below
         print(f"swarm up: runtime {json.dumps(report['runtime'])}; logs in {log_dir}", file=sys.stderr)
         return _left(early, children, log_dir)
@@ -278,8 +286,8 @@ def supervise(children: Children, scenario: Scenario, endpoint: str, stop: dict,
               metrics: Path) -> tuple[int, tuple[str, int] | None]:
     """Show progress until the world exits or a signal arrives: (the world's exit code, or
     -1 if it did not exit by itself; the first process that left before the world's
-    finish and its exit code, or None). A signal ends an open-ended run the way its end
-    would: the world finishes it.
+    finish and its exit code, or None). A signal ends a run the way its end would: the world
+    finishes it, with the metrics of the ticks it ran; a second signal does not wait for that.
 
     One that leaves before the first tick ends the run at once (the world would wait for
     it to its start timeout); one that leaves later is said at once, and the run goes on
@@ -289,7 +297,6 @@ def supervise(children: Children, scenario: Scenario, endpoint: str, stop: dict,
     announces the end that robots, the leader and the recorder leave on, and no peer on
     the network can forge a file (a forged announcement can make them leave early)."""
     world = children.procs["world"]
-    open_ended = scenario.world.open_ended
     latest: Latest[WorldState] = Latest()
     options = client_args(endpoint)
     if config is not None:  # the observer's credentials and rights (all but --open)
@@ -302,8 +309,8 @@ def supervise(children: Children, scenario: Scenario, endpoint: str, stop: dict,
         session.declare_subscriber(Keys().run, decoding_callback(Run, drops, runs.put))
         bar = Progress(None if scenario.world.open_ended else scenario.world.ticks, "tick", "up")
         ending, announced = False, False
-        while world.poll() is None and (stop["signal"] is None or open_ended):
-            if stop["signal"] is not None and not ending:  # an open-ended run: the world finishes it
+        while world.poll() is None and (stop["count"] or 0) < 2:
+            if stop["signal"] is not None and not ending:  # the world finishes the run
                 world.send_signal(signal.SIGTERM)
                 ending = True
             time.sleep(0.1)
@@ -326,7 +333,7 @@ def supervise(children: Children, scenario: Scenario, endpoint: str, stop: dict,
         session.close()
     if early is None and world.poll() is not None:  # one that left in the world's last 0.1 s
         early = _left_early(children, metrics)
-    if world.poll() is None and (early is not None or not (stop["signal"] is None or open_ended)):
+    if world.poll() is None and (early is not None or (stop["count"] or 0) >= 2):
         return -1, early
     return world.wait(), early
 
