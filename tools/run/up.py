@@ -20,6 +20,7 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 from types import FrameType
+from typing import TYPE_CHECKING
 
 from swarm.config import ConfigError
 from swarm.keys import Keys
@@ -31,6 +32,9 @@ from swarm.tools.run.preflight import check_outputs, check_view
 from swarm.tools.run.registry import entry_for, registered
 from swarm.transport import Drops, Latest, client_args, decoding_callback, open_session
 from swarm.world.scenario import Scenario, add_scenario_overrides, check_history, load_with_overrides
+
+if TYPE_CHECKING:
+    from swarm.tools.ros2.acl import Side
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -96,10 +100,10 @@ def prepare(scenario: Scenario, logs: str | None, prefix: str) -> tuple[dict, Pa
     if not LAWS[scenario.controller.law].robot_process:
         raise ConfigError(f"{scenario.path}: controller.law: {scenario.controller.law!r} needs neighbours' "
                           "velocities, which robot processes cannot sense; use `swarm sim`")
-    stop: dict[str, int | None] = {"signal": None}
+    stop: dict[str, int | None] = {"signal": None, "count": 0}
 
     def on_signal(signum: int, _frame: FrameType | None) -> None:
-        stop["signal"] = signum
+        stop["signal"], stop["count"] = signum, (stop["count"] or 0) + 1
 
     signal.signal(signal.SIGTERM, on_signal)
     signal.signal(signal.SIGINT, on_signal)
@@ -121,13 +125,14 @@ def run(args: argparse.Namespace) -> int:
     if args.out:
         check_history(scenario.world, scenario.robots.count, scenario.path)
     preflight(args, scenario)
+    from swarm.tools.ros2 import launch
+    side = launch.side_of(args, scenario.robots.count)   # --ros2: the ROS 2 side the credentials grant
     stop, log_dir, scenario_file = prepare(scenario, args.logs, "swarm-up-")
     port = args.port or free_port()
     endpoint = f"{'tls' if args.secure else 'tcp'}/127.0.0.1:{port}"
-    from swarm.tools.ros2 import launch
     # a password per process made for this run (--secure: a certificate)
-    if not (args.open or launch.runs_open(args)):
-        configs = run_keys(scenario.robots.count, endpoint, log_dir, args.secure)
+    if not args.open:
+        configs = run_keys(scenario.robots.count, endpoint, log_dir, args.secure, side=side)
 
         def client(stem: str) -> list[str]:
             return ["--zenoh-config", str(configs[stem])]
@@ -147,7 +152,7 @@ def run(args: argparse.Namespace) -> int:
     spec = RunSpec(scenario_file, scenario.robots.count, metrics_path, args.mode, args.timeout, args.record, args.out,
                    args.view, args.view_host)
     argvs = role_argvs(spec, client)
-    launch.extend(argvs, args, str(scenario_file), scenario.robots.count, client)
+    launch.extend(argvs, side, str(scenario_file), client)
     view_url = f"ws://{args.view_host}:{args.view}" if args.view is not None else None
     entry = entry_for(endpoint=endpoint, log_dir=log_dir, scenario=args.scenario, mode=args.mode, view=view_url,
                       configs=configs)
@@ -165,9 +170,12 @@ def run(args: argparse.Namespace) -> int:
                 recorder.wait(timeout=10.0)
             except subprocess.TimeoutExpired:
                 pass
-    if stop["signal"] is not None and not scenario.world.open_ended:
-        print(f"swarm up: stopped by signal {stop['signal']}; logs in {log_dir}", file=sys.stderr)
-        return 128 + stop["signal"]
+    signum = stop["signal"]
+    interrupted = signum is not None and not scenario.world.open_ended
+    if signum is not None and interrupted and (code != 0 or not metrics_path.exists()):
+        # before the first tick, or a second signal that did not wait for the world's finish
+        print(f"swarm up: stopped by signal {signum}; logs in {log_dir}", file=sys.stderr)
+        return 128 + signum
     if code != 0:
         if early is not None:   # the cause, rather than what the world made of it
             return _left(early, children, log_dir)
@@ -180,6 +188,11 @@ def run(args: argparse.Namespace) -> int:
     else:
         for key, value in report["metrics"].items():
             print(f"{key:>22}: {value}")
+    if signum is not None and interrupted:
+        print(f"swarm up: stopped by signal {signum} after {report['metrics']['ticks']} of {scenario.world.ticks} "
+              f"ticks; the metrics are of the ticks run; runtime {json.dumps(report['runtime'])}; logs in {log_dir}",
+              file=sys.stderr)
+        return 128 + signum
     if early is not None and not (early[0] == "recorder" and early[1] != 0):   # that one is said below
         print(f"swarm up: runtime {json.dumps(report['runtime'])}; logs in {log_dir}", file=sys.stderr)
         return _left(early, children, log_dir)
@@ -198,11 +211,14 @@ def run(args: argparse.Namespace) -> int:
     return 0
 
 
-def run_keys(robots: int, endpoint: str, log_dir: Path, secure: bool, listen: str | None = None) -> dict[str, Path]:
+def run_keys(robots: int, endpoint: str, log_dir: Path, secure: bool, listen: str | None = None,
+             side: Side | None = None) -> dict[str, Path]:
     """Every process's zenoh config for one local run, in log_dir's keys/ (`swarm deploy
-    keys`; plain TCP with a password each unless secure). A --logs reused gets new keys."""
+    keys`; plain TCP with a password each unless secure), with a ROS 2 side's (--ros2: its
+    domain, the robots the bridge drives). A --logs reused gets new keys."""
     from swarm.tools.deploy.bundles import write_keys
-    return write_keys(robots, endpoint, log_dir / "keys", plaintext=not secure, listen=listen, force=True)
+    return write_keys(robots, endpoint, log_dir / "keys", plaintext=not secure, listen=listen, force=True,
+                      ros_domain=None if side is None else side.domain, ros2_drive=() if side is None else side.drive)
 
 
 def observer_config(log_dir: Path) -> Path | None:
@@ -270,8 +286,8 @@ def supervise(children: Children, scenario: Scenario, endpoint: str, stop: dict,
               metrics: Path) -> tuple[int, tuple[str, int] | None]:
     """Show progress until the world exits or a signal arrives: (the world's exit code, or
     -1 if it did not exit by itself; the first process that left before the world's
-    finish and its exit code, or None). A signal ends an open-ended run the way its end
-    would: the world finishes it.
+    finish and its exit code, or None). A signal ends a run the way its end would: the world
+    finishes it, with the metrics of the ticks it ran; a second signal does not wait for that.
 
     One that leaves before the first tick ends the run at once (the world would wait for
     it to its start timeout); one that leaves later is said at once, and the run goes on
@@ -281,7 +297,6 @@ def supervise(children: Children, scenario: Scenario, endpoint: str, stop: dict,
     announces the end that robots, the leader and the recorder leave on, and no peer on
     the network can forge a file (a forged announcement can make them leave early)."""
     world = children.procs["world"]
-    open_ended = scenario.world.open_ended
     latest: Latest[WorldState] = Latest()
     options = client_args(endpoint)
     if config is not None:  # the observer's credentials and rights (all but --open)
@@ -294,8 +309,8 @@ def supervise(children: Children, scenario: Scenario, endpoint: str, stop: dict,
         session.declare_subscriber(Keys().run, decoding_callback(Run, drops, runs.put))
         bar = Progress(None if scenario.world.open_ended else scenario.world.ticks, "tick", "up")
         ending, announced = False, False
-        while world.poll() is None and (stop["signal"] is None or open_ended):
-            if stop["signal"] is not None and not ending:  # an open-ended run: the world finishes it
+        while world.poll() is None and (stop["count"] or 0) < 2:
+            if stop["signal"] is not None and not ending:  # the world finishes the run
                 world.send_signal(signal.SIGTERM)
                 ending = True
             time.sleep(0.1)
@@ -318,7 +333,7 @@ def supervise(children: Children, scenario: Scenario, endpoint: str, stop: dict,
         session.close()
     if early is None and world.poll() is not None:  # one that left in the world's last 0.1 s
         early = _left_early(children, metrics)
-    if world.poll() is None and (early is not None or not (stop["signal"] is None or open_ended)):
+    if world.poll() is None and (early is not None or (stop["count"] or 0) >= 2):
         return -1, early
     return world.wait(), early
 
