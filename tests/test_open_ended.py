@@ -84,7 +84,11 @@ def test_an_interrupted_finite_run_keeps_the_metrics_of_the_ticks_it_ran(tmp_pat
     ticks = report["metrics"]["ticks"]
     assert report["runtime"]["interrupted"] is True and 30 <= ticks < 3000
     assert f"after {ticks} of 3000 ticks" in stderr
-    assert np.load(out)["q"].shape == (ticks + 1, 8, 2)   # the ticks it ran, no unwritten rows
+    history = np.load(out)
+    assert history["q"].shape == (ticks + 1, 8, 2)   # the ticks it ran, no unwritten rows
+    # the metrics are of the last tick it kept, not of one step beyond it
+    final = np.max(np.linalg.norm(history["q"][-1] - history["q_gamma"][-1], axis=1))
+    assert report["metrics"]["final_position_error"] == pytest.approx(final, abs=1e-12)
 
 
 @pytest.mark.parametrize("verb", ["sim", "up", "world"])

@@ -15,7 +15,7 @@ pytest.importorskip("rosbags")
 
 from swarm.messages import Leader, Scan, Sense, WorldState  # noqa: E402
 from swarm.tools.contract import ros2_topics_table  # noqa: E402
-from swarm.tools.record.mcap_file import MCAP_CHANNELS, RecordingWriter  # noqa: E402
+from swarm.tools.record.mcap_file import RecordingWriter  # noqa: E402
 from swarm.tools.ros2 import cdr, record, topics  # noqa: E402
 from swarm.tools.ros2.bridge import Bridge, BridgeConfig  # noqa: E402
 from swarm.tools.ros2.drive import TWIST_BYTES, CommandLimits  # noqa: E402
@@ -114,15 +114,40 @@ def test_the_recorders_keys_of_undeclared_topics_are_capped(tmp_path):
     assert lane.admit(_key(topics.ODOM, 1), 10, 0)   # the declared topics still have their room
 
 
-def test_the_recorders_channels_follow_the_table_and_share_mcaps_ids(tmp_path):
+def _attachment(gid: int = 0) -> bytes:
+    return bytes(8) + bytes(8) + bytes([16]) + gid.to_bytes(16, "little")
+
+
+def test_the_recorders_ros2_channels_keep_to_their_share_of_mcaps_ids(tmp_path):
+    """A sender inventing keys (or GIDs) fills at most the ROS 2 lane's share of MCAP's channel
+    ids: the swarm's own keys keep the rest."""
     assert topics.max_channels(2) == 2 * 3 + 3 + topics.OTHER_KEYS
+    lane = _lane(tmp_path, robots=None)
+    assert lane.max_channels == record.MCAP_SHARE < topics.max_channels()
+    for i in range(record.MCAP_SHARE + 10):
+        lane.add(f"0/junk_{i}/std_msgs::msg::dds_::String_/RIHS01_00", b"x", _attachment(), 1)
+    assert lane.count == record.MCAP_SHARE and lane.drops["too many keys"] == 10
+    assert lane.recording.add("swarm/world/events", b"x", 1) is True   # the swarm's lane still has its ids
+
+
+def test_the_recorder_keeps_a_few_publishers_of_one_key_apart_and_no_more(tmp_path):
     lane = _lane(tmp_path)
-    lane.recording.channel_count = MCAP_CHANNELS - 1   # the swarm's keys took all ids but one
-    attachment = bytes(8) + bytes(8) + bytes([16]) + bytes(16)
-    lane.add(_key(topics.TF), b"x", attachment, 1)
-    lane.add(_key(topics.CLOCK_TOPIC), b"x", attachment, 1)
-    assert lane.count == 1 and lane.drops["too many keys"] == 1
-    assert lane.recording.add("swarm/world/state", b"x", 1) is False   # nor does the swarm's lane get one
+    key = _key(topics.CMD_VEL)
+    for gid in range(10):
+        lane.add(key, b"x", _attachment(gid), 1)
+    assert lane.count == topics.PUBLISHERS_PER_KEY and lane.drops["too many publishers"] == 10 - lane.count
+    lane.add(key, b"x", _attachment(0), 2)   # a publisher it keeps goes on being recorded
+    assert lane.count == topics.PUBLISHERS_PER_KEY + 1
+
+
+def test_a_key_is_a_declared_topics_only_with_its_types_hash_a_real_name_and_a_robot_of_the_run():
+    scan = topics.SCAN
+    assert record.topic_of_key(_key(scan, 1), robots=2) is scan
+    assert record.topic_of_key(_key(scan, 2), robots=2) is topics.OTHER     # not a robot of the run
+    assert record.topic_of_key(topic_key(0, "/robot_1/scan", scan.ros_type, "RIHS01_" + "0" * 64)) is topics.OTHER
+    mangled = _key(scan, 1).replace("robot_1/scan", "robot_1%scan")
+    assert record.topic_of_key(mangled) is topics.OTHER                       # rmw_zenoh's data keys keep '/'
+    assert record.topic_of_key(_key(scan, 10 ** 9)) is topics.OTHER
 
 
 def test_a_topic_added_to_the_table_is_bounded_by_its_row(tmp_path, monkeypatch):

@@ -124,21 +124,27 @@ def _tampered(n: int) -> bytes:
 
 # Robot 2's side: its certificate, through the relay, a command every 5 ms for the
 # given seconds; prints how many it sent.
+# It leaves without closing its session (os._exit): once, beside four busy loops, zenoh 1.10's
+# teardown of a session whose TLS link had failed and reconnected aborted the process ("free():
+# double free detected in tcache 2", exit -6) after every command was sent. What this test
+# checks is what reached the world, not the sender's teardown.
 _ROBOT_2 = """
-import argparse, sys, time
+import argparse, os, sys, time
 from swarm.transport import open_session
 def _tampered(n):
     return b"TAMPER-%06d" % n + b"." * 200
 args = argparse.Namespace(zenoh_mode=None, connect=[sys.argv[2]], listen=[], zenoh_config=sys.argv[1],
                           multicast_scouting=False)
-with open_session(args) as session:
-    time.sleep(0.5)
-    start, n = time.monotonic(), 0
-    while time.monotonic() - start < float(sys.argv[3]):
-        session.put("swarm/robot/2/cmd", _tampered(n))
-        n += 1
-        time.sleep(0.005)
-print(n)
+session = open_session(args)
+time.sleep(0.5)
+start, n = time.monotonic(), 0
+while time.monotonic() - start < float(sys.argv[3]):
+    session.put("swarm/robot/2/cmd", _tampered(n))
+    n += 1
+    time.sleep(0.005)
+time.sleep(0.5)   # the last puts on their way before the process goes
+print(n, flush=True)
+os._exit(0)
 """
 
 

@@ -471,13 +471,9 @@ class WorldServer:
         started = next_tick = time.monotonic()
         last = -1
         for k in range(ticks + 1):
-            if stop:   # the operator ends the run: it finishes as any run does, with the ticks it ran
-                if last < 0:
-                    log.warning("stopped before the first tick")
-                    return None
-                self.counters.interrupted = not open_ended
-                log.info("stopped at tick %d%s: finishing", k, "" if open_ended else f" of {ticks}")
-                break
+            if stop and last < 0:
+                log.warning("stopped before the first tick")
+                return None
             last = k
             snapshot = m.snapshot()
             for robot, obj in m.metrics.new_contacts if k > 0 else ():
@@ -507,6 +503,10 @@ class WorldServer:
                 self.current_tick = -1  # later commands for tick k are stale
             if leader is not None:
                 g_out[row] = leader.q, leader.p
+            if stop:   # the operator ends the run: it finishes at this tick, as any run does at its last
+                self.counters.interrupted = not open_ended
+                log.info("stopped at tick %d%s: finishing", k, "" if open_ended else f" of {ticks}")
+                break
             if k == ticks:
                 break
             m.step(self.velocities(k, pending, delayed, alive))

@@ -160,7 +160,9 @@ def main(args: argparse.Namespace, scenario_text: str) -> int:
         session.declare_subscriber(f"{keys.prefix}/**", on_sample)
         if args.ros2:   # the ROS 2 room only when asked for (tests/test_layering.py)
             from swarm.tools.ros2.record import subscribe
-            ros2 = subscribe(session, writer, args.ros_domain, lock, failed)
+            from swarm.world.scenario import load_scenario
+            robots = load_scenario(args.scenario).robots.count if args.scenario else None
+            ros2 = subscribe(session, writer, args.ros_domain, lock, failed, robots)
         token = session.liveliness().declare_token(keys.alive("recorder", 0))
         greet = presence.Greeter(session.declare_publisher(keys.hello_of("recorder")), "recorder")
         log.info("recording %s/** into %s", keys.prefix, args.out)

@@ -12,7 +12,7 @@ time (tick × dt), which the bridge also publishes on ``/clock``.
 from __future__ import annotations
 
 import math
-from functools import lru_cache
+from functools import cache, lru_cache
 from typing import TYPE_CHECKING
 
 import numpy as np
@@ -51,6 +51,7 @@ def typestore() -> Typestore:
     return get_typestore(Stores.ROS2_JAZZY)
 
 
+@cache
 def type_hash(ros_type: str) -> str:
     """The type's RIHS01 hash, ``RIHS01_<64 hex>``."""
     return str(typestore().hash_rihs01(ros_type))

@@ -27,25 +27,30 @@ from collections import Counter
 import zenoh
 from mcap.writer import Writer
 
-from swarm.tools.record.mcap_file import RecordingWriter
-from swarm.tools.ros2 import topics
+from swarm.tools.record.mcap_file import MCAP_CHANNELS, RecordingWriter
+from swarm.tools.ros2 import cdr, topics
 from swarm.tools.ros2.bridge import domain_of
-from swarm.tools.ros2.rmw import ATTACHMENT_SIZE, Attachment, WireError, dds_type_name, demangle
+from swarm.tools.ros2.rmw import ATTACHMENT_SIZE, Attachment, WireError, dds_type_name
 from swarm.transport import RATE_FACTOR
 
 log = logging.getLogger("swarm")
 
+# The ROS 2 lane's part of MCAP's channel ids, which it shares with the swarm's own keys: these
+# keep the other half, whatever ROS 2 samples arrive first.
+MCAP_SHARE = MCAP_CHANNELS // 2
 
 
-def topic_of_key(key: str) -> topics.Topic:
-    """The declared topic of an rmw_zenoh key ``<domain>/<topic>/<DDS type>/<hash>`` (OTHER if none)."""
+def topic_of_key(key: str, robots: int | None = None) -> topics.Topic:
+    """The declared topic of an rmw_zenoh key ``<domain>/<topic>/<DDS type>/<RIHS01 hash>``: the
+    topic's name (its '/' kept, as rmw_zenoh's data keys keep them), its type's DDS name and that
+    type's own hash (cdr.type_hash); OTHER for any other key."""
     parts = key.split("/")
     if len(parts) < 4:
         return topics.OTHER
-    dds = parts[-2]
+    dds, type_hash = parts[-2], parts[-1]
     for row in topics.TOPICS:
-        if dds_type_name(row.ros_type) == dds:
-            found = topics.topic_of("/" + demangle("/".join(parts[1:-2])), row.ros_type)
+        if dds_type_name(row.ros_type) == dds and type_hash == cdr.type_hash(row.ros_type):
+            found = topics.topic_of("/" + "/".join(parts[1:-2]), row.ros_type, robots)
             if found is not topics.OTHER:
                 return found
     return topics.OTHER
@@ -55,11 +60,16 @@ class Ros2Lane:
     """What of the ROS 2 keys goes into a recording; call add under the recorder's lock."""
 
     def __init__(self, recording: RecordingWriter, domain: int, robots: int | None = None) -> None:
+        """robots: the run's (its scenario's), so that a key of a robot id beyond them is not a
+        declared topic's; robots.count's bound without one."""
+        cdr.typestore()   # the types' hashes: without the [ros2] extra, one line now
         self.recording = recording
         self.writer: Writer = recording.writer
         self.domain = domain
-        self.max_channels = topics.max_channels(robots)
+        self.robots = robots
+        self.max_channels = min(topics.max_channels(robots), MCAP_SHARE)
         self.other_keys = 0
+        self.publishers: Counter[str] = Counter()   # key -> its channels (one per GID)
         self.channels: dict[tuple[str, str], int] = {}
         # key -> [this second, samples in it, its topic's max_bytes, samples a second it may bring]
         self.seen: dict[str, list[int]] = {}
@@ -75,7 +85,7 @@ class Ros2Lane:
     def admit(self, key: str, size: int, now_s: int) -> bool:
         window = self.seen.get(key)
         if window is None:
-            topic = topic_of_key(key)
+            topic = topic_of_key(key, self.robots)
             if len(self.seen) >= self.max_channels or (topic is topics.OTHER and self.other_keys >= topics.OTHER_KEYS):
                 self._drop("too many keys", key)
                 return False
@@ -104,6 +114,9 @@ class Ros2Lane:
         gid = parsed.gid.hex()
         channel = self.channels.get((key, gid))
         if channel is None:
+            if self.publishers[key] >= topics.PUBLISHERS_PER_KEY:
+                self._drop("too many publishers", key)
+                return
             new = None if len(self.channels) >= self.max_channels else \
                 self.recording.register_channel(key, "cdr", 0, {"gid": gid, "attachment": "rmw_zenoh"})
             if new is None:
@@ -111,6 +124,7 @@ class Ros2Lane:
                 return
             channel = new
             self.channels[(key, gid)] = channel
+            self.publishers[key] += 1
         # MCAP's sequence is a uint32 and publish_time a uint64: a hostile int64 is folded, not refused
         sequence = parsed.sequence % 2**32
         stamp = parsed.stamp_ns if parsed.stamp_ns >= 0 else log_time_ns
@@ -122,10 +136,10 @@ class Ros2Lane:
 
 
 def subscribe(session: zenoh.Session, writer: RecordingWriter, domain_flag: int | None, lock: threading.Lock,
-              failed: threading.Event) -> Ros2Lane:
+              failed: threading.Event, robots: int | None = None) -> Ros2Lane:
     """The recorder's subscriber on ``<domain>/**``: each admitted sample written under the
     recorder's lock; a write error sets failed (the recorder then stops, as for its own keys)."""
-    lane = Ros2Lane(writer, domain_of(domain_flag, dict(os.environ)))
+    lane = Ros2Lane(writer, domain_of(domain_flag, dict(os.environ)), robots)
 
     def on_sample(sample: zenoh.Sample) -> None:
         key = str(sample.key_expr)

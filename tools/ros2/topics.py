@@ -156,10 +156,15 @@ OTHER = Topic(name="other", topic="", ros_type="", writers=(), readers=(RECORDER
               max_bytes=Message.MAX_BYTES, pace=SENSOR_HZ,
               what="a topic of the domain this table does not declare")
 OTHER_KEYS = 1000
+# Publishers (rmw_zenoh's GIDs) of one key a recording keeps apart, each its own channel: a topic
+# here has one; a sample of a further GID is dropped, so no sender takes channels by inventing GIDs.
+PUBLISHERS_PER_KEY = 4
 
 
-def topic_of(topic: str, ros_type: str) -> Topic:
-    """The declared row of a topic name and type (OTHER for one not declared)."""
+def topic_of(topic: str, ros_type: str, robots: int | None = None) -> Topic:
+    """The declared row of a topic name and type (OTHER for one not declared, or of a robot
+    id not below robots, robots_bound() by default)."""
+    bound = robots_bound() if robots is None else robots
     for row in TOPICS:
         if row.ros_type != ros_type:
             continue
@@ -169,7 +174,8 @@ def topic_of(topic: str, ros_type: str) -> Topic:
             continue
         head, tail = row.topic.split(ROBOT)
         ident = topic[len(head):len(topic) - len(tail)] if topic.startswith(head) and topic.endswith(tail) else ""
-        if ident.isascii() and ident.isdigit() and (ident == "0" or not ident.startswith("0")):
+        if ident.isascii() and ident.isdigit() and (ident == "0" or not ident.startswith("0")) \
+                and len(ident) <= 9 and int(ident) < bound:
             return row
     return OTHER
 

@@ -12,7 +12,6 @@ import argparse
 import json
 import shutil
 import signal
-import subprocess
 import sys
 import tempfile
 import time
@@ -166,14 +165,14 @@ def run(args: argparse.Namespace) -> int:
         children.write_pids()
         code, early = supervise(children, scenario, endpoint, stop, observer, metrics_path)
         if recorder is not None and code == 0:
-            try:  # it leaves by itself once the 'finished' event is in the file
-                recorder.wait(timeout=10.0)
-            except subprocess.TimeoutExpired:
-                pass
+            deadline = time.monotonic() + 10.0   # it leaves by itself once the 'finished' event is in the file
+            while recorder.poll() is None and time.monotonic() < deadline and (stop["count"] or 0) < 2:
+                time.sleep(0.05)
     signum = stop["signal"]
+    # a finite run the operator stopped: its metrics are of the ticks it ran, and its exit says so
     interrupted = signum is not None and not scenario.world.open_ended
-    if signum is not None and interrupted and (code != 0 or not metrics_path.exists()):
-        # before the first tick, or a second signal that did not wait for the world's finish
+    if signum is not None and (code == -1 or (code in (0, 1) and not metrics_path.exists())):
+        # a second signal that did not wait for the world's finish, or a stop before the first tick
         print(f"swarm up: stopped by signal {signum}; logs in {log_dir}", file=sys.stderr)
         return 128 + signum
     if code != 0:
@@ -190,9 +189,7 @@ def run(args: argparse.Namespace) -> int:
             print(f"{key:>22}: {value}")
     if signum is not None and interrupted:
         print(f"swarm up: stopped by signal {signum} after {report['metrics']['ticks']} of {scenario.world.ticks} "
-              f"ticks; the metrics are of the ticks run; runtime {json.dumps(report['runtime'])}; logs in {log_dir}",
-              file=sys.stderr)
-        return 128 + signum
+              "ticks; the metrics are of the ticks run", file=sys.stderr)
     if early is not None and not (early[0] == "recorder" and early[1] != 0):   # that one is said below
         print(f"swarm up: runtime {json.dumps(report['runtime'])}; logs in {log_dir}", file=sys.stderr)
         return _left(early, children, log_dir)
@@ -201,9 +198,9 @@ def run(args: argparse.Namespace) -> int:
         print(f"swarm up: error: the recorder failed (exit {recorder.returncode}): {children.tail('recorder', 1)}; "
               f"logs in {log_dir}", file=sys.stderr)
         return 1
-    if args.logs:
+    if args.logs or interrupted:
         print(f"swarm up: runtime {json.dumps(report['runtime'])}; logs in {log_dir}", file=sys.stderr)
-        return 0
+        return 128 + signum if signum is not None and interrupted else 0
     # a run that went well leaves nothing behind in the temp dir: not its logs, not its per-run
     # credentials (keys/); a failed one keeps them for diagnosis, and --logs DIR keeps them always
     shutil.rmtree(log_dir, ignore_errors=True)
