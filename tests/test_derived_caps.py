@@ -16,7 +16,7 @@ from swarm.keys import CHANNELS, ROBOT, Channel, Keys, run_key_count
 from swarm.messages import WorldState
 from swarm.tools.record import recorder
 from swarm.tools.record.recorder import MCAP_CHANNELS, Budget, max_keys
-from swarm.tools.ros2 import bridge
+from swarm.tools.ros2 import bridge, topics
 from swarm.transport import open_session
 
 
@@ -74,8 +74,8 @@ def test_the_ros2_bridges_robot_cap_is_robots_counts_bound(monkeypatch, maximum)
     """A real Bridge on a real zenoh session, configured as `swarm ros2` without --scenario:
     a state of the declared bound's robots passes, one robot more is refused."""
     _declare_robots(monkeypatch, maximum)
-    assert bridge.robots_bound() == maximum
-    config = bridge.BridgeConfig(domain=0, max_robots=bridge.robots_bound(), prefix="swarm")
+    assert topics.robots_bound() == maximum
+    config = bridge.BridgeConfig(domain=0, max_robots=topics.robots_bound(), prefix="swarm")
     options = argparse.Namespace(zenoh_mode="peer", connect=[], listen=[f"tcp/127.0.0.1:{free_port()}"],
                                  zenoh_config=None, multicast_scouting=False)
     with open_session(options) as session:

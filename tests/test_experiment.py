@@ -11,6 +11,7 @@ import numpy as np
 import pytest
 from processes import alive, descendants, spawn, swarm_command
 
+from swarm.tools.studies import experiment
 from swarm.tools.studies.experiment import Study, Trial, batches, run_experiment, run_trials
 from swarm.world.layouts import lattice, min_gap, random_layout
 
@@ -67,23 +68,23 @@ def test_batches_keep_one_swarm_size_and_every_worker_busy():
     assert max(len(g) for g in batches(trials[:6], size=64, workers=2)) == 3
 
 
-def test_an_interrupted_study_reports_exactly_the_trials_that_finished():
-    """Ctrl-C (here a KeyboardInterrupt from a timer) in a one-worker study of one cell: the
-    partial report is the report of a study of just the trials that had finished (seeds 0..K-1)."""
-    def interrupt(_signum, _frame):
-        raise KeyboardInterrupt
+def test_an_interrupted_study_reports_exactly_the_trials_that_finished(monkeypatch):
+    """Ctrl-C (here a KeyboardInterrupt as the 18th trial starts: where, not when) in a one-worker
+    study of one cell: the partial report is the report of a study of just the trials that had
+    finished (seeds 0..16)."""
+    run_part, calls = experiment._run_part, []
 
-    study = _args(deltas=(1.4,), trials=40, duration=60.0, batch=1)
-    previous = signal.signal(signal.SIGALRM, interrupt)
-    try:
-        signal.setitimer(signal.ITIMER_REAL, 3.0)   # 17 of the 40 trials on an idle-ish machine
-        report = run_experiment(study)
-    finally:
-        signal.setitimer(signal.ITIMER_REAL, 0)
-        signal.signal(signal.SIGALRM, previous)
-    partial = report.pop("partial")
-    assert partial["of"] == 40 and 0 < partial["trials"] < 40, partial
-    assert report == run_experiment(_args(deltas=(1.4,), trials=partial["trials"], duration=60.0, batch=1))
+    def interrupted_at_the_18th(part):
+        calls.append(part)
+        if len(calls) == 18:
+            raise KeyboardInterrupt
+        return run_part(part)
+
+    monkeypatch.setattr(experiment, "_run_part", interrupted_at_the_18th)
+    report = run_experiment(_args(deltas=(1.4,), trials=40, duration=60.0, batch=1))
+    monkeypatch.undo()
+    assert report.pop("partial") == {"trials": 17, "of": 40}
+    assert report == run_experiment(_args(deltas=(1.4,), trials=17, duration=60.0, batch=1))
 
 
 @pytest.mark.parametrize("args, says", [

@@ -69,6 +69,22 @@ def test_the_first_eta_of_a_resumed_job_counts_only_what_it_ran():
     assert abs(_first_eta(out) - truth) <= FIRST_ETA_WITHIN * truth, (out.getvalue(), truth)
 
 
+def test_the_eta_of_a_pool_counts_from_its_start_not_its_first_results():
+    """4 workers, 40 trials of 10 s each: the first four results arrive together at 10 s. Counted
+    from the pool's start (begin()) the ETA is the truth, 90 s; counted from the first result it
+    would take four trials for one's time."""
+    out, clock = io.StringIO(), Clock()
+    bar = Progress(40, "trial", "experiment", stream=out, clock=clock, terminal=False)
+    clock.t = 2.0   # the study's own start-up
+    bar.begin()
+    clock.t = 12.0
+    bar.update(4)
+    assert bar.left_s() == 90.0
+    clock.t = 22.0
+    bar.update(4)
+    assert bar.left_s() == 80.0
+
+
 def test_steps_are_said_as_they_begin_and_the_end_once():
     """A bench of 4 runs of 30 s: each run's line at its start (n of 4 done, what it runs), the
     estimate from the second on, and a last line without the last run's name."""

@@ -18,7 +18,7 @@ from swarm.tools.contract import ros2_topics_table  # noqa: E402
 from swarm.tools.record.mcap_file import RecordingWriter  # noqa: E402
 from swarm.tools.ros2 import cdr, record, topics  # noqa: E402
 from swarm.tools.ros2.bridge import Bridge, BridgeConfig  # noqa: E402
-from swarm.tools.ros2.drive import TWIST_BYTES, CommandLimits  # noqa: E402
+from swarm.tools.ros2.drive import TWIST_BODY, CommandLimits  # noqa: E402
 from swarm.tools.ros2.rmw import qos_chunk, topic_key  # noqa: E402
 from swarm.transport import MAX_MESSAGE_BYTES, open_session  # noqa: E402
 
@@ -71,7 +71,8 @@ def test_the_robot_bound_is_what_one_tf_can_carry_through_the_transport():
 
 
 def test_twist_and_clock_rows_are_their_exact_sizes():
-    assert len(cdr.twist(0.1, 0.2)) == len(cdr.planar_twist(0.1, 0.2)) == topics.CMD_VEL.max_bytes == TWIST_BYTES
+    twist = len(cdr.twist(0.1, 0.2))
+    assert twist == len(cdr.planar_twist(0.1, 0.2)) == topics.CMD_VEL.max_bytes == 4 + TWIST_BODY.size
     assert len(cdr.clock(12.5)) == topics.CLOCK_TOPIC.max_bytes
 
 

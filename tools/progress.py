@@ -75,6 +75,13 @@ class Progress:
         elif not self.doing and self.clock() - self.said >= self.every:   # a step says itself
             self._line()
 
+    def begin(self) -> None:
+        """The work starts now: its rate counts from here. For work whose first units arrive
+        together (a pool's workers all finishing their first task at once), not from the first
+        of them, which would count them all as done in no time."""
+        if self.began is None:
+            self._begin(self.n)
+
     def _begin(self, n: int) -> None:
         self.began = (self.clock(), n)
         if self.bar is not None:   # tqdm's own rate: (n - initial) / (now - start_t), on its clock (time.time)

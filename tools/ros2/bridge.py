@@ -108,15 +108,10 @@ def domain_of(flag: int | None, environ: dict[str, str]) -> int:
     return value
 
 
-def robots_bound() -> int:
-    """Without --scenario, a state of more robots than this is refused (tools/ros2/topics.py)."""
-    return topics.robots_bound()
-
-
 def run(args: argparse.Namespace) -> int:
     setup_logging("ros2")
     scenario = load_scenario(args.scenario) if args.scenario else None
-    robots = scenario.robots.count if scenario else robots_bound()
+    robots = scenario.robots.count if scenario else topics.robots_bound()   # without --scenario: the bound
     drive, limits = frozenset[int](), None
     if args.ros2_drive is not None:
         if scenario is None:

@@ -18,11 +18,11 @@ from dataclasses import dataclass
 import numpy as np
 
 from swarm.drive import Unicycle
+from swarm.tools.ros2.topics import CMD_VEL
 
 # rmw_zenoh's payloads are CDR little-endian: encapsulation 0x0001, options 0
 CDR_LE = b"\x00\x01\x00\x00"
 TWIST_BODY = struct.Struct("<6d")
-TWIST_BYTES = len(CDR_LE) + TWIST_BODY.size
 # A command's speed may exceed what the scenario allows by this fraction (rounding of the
 # controller's own arithmetic); beyond it the Twist is not a command of this robot.
 SPEED_SLACK = 1e-6
@@ -47,7 +47,7 @@ def parse_ranges(text: str, robots: int | None = None) -> frozenset[int]:
 
 def read_twist(payload: bytes) -> tuple[float, float, float, float, float, float]:
     """linear x, y, z and angular x, y, z of a CDR Twist; ValueError for anything else."""
-    if len(payload) != TWIST_BYTES:
+    if len(payload) != CMD_VEL.max_bytes:   # the header and TWIST_BODY (tests/test_ros2_topics.py)
         raise ValueError("bad size")
     if payload[:4] != CDR_LE:
         raise ValueError("not CDR little-endian")

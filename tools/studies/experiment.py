@@ -280,6 +280,7 @@ def run_trials(trials: Sequence[Trial], workers: int, batch: int, name: str = ""
         bar.update(len(result[1]))
 
     try:
+        bar.begin()
         # fork, as the study always ran: `swarm bench study` counts its workers' CPU and memory
         pooled(_run_part, ((k, batched, [trials[i] for i in group]) for k, group in enumerate(groups)), workers,
                done, chunks, start="fork")

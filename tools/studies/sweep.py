@@ -113,6 +113,7 @@ def _sweep(args: argparse.Namespace, plan: Plan, client: Any) -> int:
     try:
         if pending:
             tasks = _tasks(pending, plan.batch)
+            progress.begin()
             if client is not None:
                 from swarm.tools.studies.cluster import run_cluster
                 progress.write(f"sweep {plan.name}: {len(tasks)} tasks to {args.scheduler}, "
