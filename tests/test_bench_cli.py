@@ -24,6 +24,7 @@ FLAGS = {
     "view": {"--robots", "--duration", "--repeats", "--scenario"},
     "soak": {"--robots", "--minutes", "--interval", "--scenario"},
     "footprint": set(),
+    "tick": {"--scenario", "--ticks", "--robot"},
 }
 
 

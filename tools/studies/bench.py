@@ -757,6 +757,31 @@ def run_footprint(args: argparse.Namespace) -> int:
     return 0
 
 
+def tick_bench_args(p: argparse.ArgumentParser) -> None:
+    from swarm.tools.studies.tick_bench import add_arguments
+    add_arguments(p)
+
+
+def run_tick(args: argparse.Namespace) -> int:
+    """A robot's Python work per tick, stage by stage, cold (caches flushed before each tick) and warm."""
+    from swarm.tools.studies import tick_bench
+    scenario = load_scenario(args.scenario)
+    if args.ticks < 1 or not 0 <= args.robot < scenario.robots.count:
+        print(f"swarm bench tick: --ticks must be >= 1 and --robot within 0 … {scenario.robots.count - 1}",
+              file=sys.stderr)
+        return 2
+    rows = []
+    with progress("tick", 2) as bar:
+        for flush in (True, False):
+            bar.step(f"{args.ticks} ticks of robot {args.robot}, {'cold' if flush else 'warm'}")
+            rows.append({"caches": "cold" if flush else "warm",
+                         **tick_bench.time_ticks(args.scenario, args.robot, args.ticks, flush)})
+            bar.update()
+    stages = (*tick_bench.STAGES, "total")
+    return _report(args, rows, ("caches", *(f"{s} µs" for s in stages)), "l" + "r" * len(stages),
+                   lambda r: (r["caches"], *(r[s] for s in stages)))
+
+
 def _no_args(_p: argparse.ArgumentParser) -> None:
     pass
 
@@ -775,4 +800,5 @@ BENCHES: dict[str, tuple[Callable[[argparse.ArgumentParser], None], Callable[[ar
     "soak": (_soak_args, run_soak),
     "footprint": (_no_args, run_footprint),
     "study": (study_bench.add_arguments, study_bench.run),
+    "tick": (tick_bench_args, run_tick),
 }

@@ -1,7 +1,10 @@
 """`swarm bench flood --secure`: a flood on robot 2's own hello key, with robot 2's own
 certificate, under `swarm up --secure`, beside the same run without it (docs/reliability.md's
 "Hostile peers"): in realtime the other robots' late commands, in lockstep the ticks/s,
-both over the flood's window, and how `swarm up` ended with what it counted."""
+both over the flood's window, and how `swarm up` ended with what it counted. A third case
+keeps the attacker's process busy for as long without sending anything (a loop on one
+core, as the flood's own is): on one machine a flood takes CPU from the swarm whatever
+the swarm does with its messages, and this case measures that part alone."""
 
 from __future__ import annotations
 
@@ -44,10 +47,16 @@ def _wait_for(path: Path, proc: subprocess.Popen, timeout: float) -> None:
         time.sleep(0.1)
 
 
-def hello_flood_run(scenario: str, robots: int, mode: str, flood: bool, seconds: float) -> dict:
+# What the attacker's process does in the window: nothing, the flood, or a busy loop that sends nothing.
+LOADS = ("none", "flood", "busy")
+
+
+def hello_flood_run(scenario: str, robots: int, mode: str, load: str, seconds: float) -> dict:
     """One open-ended `swarm up --secure`; after WARM_TICKS, for `seconds`, robot 2's own
-    credentials put hellos on robot 2's hello key as fast as a BLOCK publisher goes (or
-    nothing); then SIGTERM, which finishes the run. What the other robots and the world saw."""
+    credentials put hellos on robot 2's hello key as fast as a BLOCK publisher goes (load
+    "flood"), or the same process only spins ("busy"), or idles ("none"); then SIGTERM,
+    which finishes the run. What the other robots and the world saw."""
+    flood = load == "flood"
     keys = Keys()
     with tempfile.TemporaryDirectory(prefix="swarm-hello-flood-") as tmp:
         logs = Path(tmp)
@@ -74,7 +83,7 @@ def hello_flood_run(scenario: str, robots: int, mode: str, flood: bool, seconds:
                 pids = json.loads((logs / "pids.json").read_text())
                 first, start = latest.get(), time.monotonic()
                 mine0, router0 = time.process_time(), cpu_s(pids["router"])
-                sent = put_for(publisher, payload, seconds, flood)
+                sent = busy_for(seconds) if load == "busy" else put_for(publisher, payload, seconds, flood)
                 last, elapsed = latest.get(), time.monotonic() - start
                 mine, router = time.process_time() - mine0, cpu_s(pids["router"]) - router0
             proc.send_signal(signal.SIGTERM)
@@ -89,7 +98,7 @@ def hello_flood_run(scenario: str, robots: int, mode: str, flood: bool, seconds:
     others = np.arange(robots) != 2
     ticks = last.tick - first.tick
     late = int((last.late.astype(np.int64) - first.late)[others].sum())
-    return {"mode": mode, "flood": flood, "robots": robots, "seconds": round(elapsed, 1),
+    return {"mode": mode, "flood": flood, "load": load, "robots": robots, "seconds": round(elapsed, 1),
             "sent_per_s": round(sent / elapsed), "ticks_per_s": round(ticks / elapsed, 1),
             "others_late_fraction": late / max(1, ticks * int(others.sum())), "exit": proc.returncode,
             "attacker_cpu": round(mine / elapsed, 2), "router_cpu": round(router / elapsed, 2),
@@ -97,25 +106,27 @@ def hello_flood_run(scenario: str, robots: int, mode: str, flood: bool, seconds:
 
 
 def bench_hello_flood(scenario: str, robots: int, seconds: float, repeats: int) -> list[dict]:
-    """Realtime and lockstep, each without and with the flood, alternated, `repeats` times."""
+    """Realtime and lockstep, each without the flood, with it and beside a busy loop, alternated,
+    `repeats` times."""
     rows = []
-    with Progress(repeats * 2 * 2, "run", "bench flood --secure", beat=BEAT_S) as bar:
+    with Progress(repeats * 2 * len(LOADS), "run", "bench flood --secure", beat=BEAT_S) as bar:
         for k in range(repeats):
             for mode in ("realtime", "lockstep"):
-                for flood in (False, True):
-                    bar.step(f"{robots} robots, {mode}, {'a' if flood else 'no'} hello flood, repeat {k + 1} "
-                             f"of {repeats}")
-                    rows.append(hello_flood_run(scenario, robots, mode, flood, seconds))
+                for load in LOADS:
+                    bar.step(f"{robots} robots, {mode}, {LOAD_NAMES[load]}, repeat {k + 1} of {repeats}")
+                    rows.append(hello_flood_run(scenario, robots, mode, load, seconds))
                     bar.update()
     return rows
 
 
-HEAD = ("mode", "robots", "flood on robot 2's hello", "messages/s", "ticks/s", "others' late commands",
+LOAD_NAMES = {"none": "no hello flood", "flood": "a hello flood", "busy": "a busy loop, no flood"}
+HEAD = ("mode", "robots", "robot 2's attacker", "messages/s", "ticks/s", "others' late commands",
         "swarm up exit", "world drops", "attacker CPU", "router CPU")
 
 
 def cells(r: dict) -> tuple:
-    return (r["mode"], r["robots"], "yes" if r["flood"] else "no", r["sent_per_s"], r["ticks_per_s"],
+    load = r.get("load", "flood" if r["flood"] else "none")
+    return (r["mode"], r["robots"], LOAD_NAMES[load], r["sent_per_s"], r["ticks_per_s"],
             f"{100 * r['others_late_fraction']:.2f}%", r["exit"], json.dumps(r["world_drops"]),
             f"{100 * r['attacker_cpu']:.0f}%", f"{100 * r['router_cpu']:.0f}%")
 
@@ -130,3 +141,11 @@ def put_for(publisher: zenoh.Publisher, payload: bytes, seconds: float, flood: b
         else:
             time.sleep(0.01)
     return sent
+
+
+def busy_for(seconds: float) -> int:
+    """Spin for seconds without sending anything (the flood's CPU without its messages); 0 sent."""
+    start, spins = time.monotonic(), 0
+    while time.monotonic() - start < seconds:
+        spins += 1
+    return 0
