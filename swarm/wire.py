@@ -71,6 +71,17 @@ class Kind:
         """Type, unit and limits in a few words, for docs/contract.md."""
         raise NotImplementedError
 
+    def fast(self, v: str) -> tuple[str, str] | None:
+        """(condition, value): Python expressions over the wire value named v, for the decoder
+        made from a declaration (``_fast_decoder``): where the condition holds, decode(v) would
+        return value without raising; None if this kind has none (decode runs)."""
+        return None
+
+    def identity(self) -> bool:
+        """Whether encode returns its value as it is (the encoder made from a declaration
+        then writes the value itself)."""
+        return type(self).encode is Kind.encode
+
 
 def _not_bool(value: Any, name: str) -> None:
     if isinstance(value, bool):
@@ -93,6 +104,9 @@ class Int(Kind):
 
     def schema(self) -> dict:
         return {"type": "integer", "minimum": self.minimum}
+
+    def fast(self, v: str) -> tuple[str, str]:
+        return f"type({v}) is int and {v} >= {self.minimum!r}", v
 
     def describe(self) -> str:
         return f"integer ≥ {self.minimum}"
@@ -120,6 +134,9 @@ class Real(Kind):
     def schema(self) -> dict:
         return {"type": "number", **({"exclusiveMinimum": 0} if self.positive else {})}
 
+    def fast(self, v: str) -> tuple[str, str]:
+        return f"type({v}) is float and isfinite({v}){f' and {v} > 0.0' if self.positive else ''}", v
+
     def describe(self) -> str:
         return f"finite number{' > 0' if self.positive else ''}{f', {self.unit}' if self.unit else ''}"
 
@@ -137,6 +154,9 @@ class Text(Kind):
 
     def schema(self) -> dict:
         return {"type": "string", "enum": list(self.choices)}
+
+    def fast(self, v: str) -> tuple[str, str]:
+        return f"type({v}) is str and {v} in {frozenset(self.choices)!r}", v
 
     def describe(self) -> str:
         return "one of " + ", ".join(f"`{c}`" for c in self.choices)
@@ -261,6 +281,29 @@ class Array(Kind):
             raise BadMessage("not finite", name)
         return a if len(shape) == 1 else a.reshape(shape)
 
+    def fast(self, v: str) -> tuple[str, str] | None:
+        """A well-formed array: a map of exactly dtype, shape and data, each dimension an int
+        (the declared one, or any ≥ 0 where the declaration says None), the data as long as
+        the shape says, within MAX_ELEMENTS, finite where it must be. A named dimension ("N")
+        is left to decode, which keeps the names' lengths."""
+        if any(type(d) is str for d in self.shape):
+            return None
+        sh, dims = f"{v}_shape", []
+        cond = [f"type({v}) is dict", f"len({v}) == 3", f"{v}.get('dtype') == {self.dtype!r}",
+                f"type({sh} := {v}.get('shape')) is list", f"len({sh}) == {len(self.shape)}"]
+        for i, want in enumerate(self.shape):
+            cond.append(f"type({sh}[{i}]) is int")
+            cond.append(f"{sh}[{i}] >= 0" if want is None else f"{sh}[{i}] == {want!r}")
+            dims.append(f"{sh}[{i}]")
+        count = " * ".join(dims) or "1"
+        dtype = _NUMPY_DTYPES[self.dtype]
+        cond += [f"{count} <= {MAX_ELEMENTS}", f"type({v}_data := {v}.get('data')) is bytes",
+                 f"len({v}_data) == {count} * {dtype.itemsize}",
+                 f"({v}_array := frombuffer({v}_data, dtype=DTYPE_{dtype.str[1:]})) is not None"]
+        if self.finite and dtype.kind == "f":
+            cond.append(f"finite({v}_array)")
+        return " and ".join(cond), f"{v}_array" if len(self.shape) == 1 else f"{v}_array.reshape({sh})"
+
     def schema(self) -> dict:
         dims = [{"const": d} if isinstance(d, int) else {} for d in self.shape]
         return {"type": "object", "additionalProperties": False, "required": ["dtype", "shape", "data"],
@@ -304,6 +347,9 @@ class Nested(Kind):
     def decode(self, value: Any, name: str, dims: dict[str, int]) -> Struct | None:
         return None if value is None else self.struct.from_map(value, name)
 
+    def fast(self, v: str) -> tuple[str, str]:
+        return f"{v} is None", "None"
+
     def schema(self) -> dict:
         return {"anyOf": [{"type": "null"}, self.struct.map_schema()]}
 
@@ -344,6 +390,72 @@ def _encoders(cls: type[Struct]) -> tuple[tuple[str, Any], ...]:
     return tuple((f.name, f.metadata["kind"].encode) for f in _declared(cls))  # type: ignore[arg-type]
 
 
+# ---- the fast path: a decoder and an encoder per class, made from its declaration ----
+#
+# A robot decodes a sense and a leader message and encodes a command every tick, the world a
+# command per robot; walking the declaration field by field (the plan above) is most of that
+# cost (docs/benchmarks.md, "Runtime"). These functions are written out once per class from the
+# same declaration, straight-line: each field's kind gives a condition under which its own
+# decode would return a value without raising (Kind.fast), and where one does not hold, the
+# field's decode runs, as the plan would run it, and raises what it would raise. A map the
+# made decoder does not take whole (an unknown or a missing field) goes to the plan itself
+# (tests/test_wire_fast.py holds both to the same results over hostile maps).
+
+_MISSING = object()
+
+
+def _namespace() -> dict[str, Any]:
+    return {"isfinite": math.isfinite, "frombuffer": np.frombuffer, "finite": _finite, "MISSING": _MISSING,
+            **{f"DTYPE_{d.str[1:]}": d for d in _NUMPY_DTYPES.values()}}
+
+
+@functools.cache
+def _fast_decoder(cls: type[Struct]) -> Any:
+    """from_map's fast path for cls: the instance, or None when the map must go to the plan."""
+    known, plan, plain = _plan(cls)  # type: ignore[arg-type]  # a class against Hashable, as in _plan
+    ns: dict[str, Any] = {**_namespace(), "KNOWN": known, "cls": cls, "new": object.__new__}
+    lines = ["def fast_from_map(obj):", "    if not KNOWN.issuperset(obj):", "        return None", "    dims = {}"]
+    for i, (name, decode, absent) in enumerate(plan):
+        kind = _declared(cls)[i].metadata["kind"]  # type: ignore[arg-type]  # as in _plan
+        ns[f"decode_{i}"], ns[f"absent_{i}"], v = decode, absent, f"v{i}"
+        lines.append(f"    {v} = obj.get({name!r}, MISSING)")
+        fast = kind.fast(v)
+        if fast is not None:
+            lines += [f"    if {fast[0]}:", f"        f{i} = {fast[1]}", f"    elif {v} is MISSING:"]
+        else:
+            lines.append(f"    if {v} is MISSING:")
+        if absent is dataclasses.MISSING:
+            lines.append("        return None")
+        else:
+            lines.append(f"        f{i} = absent_{i}(dims)" if callable(absent) else f"        f{i} = absent_{i}")
+        lines += ["    else:", f"        f{i} = decode_{i}({v}, {name!r}, dims)"]
+    values = "{" + ", ".join(f"{name!r}: f{i}" for i, (name, _, _) in enumerate(plan)) + "}"
+    if plain:
+        lines += ["    struct = new(cls)", f"    struct.__dict__.update({values})"]
+    else:
+        lines.append(f"    struct = cls(**{values})")
+    if cls.problem is not Struct.problem:
+        lines += ["    problem = struct.problem()", "    if problem:", "        raise BadMessage('bad field', problem)"]
+    lines.append("    return struct")
+    ns["BadMessage"] = BadMessage
+    exec("\n".join(lines), ns)   # noqa: S102 - source made above from the class's own declaration
+    return ns["fast_from_map"]
+
+
+@functools.cache
+def _fast_encoder(cls: type[Struct]) -> Any:
+    """to_map for cls, written out: each field's value, or its kind's encode of it, in declared order."""
+    ns: dict[str, Any] = {}
+    items = []
+    for i, f in enumerate(_declared(cls)):  # type: ignore[arg-type]  # as in _plan
+        kind = f.metadata["kind"]
+        ns[f"encode_{i}"] = kind.encode
+        value = f"values[{f.name!r}]"
+        items.append(f"{f.name!r}: {value if kind.identity() else f'encode_{i}({value})'}")
+    exec("def fast_to_map(values):\n    return {" + ", ".join(items) + "}", ns)   # noqa: S102 - as above
+    return ns["fast_to_map"]
+
+
 class Struct:
     """A declared map: fields, encoding, decoding and schema."""
 
@@ -351,12 +463,26 @@ class Struct:
     __dataclass_fields__: ClassVar[dict[str, dataclasses.Field[Any]]]
 
     def to_map(self) -> dict[str, Any]:
+        return _fast_encoder(type(self))(self.__dict__)  # type: ignore[arg-type]  # Hashable as in _plan
+
+    def to_map_by_plan(self) -> dict[str, Any]:
+        """to_map walking the declaration: the twin of the encoder made from it."""
         encoders = _encoders(type(self))  # type: ignore[arg-type]  # mypy checks a class against Hashable with its instances' __hash__
         values = self.__dict__
         return {name: encode(values[name]) for name, encode in encoders}
 
     @classmethod
     def from_map(cls, obj: Any, where: str = "") -> Self:
+        if type(obj) is dict:
+            struct = _fast_decoder(cls)(obj)  # type: ignore[arg-type]  # Hashable as in _plan
+            if struct is not None:
+                return struct
+        return cls.from_map_by_plan(obj, where)
+
+    @classmethod
+    def from_map_by_plan(cls, obj: Any, where: str = "") -> Self:
+        """from_map walking the declaration field by field: the reference the decoder made
+        from it is held to, and what decides every map that decoder does not take whole."""
         if not isinstance(obj, dict):
             raise BadMessage("bad field", f"{where or cls.__name__} is not a map")
         known, plan, plain = _plan(cls)  # type: ignore[arg-type]  # mypy checks a class against Hashable with its instances' __hash__
