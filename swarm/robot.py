@@ -26,13 +26,15 @@ import zenoh
 
 from swarm import presence
 from swarm.config import ConfigError, load_robot_spec, scenario_digest
+from swarm.drive import Point
 from swarm.escape import EscapeState
 from swarm.keys import RUN_HZ, Keys
+from swarm.law_scalar import SCALAR_LAWS, Pair
 from swarm.laws import LAWS, Seen
 from swarm.limits_scalar import leader_problem_few, sense_problem_few
 from swarm.messages import Command, Leader, Run, Sense
 from swarm.presence import world_present
-from swarm.step import RobotSpec, control_points, seen_in_scans, single_step
+from swarm.step import RobotSpec, control_points, scalar_velocity, seen_in_scans, single_step
 from swarm.transport import (
     RATE_FACTOR,
     Drops,
@@ -81,6 +83,8 @@ class Brain:
         self.p = np.zeros(2)
         self.escape: EscapeState | None = None   # its own escape memory (one row of what the engine keeps for N robots)
         self.owners: dict[int, np.ndarray] = {}
+        # a point robot whose law has a scalar twin and which does not escape steps on floats alone
+        self.direct = spec.law in SCALAR_LAWS and isinstance(spec.drive, Point) and not spec.escape.enabled
         self.reset()
 
     @property
@@ -109,6 +113,15 @@ class Brain:
     def step(self, sense: Sense, leader: Leader | None) -> np.ndarray:
         """The command (2,) for one sense message: p_i (m/s), or for a unicycle
         the wheel command (v, omega) of eq. (32)."""
+        if self.direct and sense.scan is None:
+            # the point's control point is its centre and its command its velocity: the law's
+            # scalar twin on the message's own numbers (swarm/step.py's scalar_velocity)
+            x, y, _ = sense.pose.tolist()
+            fresh = leader is not None and leader.tick + LEADER_STALE_TICKS >= sense.tick
+            q_g: Pair = leader.q.tolist() if fresh and leader is not None else (x, y)
+            p_g: Pair = leader.p.tolist() if fresh and leader is not None else (0.0, 0.0)
+            self.p = np.array(scalar_velocity(self.spec, (x, y), self.p.tolist(), q_g, p_g, sense.points, sense.dt))
+            return self.p
         centre, heading = sense.pose[None, :2], sense.pose[None, 2]
         q = control_points(self.spec, centre, heading)
         if leader is None or leader.tick + LEADER_STALE_TICKS < sense.tick:
@@ -136,9 +149,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="scenario file or built-in name (its [controller], [escape], robots.model/offset/"
                              "max_speed, world.bounds/dt and sensing.cluster_threshold are used)")
     parser.add_argument("--sense-timeout", type=float, default=None, metavar="S",
-                        help="command zero velocity after this long without a sense message "
-                             f"(default: {SENSE_MISSING_TICKS} ticks of the last dt; in lockstep "
-                             f"{SENSE_MISSING_TICKS} times the world's tick timeout)")
+                        help="command zero velocity after this long without a sense message, noticed "
+                             f"within {IDLE_CHECK_S} s (default: {SENSE_MISSING_TICKS} ticks of the last dt; in "
+                             f"lockstep {SENSE_MISSING_TICKS} times the world's tick timeout)")
     parser.add_argument("--persist", action="store_true",
                         help="when the world finishes a run, wait for the next one instead of exiting")
     add_zenoh_arguments(parser)
@@ -302,8 +315,10 @@ class RobotNode:
     def watchdog(self, timeout: float | None) -> float:
         """Stop the robot if no sense message came for timeout (s), default 3 ticks.
         Returns how long (s) until it needs to look again: the main loop sleeps
-        that long, so a healthy robot's main thread wakes a few times a second,
-        not every tick."""
+        that long, at least IDLE_CHECK_S while sense messages come (a silence is
+        then noticed at most IDLE_CHECK_S after timeout), so a healthy robot's main
+        thread wakes twice a second, not every tick (each wake-up cost 0.1 ms of CPU,
+        docs/benchmarks.md)."""
         with self.lock:
             if self.lockstep and self.run is not None:   # lockstep ticks have no wall period
                 timeout = timeout or SENSE_MISSING_TICKS * self.run.timeout
@@ -312,7 +327,7 @@ class RobotNode:
                 return IDLE_CHECK_S
             left = self.heard + timeout - time.monotonic()
             if left > 0:
-                return min(left, IDLE_CHECK_S)
+                return max(left, IDLE_CHECK_S)
             log.warning("robot %d: no sense message for %.2f s; commanding zero velocity", self.brain.robot, timeout)
             stop = self.brain.stop()
             # a robot that never sensed has nothing to stop (and no tick)

@@ -21,7 +21,7 @@ import numpy as np
 from swarm.drive import Drive, Point, make_drive
 from swarm.escape import EscapeParams, EscapeState, escape_input
 from swarm.law import LawParams
-from swarm.law_scalar import SCALAR_LAWS, integrate_scalar
+from swarm.law_scalar import SCALAR_LAWS, Pair, integrate_scalar
 from swarm.laws import LAWS, Seen
 from swarm.limits import Limits, clamp_speed
 from swarm.perception import beta_points
@@ -106,16 +106,27 @@ def single_step(spec: RobotSpec, state: EscapeState | None, q: np.ndarray, headi
     layer and the drive's command stay on the vectorized code, which adds
     nothing to the law's u but one sum per axis (the same sum as u + extra).
     """
-    twin = SCALAR_LAWS.get(spec.law)
-    if twin is None:
+    if spec.law not in SCALAR_LAWS:
         if state is None:
             return *half_step(spec, q, headings, p, q_gamma, p_gamma, seen, dt), None
         return escaping_step(spec, state, q, headings, p, q_gamma, p_gamma, seen, dt)
-    p_i = p.tolist()[0]
-    ux, uy = twin(q.tolist()[0], p_i, q_gamma.tolist(), p_gamma.tolist(), seen.points, spec.gains)
+    extra = None
     if state is not None:
-        extra, state = escape_input(spec.escape, spec.gains, state, q, q_gamma, p_gamma, seen.owner, seen.points)
-        ex, ey = extra[0].tolist()
-        ux, uy = ux + ex, uy + ey
-    p_next = np.array([integrate_scalar(p_i, (ux, uy), dt, spec.limits.max_speed)])
+        escape, state = escape_input(spec.escape, spec.gains, state, q, q_gamma, p_gamma, seen.owner, seen.points)
+        extra = escape[0].tolist()
+    p_next = np.array([scalar_velocity(spec, q.tolist()[0], p.tolist()[0], q_gamma.tolist(), p_gamma.tolist(),
+                                       seen.points, dt, extra)])
     return p_next, spec.drive.command(p_next, headings), state
+
+
+def scalar_velocity(spec: RobotSpec, q: Pair, p: Pair, q_gamma: Pair, p_gamma: Pair, points: np.ndarray, dt: float,
+                    extra: Pair | None = None) -> tuple[float, float]:
+    """One robot's new velocity p + u dt (m/s) as Python floats, u its law's scalar twin
+    (the law must have one) plus extra (the escape input) if given: single_step's
+    arithmetic, which a robot on a point drive without escape calls directly
+    (swarm/robot.py: no array is made for its control point, its detections or its
+    command)."""
+    ux, uy = SCALAR_LAWS[spec.law](q, p, q_gamma, p_gamma, points, spec.gains)
+    if extra is not None:
+        ux, uy = ux + extra[0], uy + extra[1]
+    return integrate_scalar(p, (ux, uy), dt, spec.limits.max_speed)

@@ -443,17 +443,19 @@ def _fast_decoder(cls: type[Struct]) -> Any:
 
 
 @functools.cache
-def _fast_encoder(cls: type[Struct]) -> Any:
-    """to_map for cls, written out: each field's value, or its kind's encode of it, in declared order."""
-    ns: dict[str, Any] = {}
-    items = []
+def _fast_encoder(cls: type[Struct], envelope: tuple[tuple[str, Any], ...] = ()) -> Any:
+    """to_map for cls, written out: each field's value, or its kind's encode of it, in declared
+    order, after the envelope's (name, value) pairs; with an envelope, packed (Message.pack)."""
+    ns: dict[str, Any] = {"packb": msgpack.packb}
+    items = [f"{name!r}: {value!r}" for name, value in envelope]
     for i, f in enumerate(_declared(cls)):  # type: ignore[arg-type]  # as in _plan
         kind = f.metadata["kind"]
         ns[f"encode_{i}"] = kind.encode
         value = f"values[{f.name!r}]"
         items.append(f"{f.name!r}: {value if kind.identity() else f'encode_{i}({value})'}")
-    exec("def fast_to_map(values):\n    return {" + ", ".join(items) + "}", ns)   # noqa: S102 - as above
-    return ns["fast_to_map"]
+    body = "{" + ", ".join(items) + "}"
+    exec(f"def fast_encode(values):\n    return {f'packb({body})' if envelope else body}", ns)   # noqa: S102 - as above
+    return ns["fast_encode"]
 
 
 class Struct:
@@ -537,7 +539,12 @@ class Message(Struct):
     MAX_BYTES: ClassVar[int] = 64 * 1024
 
     def pack(self) -> bytes:
-        return msgpack.packb({"v": self.VERSION, "type": self.TYPE, **self.to_map()})
+        cls = type(self)
+        return _fast_encoder(cls, (("v", cls.VERSION), ("type", cls.TYPE)))(self.__dict__)  # type: ignore[arg-type]  # Hashable as in _plan
+
+    def pack_by_plan(self) -> bytes:
+        """pack walking the declaration: the twin of the packer made from it."""
+        return msgpack.packb({"v": self.VERSION, "type": self.TYPE, **self.to_map_by_plan()})
 
     @classmethod
     def unpack(cls, payload: bytes) -> Self:

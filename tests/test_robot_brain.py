@@ -121,3 +121,26 @@ def test_realtime_reads_the_newest_good_leader_from_a_zenoh_ring():
         leader(5, 9.0)
         node.on_sense(_sense(5), "k")
         assert node.leader is not None and node.leader.tick == 5 and [c.tick for c in out.sent] == [3, 4, 5]
+
+
+@pytest.mark.parametrize("law", ["sakai", "sakai-projection"])
+def test_the_direct_step_of_a_point_robot_is_single_steps_to_the_bit(law):
+    """Brain.step on a point robot without escape runs the scalar twin on the message's own
+    numbers; the general path (control points, Seen, single_step) must give the same bits,
+    tick after tick, with the leader fresh, stale and absent."""
+    import dataclasses
+
+    from swarm.tools.studies.tick_bench import payloads
+    from swarm.world.scenario import load_scenario
+    spec = dataclasses.replace(load_scenario("diamond").robot_spec, law=law)
+    for robot in (0, 7):
+        direct, general = Brain(robot, spec), Brain(robot, spec)
+        general.direct = False
+        assert direct.direct
+        for k, (leader_bytes, sense_bytes) in enumerate(payloads("diamond", robot, 80)):
+            sense = Sense.unpack(sense_bytes)
+            leader = None if k % 17 == 5 else Leader.unpack(leader_bytes)
+            if leader is not None and k % 13 == 4:
+                leader = dataclasses.replace(leader, tick=max(0, leader.tick - 10))   # stale
+            a, b = direct.step(sense, leader), general.step(sense, leader)
+            assert a.tobytes() == b.tobytes() and direct.p.tobytes() == general.p.tobytes(), (robot, k)

@@ -27,7 +27,7 @@ from swarm.messages import (
     Sense,
     WorldState,
 )
-from swarm.wire import MAX_ELEMENTS, Struct
+from swarm.wire import MAX_ELEMENTS, Message, Struct
 
 SCAN = Scan(start=-1.5, increment=0.01, range_min=0.05, range_max=4.0, ranges=np.linspace(0.1, 4.0, 16, dtype="<f4"))
 EXAMPLES: list[Struct] = [
@@ -80,6 +80,8 @@ def _assert_decoders_agree(cls: type[Struct], obj: Any) -> None:
 def test_the_encoder_writes_the_plans_map_and_the_decoder_reads_it_back(example):
     made, planned = example.to_map(), example.to_map_by_plan()
     assert list(made) == list(planned) and msgpack.packb(made) == msgpack.packb(planned)
+    if isinstance(example, Message):
+        assert example.pack() == example.pack_by_plan()
     _assert_decoders_agree(type(example), msgpack.unpackb(msgpack.packb(made)))
 
 
