@@ -31,8 +31,8 @@ def sense_messages(world: WorldModel, detections: Detections, ranges: np.ndarray
     none = np.zeros((0, 2))
     messages = []
     rows = detections.rows(len(world.q)) if ranges is None else []
-    for i in range(len(world.q)):
-        pose = np.array([world.q[i, 0], world.q[i, 1], world.headings[i]])
+    poses = np.column_stack((world.q, world.headings))   # one array for every robot's pose, a row each
+    for i, pose in enumerate(poses):
         if ranges is None:
             points, scan = detections.points[rows[i]], None
         else:
