@@ -202,7 +202,9 @@ class WorldServer:
         self.age = np.zeros(self.n, dtype=np.int64)  # ticks since then
         self.late = np.zeros(self.n, dtype=np.uint32)  # robot-ticks without a command, by robot
         self.losses = np.zeros(self.n, dtype=np.uint32)  # times each robot's token went
-        self.received = np.zeros(self.n + 1, dtype=np.int64)  # this tick's messages by robot, and the leader's
+        # this tick's messages by robot, and the leader's: Python ints (a numpy element costs more per command)
+        self.received = [0] * (self.n + 1)
+        self.live: list[int] = []   # the robots whose token is present, in id order (lockstep's completeness test)
         self.cmd_ids = {keys.cmd(i): i for i in range(self.n)}
         self.publishers = [session.declare_publisher(keys.sense(i), **qos(mode == "lockstep"))
                            for i in range(self.n)]
@@ -326,6 +328,7 @@ class WorldServer:
             if present == self.alive[robot]:
                 return
             self.alive[robot] = present
+            self.live = np.nonzero(self.alive)[0].tolist()
             if not present:  # a lost robot is stopped; on its return it moves with its first command
                 self.last_velocity[robot] = 0.0
                 self.age[robot] = max(self.age[robot], HOLD_TICKS + 1)
@@ -348,8 +351,7 @@ class WorldServer:
         """Under the lock: lockstep tick complete = its leader and every live robot's command are in.
         (A realtime tick ends on the clock; the test over every robot runs only once enough are in.)"""
         if (self.mode == "lockstep" and self.leader is not None and self.leader.tick >= self.current_tick
-                and len(self.pending) >= np.count_nonzero(self.alive)
-                and all(i in self.pending for i in np.nonzero(self.alive)[0].tolist())):
+                and len(self.pending) >= len(self.live) and all(i in self.pending for i in self.live)):
             self.tick_done.set()
 
     # -- main loop --
@@ -483,7 +485,7 @@ class WorldServer:
             q_out[row], p_out[row], g_out[row] = m.q, m.p, np.nan
             with self.lock:
                 self.current_tick, self.pending, self.delayed = k, {}, {}
-                self.received[:] = 0
+                self.received = [0] * (self.n + 1)
                 self.tick_done.clear()
             self.publish(snapshot)
             self.announce(every=ANNOUNCE_S)
