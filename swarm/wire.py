@@ -283,21 +283,24 @@ class Array(Kind):
 
     def fast(self, v: str) -> tuple[str, str] | None:
         """A well-formed array: a map of exactly dtype, shape and data, each dimension an int
-        (the declared one, or any ≥ 0 where the declaration says None), the data as long as
-        the shape says, within MAX_ELEMENTS, finite where it must be. A named dimension ("N")
-        is left to decode, which keeps the names' lengths."""
-        if any(type(d) is str for d in self.shape):
-            return None
+        (the declared one, or any ≥ 0 where the declaration says None or a name), the data
+        as long as the shape says, within MAX_ELEMENTS, finite where it must be; a named
+        dimension ("N") the length the message's first array of that name gave it (kept in
+        the decoder's `dims`, as decode keeps it)."""
         sh, dims = f"{v}_shape", []
         cond = [f"type({v}) is dict", f"len({v}) == 3", f"{v}.get('dtype') == {self.dtype!r}",
                 f"type({sh} := {v}.get('shape')) is list", f"len({sh}) == {len(self.shape)}"]
         for i, want in enumerate(self.shape):
             cond.append(f"type({sh}[{i}]) is int")
-            cond.append(f"{sh}[{i}] >= 0" if want is None else f"{sh}[{i}] == {want!r}")
+            cond.append(f"{sh}[{i}] == {want!r}" if type(want) is int else f"{sh}[{i}] >= 0")
             dims.append(f"{sh}[{i}]")
         count = " * ".join(dims) or "1"
         dtype = _NUMPY_DTYPES[self.dtype]
-        cond += [f"{count} <= {MAX_ELEMENTS}", f"type({v}_data := {v}.get('data')) is bytes",
+        cond.append(f"{count} <= {MAX_ELEMENTS}")
+        # decode's order: a name takes its length only once every dimension is a length within bounds
+        cond += [f"dims.setdefault({want!r}, {sh}[{i}]) == {sh}[{i}]" for i, want in enumerate(self.shape)
+                 if type(want) is str]
+        cond += [f"type({v}_data := {v}.get('data')) is bytes",
                  f"len({v}_data) == {count} * {dtype.itemsize}",
                  f"({v}_array := frombuffer({v}_data, dtype=DTYPE_{dtype.str[1:]})) is not None"]
         if self.finite and dtype.kind == "f":

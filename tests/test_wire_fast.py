@@ -160,3 +160,17 @@ def test_every_field_at_each_kinds_edges_gets_the_plans_answer(example):
     for key in base:
         for edge in EDGES:
             _assert_decoders_agree(type(example), {**base, key: edge})
+
+
+def test_arrays_that_disagree_on_a_named_length_go_to_the_plan():
+    """WorldState's arrays share N: a well-formed array of another length anywhere is refused,
+    as the plan refuses it; the same array at the right length is taken."""
+    state = next(e for e in EXAMPLES if isinstance(e, WorldState))
+    base = msgpack.unpackb(msgpack.packb(state.to_map_by_plan()))
+    for key in ("q", "p", "alive", "late", "losses"):
+        for n in (4, 5, 6):
+            array = np.zeros((n, 2) if key in ("q", "p") else n, dtype=state.__dict__[key].dtype)
+            obj = {**base, key: {"dtype": array.dtype.str, "shape": list(array.shape), "data": array.tobytes()}}
+            fast = _outcome(WorldState.from_map, obj)
+            assert fast[0] == ("ok" if n == 5 else "refused"), (key, n, fast)
+            _assert_decoders_agree(WorldState, obj)

@@ -757,6 +757,26 @@ def run_footprint(args: argparse.Namespace) -> int:
     return 0
 
 
+def threads_bench_args(p: argparse.ArgumentParser) -> None:
+    from swarm.tools.studies.threads_bench import add_arguments
+    add_arguments(p)
+
+
+def run_threads(args: argparse.Namespace) -> int:
+    """CPU and wake-ups per tick of every thread of robot 0, the world, the leader and the router (realtime)."""
+    from swarm.tools.studies.threads_bench import bench_threads
+    if args.robots < 1 or not 0 < args.seconds <= 3600:
+        print("swarm bench threads: --robots must be >= 1 and --seconds within (0, 3600]", file=sys.stderr)
+        return 2
+    with progress("threads", 1) as bar:
+        bar.step(f"{args.robots} robots, realtime, a {args.seconds:g} s window")
+        rows = bench_threads(args.scenario, args.robots, args.seconds)
+        bar.update()
+    return _report(args, rows, ("process", "thread", "CPU ms/tick", "wake-ups/tick"), "llrr",
+                   lambda r: (r["process"], r["thread"], f"{r['cpu_ms_per_tick']:.3f}",
+                              "" if r["wakeups_per_tick"] is None else r["wakeups_per_tick"]))
+
+
 def tick_bench_args(p: argparse.ArgumentParser) -> None:
     from swarm.tools.studies.tick_bench import add_arguments
     add_arguments(p)
@@ -801,4 +821,5 @@ BENCHES: dict[str, tuple[Callable[[argparse.ArgumentParser], None], Callable[[ar
     "footprint": (_no_args, run_footprint),
     "study": (study_bench.add_arguments, study_bench.run),
     "tick": (tick_bench_args, run_tick),
+    "threads": (threads_bench_args, run_threads),
 }
