@@ -133,8 +133,7 @@ def main(args: argparse.Namespace, params: LeaderParams, dt: float) -> int:
         session.liveliness().declare_subscriber(keys.alive("world", "*"), end.on_world_token)
         present = world_present(session, keys)
         end.world = present if end.world is None else end.world
-        # prompt: the wall clock follows the announcement's tick as it arrives
-        SlowLane(session, keys.run, Run, drops, on_run, RATE_FACTOR * RUN_HZ, prompt=True)
+        SlowLane(session, keys.run, Run, drops, on_run, RATE_FACTOR * RUN_HZ)
         greet = presence.Greeter(session.declare_publisher(keys.hello_of("leader")), "leader")
         if args.clock == "world":
             # Answer each world state in its callback: a hand-off to the main

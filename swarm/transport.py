@@ -10,7 +10,6 @@ import argparse
 import atexit
 import json
 import logging
-import math
 import os
 import signal
 import threading
@@ -223,81 +222,61 @@ def decoder(kind: type[M], drops: Drops, deliver: Callable[[M, str], object],
     return handle
 
 
-# A slow key's messages wait in a zenoh ring (zenoh drops the oldest beyond it, in
-# Rust, without Python) deep enough for what its budget lets through between two
-# looks, at least SLOW_RING and at most MAX_SLOW_RING; its own thread takes them out.
+# A slow key's messages wait in a zenoh ring this deep (zenoh drops the oldest
+# beyond it, in Rust, without Python); its own thread takes them out.
 SLOW_RING = 16
-MAX_SLOW_RING = 4096
-# That thread looks at its ring this often (s): a blocking recv() on a zenoh ring
-# wakes its thread ten times a second whether or not anything came (zenoh-python
-# polls for signals), which cost a robot 0.05 ms of CPU per tick
-# (docs/benchmarks.md); asleep in between, the thread wakes twice a second, and a
-# slow message waits at most this long. A lane whose messages' arrival time matters
-# (the wall-clock leader anchors its ticks to the run announcement's) is `prompt`:
-# its thread waits in recv() and takes each message as it comes.
-SLOW_POLL_S = 0.5
-# Beyond its budget a prompt lane's thread sleeps this long per message it drops.
+# Beyond its budget that thread sleeps this long per message it drops, so a
+# flood costs the process at most 1 / SLOW_PAUSE_S wake-ups per second.
 SLOW_PAUSE_S = 0.01
 
 
 class SlowLane(Generic[M]):
     """A subscriber for slow, non-tick traffic (hellos, run announcements): a zenoh
-    ring drained by its own thread every SLOW_POLL_S, which takes at most the ring's
-    depth out per look, decodes at most per_s messages a second and counts the rest
-    it takes as "over budget", so a flood on such a key costs Python a bounded number
-    of messages a second and never runs on the thread that delivers sense messages
-    and commands. The thread ends when the lane is closed, or its session (then its ring
-    reads as empty, or a prompt lane's recv fails), at the latest before the interpreter
-    finalizes: a daemon thread still blocked in zenoh's recv then would be unwound through
-    Rust frames by CPython and abort the process ("FATAL: exception not rethrown")."""
+    ring drained by its own thread, which decodes at most per_s messages a second
+    and counts the rest it sees as "over budget", so a flood on such a key never
+    runs Python on the thread that delivers sense messages and commands. The thread
+    ends when the session closes, or at the latest before the interpreter finalizes:
+    a daemon thread still blocked in zenoh's recv then would be unwound through Rust
+    frames by CPython and abort the process ("FATAL: exception not rethrown")."""
 
     def __init__(self, session: zenoh.Session, key: str, kind: type[M], drops: Drops,
                  deliver: Callable[[M, str], None], per_s: float,
                  check: Callable[[M, str], str | None] | None = None,
-                 admit: Callable[[str], str | None] | None = None, prompt: bool = False) -> None:
-        self.prompt = prompt
-        self.depth = min(MAX_SLOW_RING, max(SLOW_RING, math.ceil(per_s * SLOW_POLL_S)))
-        self.subscriber = session.declare_subscriber(key, zenoh.handlers.RingChannel(self.depth))
+                 admit: Callable[[str], str | None] | None = None) -> None:
+        self.subscriber = session.declare_subscriber(key, zenoh.handlers.RingChannel(SLOW_RING))
         self.per_s = per_s
         self.drops = drops
         self._handle = decoder(kind, drops, deliver, check, admit)
-        self._closed = threading.Event()
         self._thread = threading.Thread(target=self._drain, args=(self.subscriber.handler,), daemon=True,
                                         name=f"slow {key}")
         self._thread.start()
         atexit.register(self.close)
 
     def close(self) -> None:
-        """End the thread and undeclare the subscriber (which ends a prompt thread's recv)."""
-        self._closed.set()
+        """Undeclare the subscriber, which ends the thread's recv, and wait for it."""
         try:
             self.subscriber.undeclare()
-        except Exception:  # noqa: BLE001 - the session may be closed already
+        except Exception:  # noqa: BLE001 - the session may be closed already; the thread then ends by itself
             pass
         self._thread.join(timeout=2.0)
 
     def _drain(self, ring: zenoh.handlers.Handler[zenoh.Sample]) -> None:
         second, taken = -1, 0
-        while not (self._closed.is_set() if self.prompt else self._closed.wait(SLOW_POLL_S)):
-            for k in range(self.depth):   # a flood refills the ring as fast as it is read
-                try:
-                    # prompt: wait for the first, then take what else is in
-                    sample = ring.recv() if self.prompt and k == 0 else ring.try_recv()
-                except zenoh.ZError:   # the subscriber or the session is gone
-                    return
-                if sample is None:
-                    break
-                now = int(time.monotonic())
-                if now != second:
-                    second, taken = now, 0
-                taken += 1
-                key = str(sample.key_expr)
-                if taken > self.per_s:
-                    self.drops.add("over budget", key)
-                    if self.prompt:
-                        time.sleep(SLOW_PAUSE_S)   # a flood costs at most 1 / SLOW_PAUSE_S wake-ups a second
-                    continue
-                self._handle(key, sample.payload)
+        while True:
+            try:
+                sample = ring.recv()
+            except zenoh.ZError:   # the session closed
+                return
+            now = int(time.monotonic())
+            if now != second:
+                second, taken = now, 0
+            taken += 1
+            key = str(sample.key_expr)
+            if taken > self.per_s:
+                self.drops.add("over budget", key)
+                time.sleep(SLOW_PAUSE_S)
+                continue
+            self._handle(key, sample.payload)
 
 
 class Latest(Generic[T]):

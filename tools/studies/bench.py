@@ -770,7 +770,7 @@ def run_threads(args: argparse.Namespace) -> int:
         return 2
     with progress("threads", 1) as bar:
         bar.step(f"{args.robots} robots, realtime, a {args.seconds:g} s window")
-        rows = bench_threads(args.scenario, args.robots, args.seconds)
+        rows = bench_threads(args.scenario, args.robots, args.seconds, watched_up, _until_tick)
         bar.update()
     return _report(args, rows, ("process", "thread", "CPU ms/tick", "wake-ups/tick"), "llrr",
                    lambda r: (r["process"], r["thread"], f"{r['cpu_ms_per_tick']:.3f}",

@@ -47,13 +47,14 @@ def _label(pid: int, tid: int, name: str, python_rank: dict[int, int]) -> str:
     return f"python {python_rank[tid]}" if tid in python_rank else name
 
 
-def bench_threads(scenario: str, robots: int, seconds: float) -> list[dict[str, Any]]:
-    from swarm.tools.studies.bench import _until_tick, watched_up  # the bench's own harness
+def bench_threads(scenario: str, robots: int, seconds: float, watched_up: Any,
+                  until_tick: Any) -> list[dict[str, Any]]:
+    """The rows; watched_up and until_tick are swarm bench's own harness (tools/studies/bench.py)."""
     rows: list[dict[str, Any]] = []
     with tempfile.TemporaryDirectory(prefix="swarm-threads-") as tmp:
         path = scaled_file(scenario, robots, Path(tmp) / "scenario.toml")
         with watched_up(str(path), robots, seconds + WARM_TICKS / 10 + 10, "swarm-threads-") as (pids, _, latest):
-            first = _until_tick(latest, WARM_TICKS)
+            first = until_tick(latest, WARM_TICKS)
             before = {role: _threads(pids[role]) for role in ROLES}
             time.sleep(seconds)
             last = latest.get()
