@@ -66,8 +66,13 @@ def sigma_gradient(z: np.ndarray, eps1: float, eps2: float) -> np.ndarray:
 def bump(z: np.ndarray, h: float) -> np.ndarray:
     """Eq. (11): rho_h(z), 1 on [0, h), a cosine ramp on [h, 1], 0 elsewhere."""
     z = np.asarray(z, dtype=float)
-    ramp = 0.5 * (1.0 + np.cos(np.pi * (z - h) / (1.0 - h)))
-    return np.where(z < h, 1.0, np.where(z <= 1.0, ramp, 0.0)) * (z >= 0.0)
+    # 1.0 * (z >= 0), ramp * (z >= 0) and 0.0 * (z >= 0) of each branch, as 1.0, ramp and 0.0; the
+    # cosine only of the z in the ramp (elementwise: the same numbers as of every z)
+    out = np.zeros(z.shape)
+    out[(z < h) & (z >= 0.0)] = 1.0
+    in_ramp = (z >= h) & (z <= 1.0) & (z >= 0.0)
+    out[in_ramp] = 0.5 * (1.0 + np.cos(np.pi * (z[in_ramp] - h) / (1.0 - h)))
+    return out if out.ndim else out[()]   # a number of a number, as np.where gives
 
 
 def phi(z: np.ndarray, params: LawParams) -> np.ndarray:
@@ -154,23 +159,30 @@ def sakai(q: np.ndarray, p: np.ndarray, q_gamma: np.ndarray, p_gamma: np.ndarray
     velocity instead of eq. (15).
     """
     n = q.shape[0]
-    p_i = p[owner]
-    diff = points - q[owner]
+    # np.take(a, owner, axis=0): the rows a[owner], an order of magnitude faster on (N, 2) arrays
+    p_i = np.take(p, owner, axis=0)
+    diff = points - np.take(q, owner, axis=0)
     dist = np.hypot(diff[:, 0], diff[:, 1])
     # sqrt(eps2^2 + eps1 |q_hat - q_i|^2) appears in eq. (8) and in its gradient.
     root = np.sqrt(params.eps2 * params.eps2 + params.eps1 * dist * dist)
     z = (root - params.eps2) / params.eps1
     d_sigma = sigma_norm_scalar(params.d, params.eps1, params.eps2)
     r_sigma = sigma_norm_scalar(params.r, params.eps1, params.eps2)
+    # only points closer than r count; with ideal sensing every one is (the where()s are then skipped)
     seen = dist < params.r
+    every_seen = bool(seen.all())
     # eq. (16), with s = 0 where q_hat = q_i
-    s = np.where((dist > 0.0)[:, None], -diff / np.where(dist > 0.0, dist, 1.0)[:, None], 0.0)
+    apart = dist > 0.0
+    s = -diff / dist[:, None] if apart.all() else np.where(apart[:, None], -diff / np.where(apart, dist, 1.0)[:, None],
+                                                            0.0)
     # rho_h(z / d_sigma) and rho_h(z / r_sigma) in one call (elementwise: the same numbers)
     rho_d, rho_r = bump(np.stack([z / d_sigma, z / r_sigma]), params.h)
     # -c1 grad_{q_i} psi(||q_hat - q_i||_sigma) = c1 phi(z) (q_hat - q_i) / root
-    push = np.where(seen, params.c1_beta * rho_d * (-1.0 / (z + params.eps0)) / root, 0.0)
+    push = params.c1_beta * rho_d * (-1.0 / (z + params.eps0)) / root
     # eq. (15) gives p_hat - p_i = s s^T (p_gamma - p_i); eq. (12) gives -s s^T p_i.
     towards = -p_i if projection else p_gamma - p_i
-    along = np.where(seen, params.c2_beta * rho_r * (s[:, 0] * towards[:, 0] + s[:, 1] * towards[:, 1]), 0.0)
+    along = params.c2_beta * rho_r * (s[:, 0] * towards[:, 0] + s[:, 1] * towards[:, 1])
+    if not every_seen:
+        push, along = np.where(seen, push, 0.0), np.where(seen, along, 0.0)
     terms = push[:, None] * diff + along[:, None] * s
     return sum_per_robot(owner, terms, n) + gamma_term(q, p, q_gamma, p_gamma, params)

@@ -12,6 +12,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
+# A squared speed below max_speed^2 times this is below max_speed whatever the last
+# bits of x^2 + y^2 and of hypot (each within a few 1e-16 relative).
+WELL_WITHIN = 1.0 - 1e-9
+
 
 @dataclass(frozen=True)
 class Limits:
@@ -25,7 +29,14 @@ class Limits:
 def clamp_speed(v: np.ndarray, max_speed: float) -> tuple[np.ndarray, np.ndarray]:
     """Velocities (N, 2) m/s scaled down to max_speed where faster, and which were (N,);
     one that is not finite becomes 0. A velocity within the limit is returned bit for bit."""
-    speed = np.hypot(v[:, 0], v[:, 1])
+    x, y = v[:, 0], v[:, 1]
+    # every robot well within max_speed by its squared speed (a NaN is not; a square that
+    # overflows is infinite, too fast): no hypot needed
+    with np.errstate(over="ignore"):
+        well_within = (x * x + y * y).max(initial=0.0) <= max_speed * max_speed * WELL_WITHIN
+    if well_within:
+        return v, np.zeros(len(v), dtype=bool)
+    speed = np.hypot(x, y)
     fast = ~(speed <= max_speed)          # NaN and infinity count as too fast
     if not fast.any():
         return v, fast
@@ -37,6 +48,8 @@ def clamp_speed(v: np.ndarray, max_speed: float) -> tuple[np.ndarray, np.ndarray
 
 def clip_to_bounds(q: np.ndarray, limits: Limits) -> tuple[np.ndarray, np.ndarray]:
     """Positions (N, 2) m moved onto the world's edge where outside, and which were (N,)."""
+    if within(q, limits):   # the common case, in two reductions
+        return q, np.zeros(len(q), dtype=bool)
     low, high = np.array(limits.bounds[0]), np.array(limits.bounds[1])
     outside = np.any((q < low) | (q > high), axis=1)
     if not outside.any():
@@ -46,14 +59,15 @@ def clip_to_bounds(q: np.ndarray, limits: Limits) -> tuple[np.ndarray, np.ndarra
 
 def within(points: np.ndarray, limits: Limits) -> bool:
     """Whether every point (..., 2) m lies within the world's bounds (a NaN does not).
-    Two reductions and four float comparisons: a robot checks every message it
-    gets, and on a few points numpy's per-call cost is the whole cost."""
+    Four reductions and four float comparisons: a robot checks every message it
+    gets, and on a few points numpy's per-call cost is the whole cost. A column's
+    min and max, not min(axis=0) of both: ten times faster on (N, 2)."""
     if points.size == 0:
         return True
     (x0, y0), (x1, y1) = limits.bounds
     flat = points.reshape(-1, 2)
-    low, high = flat.min(axis=0), flat.max(axis=0)
-    return bool(low[0] >= x0 and low[1] >= y0 and high[0] <= x1 and high[1] <= y1)
+    x, y = flat[:, 0], flat[:, 1]
+    return bool(x.min() >= x0 and y.min() >= y0 and x.max() <= x1 and y.max() <= y1)
 
 
 def leader_problem(limits: Limits, q: np.ndarray, p: np.ndarray) -> str | None:

@@ -12,13 +12,10 @@ from __future__ import annotations
 
 import numpy as np
 
-from swarm.limits import Limits, leader_problem, sense_problem
+from swarm.limits import WELL_WITHIN, Limits, leader_problem, sense_problem
 
 # Beyond this many points a Python loop costs more than numpy's two reductions.
 FEW_POINTS = 32
-# A squared speed below max_speed^2 times this is below max_speed whatever the last
-# bits of x^2 + y^2 and of hypot (each within a few 1e-16 relative).
-WELL_WITHIN = 1.0 - 1e-9
 
 
 def _inside(points: list[tuple[float, float]] | list[list[float]], limits: Limits) -> bool:

@@ -90,7 +90,8 @@ def escaping_step(spec: RobotSpec, state: EscapeState, q: np.ndarray, headings: 
 def _integrate(spec: RobotSpec, u: np.ndarray, headings: np.ndarray, p: np.ndarray,
                dt: float) -> tuple[np.ndarray, np.ndarray]:
     # never integrate what is not a number; never go faster than the run allows
-    u = np.where(np.isfinite(u), u, 0.0)
+    if not np.isfinite(u).all():
+        u = np.where(np.isfinite(u), u, 0.0)
     p_next, _ = clamp_speed(p + u * dt, spec.limits.max_speed)
     return p_next, spec.drive.command(p_next, headings)
 

@@ -66,14 +66,21 @@ def close_pairs(q: np.ndarray, reach: float) -> tuple[np.ndarray, np.ndarray, np
         close[:, np.arange(n), np.arange(n)] = False
         trial, i, j = np.nonzero(close)
         return trial * n + i, trial * n + j, square[trial, i, j]
-    parts = [robot_pairs(q[k], reach) for k in range(t)]
-    i = np.concatenate([k * n + a for k, (a, _) in enumerate(parts)])
-    j = np.concatenate([k * n + b for k, (_, b) in enumerate(parts)])
-    order = np.argsort(i * n + j)   # unique keys: any sort gives the one order
-    i, j = i[order], j[order]
+    rows = t * n
+    # one key i rows + j per pair, sorted: the pairs in (i, j) order (a sort of the keys
+    # themselves, cheaper than an argsort and the gathers it needs)
+    key = np.sort(np.concatenate([(k * n + a) * rows + (k * n + b)
+                                  for k, (a, b) in enumerate(robot_pairs(q[k], reach) for k in range(t))]))
+    i, j = np.divmod(key, rows)
     flat = q.reshape(-1, 2)
-    offset = flat[i] - flat[j]
-    return i, j, np.einsum("ki,ki->k", offset, offset)
+    x, y = flat[:, 0], flat[:, 1]
+    # the all-pairs squares above, written the same way (x^2, then + y^2, as einsum sums them)
+    square = x[i] - x[j]
+    dy = y[i] - y[j]
+    square *= square
+    dy *= dy
+    square += dy
+    return i, j, square
 
 
 def near_obstacles(q: np.ndarray, centers: np.ndarray, radii: np.ndarray,
@@ -96,7 +103,7 @@ def closest_of_pairs(q: np.ndarray, obstacles: ObstacleArrays, column: np.ndarra
     order: points (K, 2) and inside (K,). With trial (K,), the obstacles' arrays are stacked
     per trial ((T, C, 2), ...) and each point takes its own trial's (world/batch.py)."""
     def pick(values: np.ndarray, index: np.ndarray, rows: np.ndarray) -> np.ndarray:
-        return values[index] if trial is None else values[trial[rows], index]
+        return np.take(values, index, axis=0) if trial is None else values[trial[rows], index]
 
     points, inside = np.empty((len(q), 2)), np.zeros(len(q), dtype=bool)
     grouped = np.argsort(obstacles.order)[column]   # index in kind order: circles, walls, polygons
@@ -105,17 +112,18 @@ def closest_of_pairs(q: np.ndarray, obstacles: ObstacleArrays, column: np.ndarra
     if len(rows):
         centers, radii = pick(obstacles.circle_centers, grouped[rows], rows), pick(obstacles.circle_radii,
                                                                                  grouped[rows], rows)
-        points[rows] = closest_on_disk(q[rows], centers, radii)
-        gap = q[rows] - centers
+        here = np.take(q, rows, axis=0)
+        points[rows] = closest_on_disk(here, centers, radii)
+        gap = here - centers
         inside[rows] = np.einsum("ki,ki->k", gap, gap) < radii ** 2
     rows = np.nonzero((grouped >= circles) & (grouped < circles + walls))[0]
     if len(rows):
         wall = grouped[rows] - circles
         a, b = pick(obstacles.wall_from, wall, rows), pick(obstacles.wall_to, wall, rows)
-        points[rows] = _closest_on_own_segments(q[rows], a[:, None], b[:, None])[:, 0]
+        points[rows] = _closest_on_own_segments(np.take(q, rows, axis=0), a[:, None], b[:, None])[:, 0]
     rows = np.nonzero(grouped >= circles + walls)[0]
     if len(rows):
-        points[rows], inside[rows] = _closest_on_own_polygon(q[rows], pick(obstacles.polygons,
+        points[rows], inside[rows] = _closest_on_own_polygon(np.take(q, rows, axis=0), pick(obstacles.polygons,
                                                                            grouped[rows] - circles - walls, rows))
     return points, inside
 
@@ -157,21 +165,26 @@ def sense_trials(q: np.ndarray, radius: float, obstacles: ObstacleArrays, r: flo
     flat = q.reshape(-1, 2)
     i, j, square = close_pairs(q, r + radius)
     centre = np.sqrt(square)
+    # np.take(a, index, axis=0): the rows a[index], an order of magnitude faster on (P, 2) arrays
     if radius > 0.0:
-        points = closest_on_disk(flat[i], flat[j], np.full(len(j), radius))
-        gap = points - flat[i]
+        here = np.take(flat, i, axis=0)
+        points = closest_on_disk(here, np.take(flat, j, axis=0), np.full(len(j), radius))
+        gap = points - here
         dist = np.sqrt(np.einsum("ki,ki->k", gap, gap))
     else:   # the gap to a particle is -offset: the same squares, the same distance
-        points, dist = flat[j], centre
+        points, dist = np.take(flat, j, axis=0), centre
+    owner, obj, pts, dst, ins = i, j % n if len(q) > 1 else j, points, dist, centre < radius
     keep = dist < r
-    owner, obj, pts, dst, ins = i[keep], j[keep] % n, points[keep], dist[keep], (centre < radius)[keep]
+    if not keep.all():
+        owner, obj, pts, dst, ins = owner[keep], obj[keep], pts[keep], dst[keep], ins[keep]
     rows = np.zeros(0, dtype=np.int64)
     if obstacles.count:
         centers, radii = obstacles.bound_centers, obstacles.bound_radii
         rows, cols = near_obstacles(q, centers if stacked else centers[None], radii if stacked else radii[None], r)
     if len(rows):
-        closest, inside = closest_of_pairs(flat[rows], obstacles, cols, rows // n if stacked else None)
-        gap = closest - flat[rows]
+        near = np.take(flat, rows, axis=0)
+        closest, inside = closest_of_pairs(near, obstacles, cols, rows // n if stacked else None)
+        gap = closest - near
         odist = np.sqrt(np.einsum("ki,ki->k", gap, gap))
         seen = odist < r
         if seen.any():
@@ -181,5 +194,5 @@ def sense_trials(q: np.ndarray, radius: float, obstacles: ObstacleArrays, r: flo
             dst = np.concatenate([dst, odist[seen]])
             ins = np.concatenate([ins, inside[seen]])
             order = np.argsort(owner * (n + obstacles.count) + obj)   # unique keys: any sort gives the one order
-            owner, obj, pts, dst, ins = owner[order], obj[order], pts[order], dst[order], ins[order]
+            owner, obj, pts, dst, ins = owner[order], obj[order], np.take(pts, order, axis=0), dst[order], ins[order]
     return Detections(owner=owner, obj=obj, points=pts.reshape(-1, 2), distance=dst, inside=ins)
