@@ -8,6 +8,7 @@ message that lies outside the world (docs/contract.md, "Limits").
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -15,6 +16,9 @@ import numpy as np
 # A squared speed below max_speed^2 times this is below max_speed whatever the last
 # bits of x^2 + y^2 and of hypot (each within a few 1e-16 relative).
 WELL_WITHIN = 1.0 - 1e-9
+# A velocity with both components within max_speed times this is below max_speed
+# (|v| <= sqrt(2) max(|x|, |y|)), with the same margin for the last bits.
+COMPONENTS_WITHIN = WELL_WITHIN / math.sqrt(2.0)
 
 
 @dataclass(frozen=True)
@@ -29,14 +33,12 @@ class Limits:
 def clamp_speed(v: np.ndarray, max_speed: float) -> tuple[np.ndarray, np.ndarray]:
     """Velocities (N, 2) m/s scaled down to max_speed where faster, and which were (N,);
     one that is not finite becomes 0. A velocity within the limit is returned bit for bit."""
-    x, y = v[:, 0], v[:, 1]
-    # every robot well within max_speed by its squared speed (a NaN is not; a square that
-    # overflows is infinite, too fast): no hypot needed
-    with np.errstate(over="ignore"):
-        well_within = (x * x + y * y).max(initial=0.0) <= max_speed * max_speed * WELL_WITHIN
-    if well_within:
+    # every robot well within max_speed by its components (two reductions; a NaN is not within):
+    # no hypot needed
+    bound = max_speed * COMPONENTS_WITHIN
+    if v.size == 0 or (v.max() <= bound and v.min() >= -bound):
         return v, np.zeros(len(v), dtype=bool)
-    speed = np.hypot(x, y)
+    speed = np.hypot(v[:, 0], v[:, 1])
     fast = ~(speed <= max_speed)          # NaN and infinity count as too fast
     if not fast.any():
         return v, fast
@@ -48,7 +50,9 @@ def clamp_speed(v: np.ndarray, max_speed: float) -> tuple[np.ndarray, np.ndarray
 
 def clip_to_bounds(q: np.ndarray, limits: Limits) -> tuple[np.ndarray, np.ndarray]:
     """Positions (N, 2) m moved onto the world's edge where outside, and which were (N,)."""
-    if within(q, limits):   # the common case, in two reductions
+    (x0, y0), (x1, y1) = limits.bounds
+    # the common case: every coordinate within the box's tightest side (two reductions; a NaN is not)
+    if q.size == 0 or (q.min() >= max(x0, y0) and q.max() <= min(x1, y1)) or within(q, limits):
         return q, np.zeros(len(q), dtype=bool)
     low, high = np.array(limits.bounds[0]), np.array(limits.bounds[1])
     outside = np.any((q < low) | (q > high), axis=1)

@@ -141,7 +141,7 @@ def _closest_on_own_segments(q: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.
 def _closest_on_own_polygon(q: np.ndarray, vertices: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """world.geometry.closest_on_polygons of every point q (K, 2) to its own polygon, vertices (K, V, 2):
     points (K, 2) and inside (K,)."""
-    b = np.roll(vertices, -1, axis=1)
+    b = np.concatenate([vertices[:, 1:], vertices[:, :1]], axis=1)   # np.roll(vertices, -1, axis=1), cheaper
     candidates = _closest_on_own_segments(q, vertices, b)
     gap = candidates - q[:, None, :]
     best = np.argmin(np.einsum("kvi,kvi->kv", gap, gap), axis=1)
