@@ -15,6 +15,7 @@ same robot inside a batch: the distributed runtime relies on it.
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 
 import numpy as np
@@ -143,8 +144,18 @@ def beta_velocity(p_i: np.ndarray, s: np.ndarray, p_gamma: np.ndarray,
 
 def sum_per_robot(owner: np.ndarray, values: np.ndarray, n: int) -> np.ndarray:
     """Sum rows of values (P, 2) into (n, 2) by owner, in list order."""
-    return np.stack([np.bincount(owner, weights=values[:, 0], minlength=n),
-                     np.bincount(owner, weights=values[:, 1], minlength=n)], axis=1)
+    x = np.bincount(owner, weights=values[:, 0], minlength=n)
+    total = np.empty((len(x), 2))   # np.stack's numbers without its cost per call
+    total[:, 0] = x
+    total[:, 1] = np.bincount(owner, weights=values[:, 1], minlength=n)
+    return total
+
+
+@functools.lru_cache(maxsize=64)
+def _sigma_lengths(params: LawParams) -> tuple[np.ndarray, np.ndarray]:
+    """||d||_sigma and ||r||_sigma of these gains, once (sigma_norm_scalar's numbers)."""
+    return (sigma_norm_scalar(params.d, params.eps1, params.eps2),
+            sigma_norm_scalar(params.r, params.eps1, params.eps2))
 
 
 def sakai(q: np.ndarray, p: np.ndarray, q_gamma: np.ndarray, p_gamma: np.ndarray,
@@ -166,8 +177,7 @@ def sakai(q: np.ndarray, p: np.ndarray, q_gamma: np.ndarray, p_gamma: np.ndarray
     # sqrt(eps2^2 + eps1 |q_hat - q_i|^2) appears in eq. (8) and in its gradient.
     root = np.sqrt(params.eps2 * params.eps2 + params.eps1 * dist * dist)
     z = (root - params.eps2) / params.eps1
-    d_sigma = sigma_norm_scalar(params.d, params.eps1, params.eps2)
-    r_sigma = sigma_norm_scalar(params.r, params.eps1, params.eps2)
+    d_sigma, r_sigma = _sigma_lengths(params)
     # only points closer than r count; with ideal sensing every one is (the where()s are then skipped)
     seen = dist < params.r
     every_seen = bool(seen.all())
@@ -176,7 +186,10 @@ def sakai(q: np.ndarray, p: np.ndarray, q_gamma: np.ndarray, p_gamma: np.ndarray
     s = -diff / dist[:, None] if apart.all() else np.where(apart[:, None], -diff / np.where(apart, dist, 1.0)[:, None],
                                                             0.0)
     # rho_h(z / d_sigma) and rho_h(z / r_sigma) in one call (elementwise: the same numbers)
-    rho_d, rho_r = bump(np.stack([z / d_sigma, z / r_sigma]), params.h)
+    scaled = np.empty((2, len(z)))
+    np.divide(z, d_sigma, out=scaled[0])
+    np.divide(z, r_sigma, out=scaled[1])
+    rho_d, rho_r = bump(scaled, params.h)
     # -c1 grad_{q_i} psi(||q_hat - q_i||_sigma) = c1 phi(z) (q_hat - q_i) / root
     push = params.c1_beta * rho_d * (-1.0 / (z + params.eps0)) / root
     # eq. (15) gives p_hat - p_i = s s^T (p_gamma - p_i); eq. (12) gives -s s^T p_i.

@@ -34,10 +34,11 @@ class MetricsTracker:
             self.min_distance = min(self.min_distance, float(np.min(distance)))
         touching = inside | (distance < max(self.radius, PARTICLE_CONTACT))
         contacts = set()
-        for a, b in zip(owner[touching].tolist(), obj[touching].tolist(), strict=True):
-            # A robot pair is one contact, whichever of the two reports it.
-            contacts.add((min(a, b), max(a, b)) if b < self.robots else (a, b))
-        self.new_contacts = sorted(contacts - self._contacts)
+        if touching.any():   # mostly nobody touches anything: no lists to make
+            for a, b in zip(owner[touching].tolist(), obj[touching].tolist(), strict=True):
+                # A robot pair is one contact, whichever of the two reports it.
+                contacts.add((min(a, b), max(a, b)) if b < self.robots else (a, b))
+        self.new_contacts = sorted(contacts - self._contacts) if contacts or self._contacts else []
         self.collisions += len(self.new_contacts)
         self._contacts = contacts
 

@@ -63,9 +63,9 @@ def close_pairs(q: np.ndarray, reach: float) -> tuple[np.ndarray, np.ndarray, np
         dy *= dy
         square += dy
         close = square < reach * reach
-        close[:, np.arange(n), np.arange(n)] = False
+        close.reshape(t, n * n)[:, ::n + 1] = False   # each trial's diagonal, i = j
         trial, i, j = np.nonzero(close)
-        return trial * n + i, trial * n + j, square[trial, i, j]
+        return trial * n + i, trial * n + j, square[close]   # a mask's order is nonzero's
     rows = t * n
     # one key i rows + j per pair, sorted: the pairs in (i, j) order (a sort of the keys
     # themselves, cheaper than an argsort and the gathers it needs)
