@@ -65,15 +65,17 @@ def olfati_saber(q: np.ndarray, p: np.ndarray, q_gamma: np.ndarray, p_gamma: np.
     r_sigma = sigma_norm_scalar(params.r, params.eps1, params.eps2)
     d_sigma = sigma_norm_scalar(params.d, params.eps1, params.eps2)
 
-    diff = q[alpha_j] - q[alpha_i]
+    # np.take(a, index, axis=0): the rows a[index], an order of magnitude faster on (N, 2) arrays
+    diff = np.take(q, alpha_j, axis=0) - np.take(q, alpha_i, axis=0)
     dist = np.hypot(diff[:, 0], diff[:, 1])
     z = sigma_norm(diff, params.eps1, params.eps2)
     gradient = (params.c1_beta * os_phi_alpha(z, params))[:, None] * sigma_gradient(diff, params.eps1, params.eps2)
-    consensus = (params.c2_beta * bump(z / r_sigma, OS_H_ALPHA))[:, None] * (p[alpha_j] - p[alpha_i])
+    relative = np.take(p, alpha_j, axis=0) - np.take(p, alpha_i, axis=0)
+    consensus = (params.c2_beta * bump(z / r_sigma, OS_H_ALPHA))[:, None] * relative
     u_alpha = sum_per_robot(alpha_i, np.where((dist < params.r)[:, None], gradient + consensus, 0.0), n)
 
-    q_i = q[owner]
-    p_i = p[owner]
+    q_i = np.take(q, owner, axis=0)
+    p_i = np.take(p, owner, axis=0)
     diff = points - q_i
     dist = np.hypot(diff[:, 0], diff[:, 1])
     z = sigma_norm(diff, params.eps1, params.eps2)
