@@ -15,7 +15,7 @@ same robot inside a batch: the distributed runtime relies on it.
 
 from __future__ import annotations
 
-import functools
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -151,11 +151,12 @@ def sum_per_robot(owner: np.ndarray, values: np.ndarray, n: int) -> np.ndarray:
     return total
 
 
-@functools.lru_cache(maxsize=64)
-def _sigma_lengths(params: LawParams) -> tuple[np.ndarray, np.ndarray]:
-    """||d||_sigma and ||r||_sigma of these gains, once (sigma_norm_scalar's numbers)."""
-    return (sigma_norm_scalar(params.d, params.eps1, params.eps2),
-            sigma_norm_scalar(params.r, params.eps1, params.eps2))
+def _sigma_lengths(params: LawParams) -> tuple[float, float]:
+    """||d||_sigma and ||r||_sigma of these gains: sigma_norm_scalar's numbers in Python
+    floats (the same correctly rounded operations), without numpy's cost per call."""
+    eps1, eps2 = params.eps1, params.eps2
+    return ((math.sqrt(eps2 * eps2 + eps1 * params.d * params.d) - eps2) / eps1,
+            (math.sqrt(eps2 * eps2 + eps1 * params.r * params.r) - eps2) / eps1)
 
 
 def sakai(q: np.ndarray, p: np.ndarray, q_gamma: np.ndarray, p_gamma: np.ndarray,

@@ -12,7 +12,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from swarm.law import bump
+from swarm.law import LawParams, _sigma_lengths, bump, sigma_norm_scalar
 from swarm.limits import Limits, clamp_speed, clip_to_bounds
 from swarm.world.sensing import ALL_PAIRS_MAX, _closest_on_own_polygon, close_pairs, robot_pairs
 
@@ -132,3 +132,12 @@ def test_own_polygons_are_the_np_roll_ones() -> None:
         q = rng.normal(0.0, 2.0, (count, 2))
         for a, b in zip(_closest_on_own_polygon(q, vertices), twin_own_polygon(q, vertices), strict=True):
             assert a.dtype == b.dtype and bits(a) == bits(b)
+
+
+def test_sigma_lengths_in_floats_are_sigma_norm_scalars() -> None:
+    rng = np.random.default_rng(6)
+    for _ in range(2000):
+        eps1, eps2, d, r = rng.uniform((0.01, 0.001, 0.1, 0.1), (1.0, 0.1, 5.0, 5.0)).tolist()
+        params = LawParams(eps1=eps1, eps2=eps2, d=d, r=r)
+        want = [float(sigma_norm_scalar(x, eps1, eps2)) for x in (d, r)]
+        assert list(_sigma_lengths(params)) == want
