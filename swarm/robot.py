@@ -149,9 +149,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="scenario file or built-in name (its [controller], [escape], robots.model/offset/"
                              "max_speed, world.bounds/dt and sensing.cluster_threshold are used)")
     parser.add_argument("--sense-timeout", type=float, default=None, metavar="S",
-                        help="command zero velocity after this long without a sense message, noticed "
-                             f"within {IDLE_CHECK_S} s (default: {SENSE_MISSING_TICKS} ticks of the last dt; in "
-                             f"lockstep {SENSE_MISSING_TICKS} times the world's tick timeout)")
+                        help="command zero velocity after this long without a sense message "
+                             f"(default: {SENSE_MISSING_TICKS} ticks of the last dt; in lockstep "
+                             f"{SENSE_MISSING_TICKS} times the world's tick timeout)")
     parser.add_argument("--persist", action="store_true",
                         help="when the world finishes a run, wait for the next one instead of exiting")
     add_zenoh_arguments(parser)
@@ -315,10 +315,8 @@ class RobotNode:
     def watchdog(self, timeout: float | None) -> float:
         """Stop the robot if no sense message came for timeout (s), default 3 ticks.
         Returns how long (s) until it needs to look again: the main loop sleeps
-        that long, at least IDLE_CHECK_S while sense messages come (a silence is
-        then noticed at most IDLE_CHECK_S after timeout), so a healthy robot's main
-        thread wakes twice a second, not every tick (each wake-up cost 0.1 ms of CPU,
-        docs/benchmarks.md)."""
+        that long, so a healthy robot's main thread wakes a few times a second,
+        not every tick."""
         with self.lock:
             if self.lockstep and self.run is not None:   # lockstep ticks have no wall period
                 timeout = timeout or SENSE_MISSING_TICKS * self.run.timeout
@@ -327,7 +325,7 @@ class RobotNode:
                 return IDLE_CHECK_S
             left = self.heard + timeout - time.monotonic()
             if left > 0:
-                return max(left, IDLE_CHECK_S)
+                return min(left, IDLE_CHECK_S)
             log.warning("robot %d: no sense message for %.2f s; commanding zero velocity", self.brain.robot, timeout)
             stop = self.brain.stop()
             # a robot that never sensed has nothing to stop (and no tick)
