@@ -786,9 +786,9 @@ def run_tick(args: argparse.Namespace) -> int:
     """A robot's Python work per tick, stage by stage, cold (caches flushed before each tick) and warm."""
     from swarm.tools.studies import tick_bench
     scenario = load_scenario(args.scenario)
-    if args.ticks < 1 or not 0 <= args.robot < scenario.robots.count:
-        print(f"swarm bench tick: --ticks must be >= 1 and --robot within 0 … {scenario.robots.count - 1}",
-              file=sys.stderr)
+    if not 1 <= args.ticks <= scenario.world.ticks or not 0 <= args.robot < scenario.robots.count:
+        print(f"swarm bench tick: --ticks must be within 1 … {scenario.world.ticks} (the scenario's) and --robot "
+              f"within 0 … {scenario.robots.count - 1}", file=sys.stderr)
         return 2
     rows = []
     with progress("tick", 2) as bar:
