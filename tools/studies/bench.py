@@ -786,8 +786,9 @@ def run_tick(args: argparse.Namespace) -> int:
     """A robot's Python work per tick, stage by stage, cold (caches flushed before each tick) and warm."""
     from swarm.tools.studies import tick_bench
     scenario = load_scenario(args.scenario)
-    if not 1 <= args.ticks <= scenario.world.ticks or not 0 <= args.robot < scenario.robots.count:
-        print(f"swarm bench tick: --ticks must be within 1 … {scenario.world.ticks} (the scenario's) and --robot "
+    most = min(scenario.world.ticks, tick_bench.MAX_TICKS)
+    if not 1 <= args.ticks <= most or not 0 <= args.robot < scenario.robots.count:
+        print(f"swarm bench tick: --ticks must be within 1 … {most} and --robot "
               f"within 0 … {scenario.robots.count - 1}", file=sys.stderr)
         return 2
     rows = []

@@ -29,6 +29,8 @@ from swarm.world.scenario import load_scenario
 
 # Bytes written before each tick: more than this machine's last-level cache.
 FLUSH_BYTES = 64 * 1024 * 1024
+# Ticks timed at most (each tick's payloads are held in memory; an open-ended scenario has no end).
+MAX_TICKS = 10_000
 STAGES = ("leader decode", "sense decode", "checks", "step", "encode")
 
 
