@@ -295,18 +295,65 @@ class Latest(Generic[T]):
 # ---- process life ----
 
 class StopFlag:
-    """Set by SIGTERM / SIGINT so a process loop can finish and close its session."""
+    """Set by SIGTERM / SIGINT so a process loop can finish and close its session.
+
+    The signal handler takes no lock. Python runs a handler between any two
+    bytecodes of the main thread, so also inside an earlier handler's
+    `Event.set`, whose lock is not reentrant: a second SIGTERM there (`swarm
+    up`'s stop, then a parent's death signal) hung a world on its way out. The
+    handler marks the flag and wakes this process's relay thread through a
+    pipe; the relay sets the event. The newest StopFlag is the one signals set."""
 
     def __init__(self) -> None:
         self.event = threading.Event()
-        for sig in (signal.SIGTERM, signal.SIGINT):
-            signal.signal(sig, lambda *_: self.event.set())
+        self.signalled = False   # set in the handler itself, before the relay runs
+        SignalRelay.of_this_process().route_to(self)
 
     def __bool__(self) -> bool:
-        return self.event.is_set()
+        return self.signalled or self.event.is_set()
 
     def wait(self, timeout: float) -> bool:
         return self.event.wait(timeout)
+
+
+class SignalRelay:
+    """SIGTERM and SIGINT, handed from the handler to a thread that sets the
+    target's event (one per process: a forked child makes its own)."""
+
+    _mine: dict[int, SignalRelay] = {}
+
+    @classmethod
+    def of_this_process(cls) -> SignalRelay:
+        pid = os.getpid()
+        if pid not in cls._mine:
+            cls._mine[pid] = cls()
+        return cls._mine[pid]
+
+    def __init__(self) -> None:
+        self.target: StopFlag | None = None
+        read, self.wake = os.pipe()
+        os.set_blocking(self.wake, False)
+        threading.Thread(target=self._relay, args=(read,), name="stop-signal", daemon=True).start()
+
+    def route_to(self, flag: StopFlag) -> None:
+        self.target = flag
+        for sig in (signal.SIGTERM, signal.SIGINT):
+            signal.signal(sig, self._handle)
+
+    def _handle(self, *_: object) -> None:
+        target = self.target
+        if target is not None:
+            target.signalled = True
+        try:
+            os.write(self.wake, b"\0")
+        except BlockingIOError:   # the pipe is full: the relay has a byte to read already
+            pass
+
+    def _relay(self, read: int) -> None:
+        while os.read(read, 64):
+            target = self.target
+            if target is not None:
+                target.event.set()
 
 
 def setup_logging(name: str) -> None:
