@@ -7,7 +7,10 @@ The scenario is kobuki's (eight unicycles, two lasers' worth of beams, the paper
 enough for CI: the leader at 0.2 m/s instead of 0.1 and the cylinder at x = 1.5 m instead of 4, for
 30 s instead of 120, in which every robot of the native run is past the cylinder. Both run in lockstep:
 in realtime on two shared cores a loaded machine's late commands, held by the world, once left a ROS 2
-robot 1 m short of the cylinder; lockstep shows the loop, not the machine (docs/ros2.md)."""
+robot 1 m short of the cylinder; lockstep shows the loop, not the machine (docs/ros2.md). In lockstep
+the ROS 2 run follows the native one tick by tick, but for LaserScan's float32 ranges: a brain that
+took the newest γ instead of its tick's, or a second zero Twist at the start, made it differ from run
+to run and once left a robot trapped in front of the cylinder."""
 
 from __future__ import annotations
 
@@ -36,6 +39,9 @@ OBSTACLE_X, OBSTACLE_R = 1.5, 0.3
 MIN_DISTANCE_TOL_M = 0.15
 CENTROID_TOL_M = 0.5
 POSITION_ERROR_TOL_M = 2.0
+# Lockstep through ROS 2 against native, every robot on every tick (m): LaserScan's float32 ranges
+# move a robot by about 1e-5 m in 300 ticks; a command a tick off moves it by up to 0.07 m.
+TRACK_TOL_M = 1e-3
 RUN_TIMEOUT_S = 150.0
 
 
@@ -96,8 +102,13 @@ def test_eight_ros2_robots_pass_the_obstacle_as_the_native_flock_does(tmp_path):
     assert all(s["ros2"]["steps"] > 200 for s in summaries), summaries   # of the run's 300 ticks
     bridge = json.loads(next(line for line in bridge_log.splitlines() if '"driven"' in line).split(" INFO ", 1)[1])
     assert bridge["driven"]["commands"] > ROBOTS * 200, bridge
+    assert "tick answered" not in bridge["drops"], bridge   # one Twist a tick, the step's
 
     assert native["collisions"] == 0 and ros["collisions"] == 0
+    native_q, ros_q = np.load(tmp_path / "native.npz")["q"], np.load(tmp_path / "ros.npz")["q"]
+    assert native_q.shape == ros_q.shape
+    apart = np.linalg.norm(ros_q - native_q, axis=-1).max(axis=1)   # per tick, the robot farthest off
+    assert apart.max() <= TRACK_TOL_M, (int(apart.argmax()), float(apart.max()))
     (native_x, native_lag), (ros_x, ros_lag) = _end(tmp_path / "native.npz"), _end(tmp_path / "ros.npz")
     assert (native_x > OBSTACLE_X + OBSTACLE_R).all() and (ros_x > OBSTACLE_X + OBSTACLE_R).all(), (native_x, ros_x)
     assert abs(ros_lag - native_lag) <= CENTROID_TOL_M, (native_lag, ros_lag)

@@ -7,7 +7,8 @@ rmw_zenoh, γ from the swarm's leader key, and the unicycle's (v, ω) of eq.
 (31-32) go out as a geometry_msgs/Twist on cmd_vel (a point robot's p_i as
 linear.x, linear.y). One step per scan of the first --scan topic, with the
 odometry of its stamp (or the first that comes after it), the newest scan of
-every other topic and the newest γ.
+every other topic and γ of its tick (the newest γ if the scan is not stamped
+on the world's clock).
 
 It says hello and holds the robot's liveliness token as `swarm robot` does
 (`swarm status` lists it). When scans, odometry or γ stop arriving for
@@ -245,7 +246,7 @@ class RosRobot:
                 # the pose of the scan's own instant: now if that odometry is in, else with the next
                 # one (zenoh hands two topics over on two threads, in either order)
                 self.waiting = _seconds(message)
-                if self.pose_stamp >= self.waiting:
+                if self._ready():
                     self._step()
 
     def on_odom(self, sample: zenoh.Sample) -> None:
@@ -265,7 +266,7 @@ class RosRobot:
             return
         with self.lock:
             self.pose, self.pose_stamp = (time.monotonic(), pose), _seconds(message)
-            if self.waiting > -math.inf:
+            if self._ready():
                 self._step()
 
     def on_leader(self, leader: Leader, key: str) -> None:
@@ -275,6 +276,20 @@ class RosRobot:
             return
         with self.lock:
             self.leader = (time.monotonic(), leader)
+            if self._ready():
+                self._step()
+
+    def _ready(self) -> bool:
+        """Under the lock: a first-topic scan waits, with the odometry of its stamp (or a later
+        one) in, and γ of its tick (or a later one) if the scan is stamped on the world's clock.
+        The bridge stamps a simulated run's scans with the world's time, so a step takes γ of
+        the scan's own tick, as `swarm robot` does in lockstep, whichever comes first (zenoh
+        hands the topics and γ over on their own threads); a robot's own clock is not the
+        world's, and there the newest γ is taken."""
+        if self.waiting == -math.inf or self.pose_stamp < self.waiting or self.leader is None:
+            return False
+        behind = self.waiting - self.leader[1].time   # s; > 0: γ of an earlier tick
+        return not (self.config.dt / 2 < behind <= self.stale_s)
 
     def _missing(self, now: float) -> str:
         """Under the lock: what has not arrived within stale_s ('' if all has)."""
@@ -310,17 +325,21 @@ class RosRobot:
         self.counts["twists"] += 1
 
     def watchdog(self) -> None:
-        """A zero Twist, said once, when scans, odometry or γ stopped arriving."""
+        """A zero Twist when scans, odometry or γ stopped arriving, and one at the start
+        (the bridge drives the robot, holding its token, from its first Twist on); said once.
+        A stopped robot puts no more: a second zero Twist while the inputs came in one by
+        one at a run's start answered its first tick in the bridge in place of the step's."""
         with self.lock:
             missing = self._missing(time.monotonic())
             if not missing or (self.stopped and missing == self.missing):
                 return
             if not self.stopped or self.counts["twists"]:
-                log.warning("robot %d: no %s for %.2f s; zero Twist on %s", self.config.robot, missing,
-                            self.stale_s, self.config.cmd_vel)
-            self.brain.stop()
-            self._put(0.0, 0.0)
-            self.counts["zero twists"] += 1
+                log.warning("robot %d: no %s for %.2f s; %s", self.config.robot, missing, self.stale_s,
+                            "stopped" if self.stopped else f"zero Twist on {self.config.cmd_vel}")
+            if not self.stopped or not self.counts["twists"]:
+                self.brain.stop()
+                self._put(0.0, 0.0)
+                self.counts["zero twists"] += 1
             self.stopped, self.missing = True, missing
 
 
