@@ -25,7 +25,7 @@ FLAGS = {
     "soak": {"--robots", "--minutes", "--interval", "--scenario"},
     "footprint": set(),
     "tick": {"--scenario", "--ticks", "--robot"},
-    "threads": {"--scenario", "--robots", "--seconds"},
+    "threads": {"--scenario", "--robots", "--seconds", "--mode"},
 }
 
 

@@ -191,17 +191,20 @@ def bench_soak(args: argparse.Namespace) -> dict:
 
 
 @contextmanager
-def watched_up(scenario: str, robots: int, seconds: float, prefix: str,
-               *extra: str) -> Iterator[tuple[dict[str, int], zenoh.Session, Latest[WorldState]]]:
-    """A realtime `swarm up` and an observer session on its state: yields (pids, session,
-    the latest state); waits for the run at the end, and kills it if it hangs."""
+def watched_up(scenario: str, robots: int, seconds: float, prefix: str, *extra: str,
+               mode: str = "realtime") -> Iterator[tuple[dict[str, int], zenoh.Session, Latest[WorldState]]]:
+    """A `swarm up` (realtime for `seconds` of simulated time; lockstep open-ended, ended
+    by SIGTERM on the way out, since its ticks have no wall period) and an observer
+    session on its state: yields (pids, session, the latest state); waits for the run
+    at the end, and kills it if it hangs."""
     from swarm.messages import WorldState
     from swarm.tools.run.up import observer_args
     from swarm.transport import Drops, Latest, decoding_callback, open_session
     with tempfile.TemporaryDirectory(prefix=prefix) as tmp:
         log_dir = Path(tmp)
         port = free_port()
-        up = swarm_command(["up", scenario, "--robots", str(robots), "--mode", "realtime", "--duration", str(seconds),
+        duration = str(seconds) if mode == "realtime" else "inf"
+        up = swarm_command(["up", scenario, "--robots", str(robots), "--mode", mode, "--duration", duration,
                             "--port", str(port), "--logs", str(log_dir), *extra])
         with started(up, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True) as proc:
             pids = read_pids(log_dir, proc)
@@ -211,6 +214,8 @@ def watched_up(scenario: str, robots: int, seconds: float, prefix: str,
                 latest: Latest[WorldState] = Latest()
                 session.declare_subscriber(Keys().state, decoding_callback(WorldState, Drops("bench"), latest.put))
                 yield pids, session, latest
+            if mode != "realtime":
+                proc.send_signal(signal.SIGTERM)   # an open-ended run finishes on it
             proc.communicate(timeout=120)
 
 
@@ -763,14 +768,14 @@ def threads_bench_args(p: argparse.ArgumentParser) -> None:
 
 
 def run_threads(args: argparse.Namespace) -> int:
-    """CPU and wake-ups per tick of every thread of robot 0, the world, the leader and the router (realtime)."""
+    """CPU and wake-ups per tick of every thread of robot 0, the world, the leader and the router."""
     from swarm.tools.studies.threads_bench import bench_threads
     if args.robots < 1 or not 0 < args.seconds <= 3600:
         print("swarm bench threads: --robots must be >= 1 and --seconds within (0, 3600]", file=sys.stderr)
         return 2
     with progress("threads", 1) as bar:
-        bar.step(f"{args.robots} robots, realtime, a {args.seconds:g} s window")
-        rows = bench_threads(args.scenario, args.robots, args.seconds, watched_up, _until_tick)
+        bar.step(f"{args.robots} robots, {args.mode}, a {args.seconds:g} s window")
+        rows = bench_threads(args.scenario, args.robots, args.seconds, args.mode, watched_up, _until_tick)
         bar.update()
     return _report(args, rows, ("process", "thread", "CPU ms/tick", "wake-ups/tick"), "llrr",
                    lambda r: (r["process"], r["thread"], f"{r['cpu_ms_per_tick']:.3f}",

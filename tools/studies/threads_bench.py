@@ -1,6 +1,6 @@
-"""`swarm bench threads`: where a process's CPU goes, thread by thread, in a realtime run.
+"""`swarm bench threads`: where a process's CPU goes, thread by thread, in a run.
 
-A realtime `swarm up` of the scenario scaled to N robots; after its first ticks, each
+A `swarm up` of the scenario scaled to N robots, realtime or lockstep; after its first ticks, each
 thread of robot 0, the world, the leader and the router is read twice from /proc
 (`schedstat`: CPU ns; `status`: voluntary context switches, i.e. wake-ups), over a
 window whose ticks the world's states count. Reported per tick: CPU ms and wake-ups
@@ -18,6 +18,7 @@ import time
 from pathlib import Path
 from typing import Any
 
+from swarm.tools.studies.procstat import cpu_s
 from swarm.tools.studies.scaling import scaled_file
 
 # The window starts once the run is this many ticks in (every robot has joined).
@@ -47,18 +48,24 @@ def _label(pid: int, tid: int, name: str, python_rank: dict[int, int]) -> str:
     return f"python {python_rank[tid]}" if tid in python_rank else name
 
 
-def bench_threads(scenario: str, robots: int, seconds: float, watched_up: Any,
+def bench_threads(scenario: str, robots: int, seconds: float, mode: str, watched_up: Any,
                   until_tick: Any) -> list[dict[str, Any]]:
-    """The rows; watched_up and until_tick are swarm bench's own harness (tools/studies/bench.py)."""
+    """The rows, and one of every robot's CPU per tick summed, with the window's ticks/s
+    (robot 0's threads show where a robot's goes, the sum what N robots cost); watched_up and until_tick are
+    swarm bench's own harness (tools/studies/bench.py)."""
     rows: list[dict[str, Any]] = []
     with tempfile.TemporaryDirectory(prefix="swarm-threads-") as tmp:
         path = scaled_file(scenario, robots, Path(tmp) / "scenario.toml")
-        with watched_up(str(path), robots, seconds + WARM_TICKS / 10 + 10, "swarm-threads-") as (pids, _, latest):
+        with watched_up(str(path), robots, seconds + WARM_TICKS / 10 + 10, "swarm-threads-",
+                        mode=mode) as (pids, _, latest):
             first = until_tick(latest, WARM_TICKS)
+            robot_pids = [pid for name, pid in pids.items() if name.startswith("robot-")]
             before = {role: _threads(pids[role]) for role in ROLES}
+            robots_before = sum(cpu_s(pid) for pid in robot_pids)
             time.sleep(seconds)
             last = latest.get()
             after = {role: _threads(pids[role]) for role in ROLES}
+            robots_cpu = sum(cpu_s(pid) for pid in robot_pids) - robots_before
     assert last is not None
     ticks = max(1, last.tick - first.tick)
     for role in ROLES:
@@ -77,6 +84,8 @@ def bench_threads(scenario: str, robots: int, seconds: float, watched_up: Any,
     for role in ROLES:
         total = sum(r["cpu_ms_per_tick"] for r in rows if r["process"] == role)
         rows.append({"process": role, "thread": "total", "cpu_ms_per_tick": round(total, 3), "wakeups_per_tick": None})
+    rows.append({"process": "every robot", "thread": f"{len(robot_pids)} processes, {ticks / seconds:.1f} ticks/s",
+                 "cpu_ms_per_tick": round(1e3 * robots_cpu / ticks, 3), "wakeups_per_tick": None})
     return rows
 
 
@@ -84,3 +93,5 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--scenario", default="diamond", help="scenario file or built-in name (default: diamond)")
     p.add_argument("--robots", type=int, default=20, metavar="N", help="robots (default 20)")
     p.add_argument("--seconds", type=float, default=10.0, metavar="S", help="the window's length (default 10)")
+    p.add_argument("--mode", choices=("realtime", "lockstep"), default="realtime",
+                   help="the run's mode (default realtime)")
