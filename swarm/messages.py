@@ -69,6 +69,20 @@ class Scan(Struct):
 
 
 @dataclass(frozen=True, kw_only=True)
+class Leader(Message):
+    """Leader -> all: the gamma agent at a tick, world frame."""
+
+    TYPE: ClassVar[str] = "leader"
+    TITLE: ClassVar[str] = "swarm.Leader"
+    MAX_BYTES: ClassVar[int] = 512
+    tick: int = wire(Int(), "the tick gamma is for")
+    time: float = wire(Real(unit="s"), "tick × dt")
+    q: np.ndarray = wire(Array("<f8", (2,), unit="m"), "q_gamma")
+    p: np.ndarray = wire(Array("<f8", (2,), unit="m/s"), "p_gamma")
+    stamp_ns: int = wire(Int(), "sender's wall clock, ns since the epoch", default_factory=now_ns)
+
+
+@dataclass(frozen=True, kw_only=True)
 class Sense(Message):
     """World -> robot: one tick's odometry and what the robot senses.
 
@@ -90,6 +104,9 @@ class Sense(Message):
     stamp_ns: int = wire(Int(), "sender's wall clock, ns since the epoch", default_factory=now_ns)
     scan: Scan | None = wire(Nested(Scan), "the laser scan (lidar sensing), else nil; absent in recordings "
                              "older than laser sensing", default=None, absent=None)
+    leader: Leader | None = wire(Nested(Leader), "γ as the world has it from the leader, relayed (in lockstep "
+                                 "γ of this tick): a robot reads no other message; nil before the leader's "
+                                 "first, and absent in recordings older than the relay", default=None, absent=None)
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -112,20 +129,6 @@ class Command(Message):
     sense_stamp_ns: int = wire(Int(), "stamp_ns of the sense message answered (0: none)", default=0)
     model: str = wire(Text(MODELS), "what velocity means; absent in recordings older than the unicycle",
                       default=Point.name, absent=Point.name)
-
-
-@dataclass(frozen=True, kw_only=True)
-class Leader(Message):
-    """Leader -> all: the gamma agent at a tick, world frame."""
-
-    TYPE: ClassVar[str] = "leader"
-    TITLE: ClassVar[str] = "swarm.Leader"
-    MAX_BYTES: ClassVar[int] = 512
-    tick: int = wire(Int(), "the tick gamma is for")
-    time: float = wire(Real(unit="s"), "tick × dt")
-    q: np.ndarray = wire(Array("<f8", (2,), unit="m"), "q_gamma")
-    p: np.ndarray = wire(Array("<f8", (2,), unit="m/s"), "p_gamma")
-    stamp_ns: int = wire(Int(), "sender's wall clock, ns since the epoch", default_factory=now_ns)
 
 
 def _zeros_per_robot(dims: dict[str, int]) -> np.ndarray:

@@ -1,14 +1,14 @@
 """`swarm robot --id I`: one robot, one OS process.
 
-It subscribes to its own sense message and to the leader, runs the flocking
-law on what it senses (every detected point is an obstacle; it never learns
-another robot's velocity), integrates its own velocity p <- p + u dt and
-publishes only its own command.
+It subscribes to its own sense message (which carries γ, relayed by the
+world from the leader), runs the flocking law on what it senses (every
+detected point is an obstacle; it never learns another robot's velocity),
+integrates its own velocity p <- p + u dt and publishes only its own command.
 
 It follows the run the world announces (swarm/messages.py `Run`): the mode
-(in lockstep it waits for the leader of each sense message's tick), and the
-end: when the world finishes, the robot exits 0, or with ``--persist`` waits
-for the next run.
+(in lockstep the world sends each tick's sense messages with γ of that
+tick), and the end: when the world finishes, the robot exits 0, or with
+``--persist`` waits for the next run.
 """
 
 from __future__ import annotations
@@ -19,7 +19,7 @@ import logging
 import sys
 import threading
 import time
-from typing import Any, Protocol
+from typing import Protocol
 
 import numpy as np
 import zenoh
@@ -41,7 +41,6 @@ from swarm.transport import (
     SlowLane,
     StopFlag,
     add_zenoh_arguments,
-    decoder,
     decoding_callback,
     open_session,
     qos,
@@ -64,8 +63,6 @@ MAX_TICK_JUMP = 100
 RESYNC_AFTER = 3
 # The main loop looks at the run (its end, a change of mode) at least this often (s).
 IDLE_CHECK_S = 0.5
-# Leader samples a realtime robot's ring keeps between two sense messages (the newest is used).
-LEADER_RING = 8
 # Point counts whose Seen.owner a robot keeps made (a robot sees a handful of objects;
 # a hostile sender's counts must not grow the cache).
 OWNER_CACHE = 64
@@ -171,14 +168,13 @@ class Outbox(Protocol):
 class RobotNode:
     """Wires a Brain to zenoh, event-driven.
 
-    Each step runs in the zenoh callback of the message that completes it
-    (the sense message, or in lockstep the leader of the same tick if it
-    comes second): a hand-off to another thread would cost a wake-up, more
-    than the law itself (docs/benchmarks.md). In realtime the leader's
-    messages wait in a ring (``leader_ring``) and are decoded when a sense
-    message comes, each one checked (a bad one counted) and the newest good one
-    used: no Python runs per leader message as it arrives. A lock
-    keeps steps one at a time, so the node behaves as a single thread.
+    Each step runs in the zenoh callback of the sense message: a hand-off to
+    another thread would cost a wake-up, more than the law itself
+    (docs/benchmarks.md). The sense message carries γ, which the world relays
+    from the leader (in lockstep γ of the message's own tick), so a robot
+    hears one message a tick; γ is checked as it comes (a bad one counted,
+    the last good one kept). A lock keeps steps one at a time, so the node
+    behaves as a single thread.
     """
 
     def __init__(self, brain: Brain, publisher: Outbox | None, lockstep: bool, drops: Drops, cmd_key: str) -> None:
@@ -188,8 +184,7 @@ class RobotNode:
         self.drops = drops
         self.cmd_key = cmd_key
         self.lock = threading.Lock()
-        self.leader: Leader | None = None
-        self.waiting: Sense | None = None   # lockstep: a sense message whose leader is not in yet
+        self.leader: Leader | None = None   # the last good γ the world relayed
         self.last_tick = -1
         self.dt: float | None = None
         self.heard = time.monotonic()
@@ -197,9 +192,6 @@ class RobotNode:
         self.jumps = 0  # sense messages in a row too far ahead of the last tick
         self.run: Run | None = None   # the run the world announced, once heard
         self.finished = False         # the world announced the end of that run
-        # realtime: a zenoh ring of leader samples, read at sense time
-        self.leader_ring: zenoh.Subscriber[Any] | None = None
-        self.decode_leader = decoder(Leader, drops, self._file_leader)
         # Whether the world's liveliness token is present; None: not watched (the node
         # then takes announcements at their word). A token is the one thing no other
         # process can fake away: a run is followed only while a world is there, and
@@ -240,7 +232,7 @@ class RobotNode:
             if new:
                 if self.run is not None:
                     log.info("robot %d: the world announced a new run (%d, %s)", self.brain.robot, run.run, run.mode)
-                self.leader, self.waiting, self.last_tick, self.dt = None, None, -1, None
+                self.leader, self.last_tick, self.dt = None, -1, None
                 self.stopped, self.jumps, self.finished = False, 0, False
                 self.brain.reset()
                 self.heard = time.monotonic()
@@ -270,40 +262,24 @@ class RobotNode:
             if sense.tick <= self.last_tick:
                 self.drops.add("stale tick", key, f"tick {sense.tick} after {self.last_tick}")
                 return
-            self.waiting = sense
-            if self.leader_ring is not None:
-                self._newest_leader()
-            self._step()
+            if sense.leader is not None:
+                self._file_leader(sense.leader, key)
+            self._step(sense)
 
-    def on_leader(self, leader: Leader, key: str) -> None:
-        with self.lock:
-            if self._file_leader(leader, key):
-                self._step()
-
-    def _newest_leader(self) -> None:
-        """Under the lock: every leader sample waiting in the ring is decoded and checked in
-        turn (so every bad one is counted); the newest good one is kept."""
-        ring = self.leader_ring
-        while ring is not None and (sample := ring.try_recv()) is not None:
-            self.decode_leader(str(sample.key_expr), sample.payload)
-
-    def _file_leader(self, leader: Leader, key: str) -> bool:
-        """Under the lock: keep a leader message that passes the checks."""
+    def _file_leader(self, leader: Leader, key: str) -> None:
+        """Under the lock: keep the relayed γ if it passes the checks (a bad one is counted,
+        and the last good one stays)."""
         problem = leader_problem_few(self.brain.spec.limits, leader.q, leader.p)
         if problem is None and self.last_tick >= 0 and leader.tick > self.last_tick + MAX_TICK_JUMP:
             problem = "tick jump"
         if problem:
-            self.drops.add(problem, key)
-            return False
-        self.leader = leader
-        return True
-
-    def _step(self) -> None:
-        sense = self.waiting
-        if sense is None or self.publisher is None or (
-                self.lockstep and (self.leader is None or self.leader.tick < sense.tick)):
+            self.drops.add(f"leader {problem}", key)
             return
-        self.waiting = None
+        self.leader = leader
+
+    def _step(self, sense: Sense) -> None:
+        if self.publisher is None:
+            return
         if self.stopped:
             log.info("robot %d: sense messages are back at tick %d", self.brain.robot, sense.tick)
             self.stopped = False
@@ -366,7 +342,6 @@ def main(args: argparse.Namespace, brain: Brain, digest: str = "") -> int:
         while node.run is None and not stop.wait(0.05):
             pass
         mode, warned, ended = None, None, None
-        leader_sub: zenoh.Subscriber[Any] | None = None
         cmd_pub: zenoh.Publisher | None = None
         greet = presence.Greeter(session.declare_publisher(keys.hello(robot)), "robot", robot, digest)
         while not stop:
@@ -375,17 +350,11 @@ def main(args: argparse.Namespace, brain: Brain, digest: str = "") -> int:
             if run.mode != mode:   # the first run, or a later one in the other mode
                 lockstep = run.mode == "lockstep"
                 publisher = session.declare_publisher(keys.cmd(robot), **qos(lockstep))
-                # lockstep waits for the leader of each tick: a callback; realtime reads a ring
-                subscriber = session.declare_subscriber(keys.leader, decoding_callback(
-                    Leader, drops, node.on_leader) if lockstep else zenoh.handlers.RingChannel(LEADER_RING))
                 old, cmd_pub = cmd_pub, publisher
                 with node.lock:
                     node.publisher = publisher
-                    old_sub, leader_sub = leader_sub, subscriber
-                    node.leader_ring = None if lockstep else subscriber
-                for entity in (old, old_sub):
-                    if entity is not None:
-                        entity.undeclare()
+                if old is not None:
+                    old.undeclare()
                 if old is None:
                     session.declare_subscriber(keys.sense(robot),
                                                decoding_callback(Sense, drops, node.on_sense, own_id))

@@ -31,8 +31,8 @@ GOLDEN = ("golden", "golden_unicycle")
 T = TypeVar("T")
 # Fields each file's messages were written without, by message type: what `absent=` must fill in.
 WRITTEN_WITHOUT = {
-    "golden": {"sense": {"scan"}, "cmd": {"model"}, "state": {"late", "losses"}},
-    "golden_unicycle": {},
+    "golden": {"sense": {"scan", "leader"}, "cmd": {"model"}, "state": {"late", "losses"}},
+    "golden_unicycle": {"sense": {"leader"}},
 }
 
 

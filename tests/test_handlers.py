@@ -23,6 +23,9 @@ ticks = st.integers(0, 2**64 - 1)
 vec = lambda n: arrays(float, (n,), elements=finite)  # noqa: E731
 
 
+leaders = st.builds(lambda tick, q, p: Leader(tick=tick, time=0.0, q=q, p=p), ticks, vec(2), vec(2))
+
+
 @st.composite
 def senses(draw, robot=0):
     scan = None
@@ -33,10 +36,8 @@ def senses(draw, robot=0):
                     ranges=draw(arrays(np.float32, (beams,), elements=st.floats(0.0, 10.0, width=32))))
     k = draw(st.integers(0, 4))
     return Sense(robot=robot, tick=draw(ticks), time=draw(finite), dt=draw(st.floats(1e-9, 1e9)), pose=draw(vec(3)),
-                 velocity=draw(vec(2)), points=draw(arrays(float, (k, 2), elements=finite)), scan=scan)
-
-
-leaders = st.builds(lambda tick, q, p: Leader(tick=tick, time=0.0, q=q, p=p), ticks, vec(2), vec(2))
+                 velocity=draw(vec(2)), points=draw(arrays(float, (k, 2), elements=finite)), scan=scan,
+                 leader=draw(st.none() | leaders))
 
 
 def _decoded(message):
@@ -47,7 +48,7 @@ def _decoded(message):
 
 
 @settings(max_examples=150, deadline=None)
-@given(st.lists(st.one_of(senses(), leaders), min_size=1, max_size=12), st.sampled_from(["point", "unicycle"]))
+@given(st.lists(senses(), min_size=1, max_size=12), st.sampled_from(["point", "unicycle"]))
 def test_the_robot_survives_anything_that_decodes(messages, model):
     spec = RobotSpec("sakai", LawParams(), model=model, limits=Limits(max_speed=1.0))
     out = Outbox()
@@ -56,8 +57,6 @@ def test_the_robot_survives_anything_that_decodes(messages, model):
         message = _decoded(message)
         if isinstance(message, Sense):
             node.on_sense(message, "k")
-        elif isinstance(message, Leader):
-            node.on_leader(message, "k")
     node.watchdog(0.0)
     for command in out.sent:
         assert np.all(np.isfinite(command.velocity))

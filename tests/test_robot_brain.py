@@ -11,9 +11,10 @@ from swarm.robot import Brain
 from swarm.step import RobotSpec
 
 
-def _sense(tick: int, points: np.ndarray | None = None, pose: tuple[float, float] = (0.0, 0.0)) -> Sense:
+def _sense(tick: int, points: np.ndarray | None = None, pose: tuple[float, float] = (0.0, 0.0),
+           leader: Leader | None = None) -> Sense:
     return Sense(robot=0, tick=tick, time=tick * 0.1, dt=0.1, pose=np.array([*pose, 0.0]),
-                 velocity=np.zeros(2), points=np.zeros((0, 2)) if points is None else points)
+                 velocity=np.zeros(2), points=np.zeros((0, 2)) if points is None else points, leader=leader)
 
 
 def test_one_robot_step_is_the_batched_law_for_that_robot():
@@ -47,9 +48,8 @@ def test_a_robot_stops_without_sense_and_follows_a_restarted_world():
     out = Outbox()
     node = RobotNode(Brain(0, RobotSpec("sakai", LawParams())), out, False, Drops("test"), "k")
     leader = Leader(tick=50, time=5.0, q=np.array([5.0, 0.0]), p=np.array([0.1, 0.0]))
-    node.on_leader(leader, "k")
     for tick in range(50, 53):
-        node.on_sense(_sense(tick), "k")
+        node.on_sense(_sense(tick, leader=leader if tick == 50 else None), "k")
     assert [c.tick for c in out.sent] == [50, 51, 52] and np.linalg.norm(out.sent[-1].velocity) > 0
     node.heard -= 1.0                       # 1 s of silence: 10 ticks of 0.1 s
     node.watchdog(None)
@@ -75,10 +75,8 @@ def test_a_robot_follows_the_announced_run_and_no_other_while_it_runs():
     node = RobotNode(Brain(0, RobotSpec("sakai", LawParams())), out, False, drops, "k")
     node.on_run(_run(7, mode="lockstep"), "k")
     assert node.lockstep
-    node.on_sense(_sense(0), "k")
-    assert out.sent == []                               # lockstep: it waits for tick 0's leader
-    node.on_leader(Leader(tick=0, time=0.0, q=np.array([5.0, 0.0]), p=np.array([0.1, 0.0])), "k")
-    assert [c.tick for c in out.sent] == [0]
+    node.on_sense(_sense(0, leader=Leader(tick=0, time=0.0, q=np.array([5.0, 0.0]), p=np.array([0.1, 0.0]))), "k")
+    assert [c.tick for c in out.sent] == [0]            # the sense message carries its tick's γ
     node.on_run(_run(8), "k")                           # another run while sense messages come
     assert node.run is not None and node.run.run == 7 and drops.as_dict() == {"another run": 1}
     node.on_run(_run(7, phase="finished", mode="lockstep"), "k")
@@ -90,37 +88,24 @@ def test_a_robot_follows_the_announced_run_and_no_other_while_it_runs():
     assert [c.tick for c in out.sent] == [0, 0]
 
 
-def test_realtime_reads_the_newest_good_leader_from_a_zenoh_ring():
-    """The ring a realtime robot reads at sense time (a real zenoh session delivering its
-    own puts): the newest leader is used; a bad one after it is dropped and does not hide it;
-    an empty ring keeps the last one."""
-    import json
-
-    import zenoh
-
-    from swarm.robot import LEADER_RING, RobotNode
+def test_the_relayed_leader_is_checked_and_the_last_good_one_kept():
+    """γ comes in the sense message: a good one is used; a bad one is dropped (counted as the
+    leader's) and does not replace it; a sense message without one keeps the last."""
+    from swarm.robot import RobotNode
     from swarm.transport import Drops
-    config = zenoh.Config()
-    config.insert_json5("scouting/multicast/enabled", "false")
-    config.insert_json5("listen/endpoints", json.dumps([]))
     out, drops = Outbox(), Drops("test")
     node = RobotNode(Brain(0, RobotSpec("sakai", LawParams())), out, False, drops, "k")
-    with zenoh.open(config) as session:
-        node.leader_ring = session.declare_subscriber("test/leader", zenoh.handlers.RingChannel(LEADER_RING))
 
-        def leader(tick, x):
-            session.put("test/leader", Leader(tick=tick, time=0.0, q=np.array([x, 0.0]), p=np.zeros(2)).pack())
-        for tick in range(3):
-            leader(tick, 1.0 + tick)
-        session.put("test/leader", Leader(tick=3, time=0.0, q=np.array([1e308, 0.0]), p=np.zeros(2)).pack())
-        node.on_sense(_sense(3), "k")
-        assert node.leader is not None
-        assert node.leader.tick == 2 and node.leader.q[0] == 3.0 and drops.as_dict() == {"out of bounds": 1}
-        node.on_sense(_sense(4), "k")          # nothing new: the last good leader stays
-        assert node.leader is not None and node.leader.tick == 2
-        leader(5, 9.0)
-        node.on_sense(_sense(5), "k")
-        assert node.leader is not None and node.leader.tick == 5 and [c.tick for c in out.sent] == [3, 4, 5]
+    def leader(tick, x):
+        return Leader(tick=tick, time=0.0, q=np.array([x, 0.0]), p=np.zeros(2))
+    node.on_sense(_sense(2, leader=leader(2, 3.0)), "k")
+    node.on_sense(_sense(3, leader=leader(3, 1e308)), "k")
+    assert node.leader is not None
+    assert node.leader.tick == 2 and node.leader.q[0] == 3.0 and drops.as_dict() == {"leader out of bounds": 1}
+    node.on_sense(_sense(4), "k")          # nothing new: the last good leader stays
+    assert node.leader is not None and node.leader.tick == 2
+    node.on_sense(_sense(5, leader=leader(5, 9.0)), "k")
+    assert node.leader is not None and node.leader.tick == 5 and [c.tick for c in out.sent] == [2, 3, 4, 5]
 
 
 @pytest.mark.parametrize("law", ["sakai", "sakai-projection"])
@@ -137,9 +122,9 @@ def test_the_direct_step_of_a_point_robot_is_single_steps_to_the_bit(law):
         direct, general = Brain(robot, spec), Brain(robot, spec)
         general.direct = False
         assert direct.direct
-        for k, (leader_bytes, sense_bytes) in enumerate(payloads("diamond", robot, 80)):
+        for k, sense_bytes in enumerate(payloads("diamond", robot, 80)):
             sense = Sense.unpack(sense_bytes)
-            leader = None if k % 17 == 5 else Leader.unpack(leader_bytes)
+            leader = None if k % 17 == 5 else sense.leader
             if leader is not None and k % 13 == 4:
                 leader = dataclasses.replace(leader, tick=max(0, leader.tick - 10))   # stale
             a, b = direct.step(sense, leader), general.step(sense, leader)

@@ -109,7 +109,7 @@ def _garbage(message: dict, seed: int) -> list[bytes]:
 
 def test_every_subscriber_drops_and_counts_garbage_and_the_run_is_unchanged(tmp_path, diamond):
     """Garbage on every key of the contract while a recorded lockstep run goes on:
-    world (cmd, leader), robot 3 (sense, leader), leader (state), swarm up and
+    world (cmd, leader), robot 3 (sense, which carries γ: a robot reads no leader key), leader (state), swarm up and
     the recorder (state, events). Each drop is counted once per subscriber."""
     out, metrics_file, mcap = tmp_path / "up.npz", tmp_path / "metrics.json", tmp_path / "run.mcap"
     with swarm_up(tmp_path, "diamond", "--open", "--duration", "20", "--timeout", "10", "--out", str(out),
@@ -145,7 +145,7 @@ def test_every_subscriber_drops_and_counts_garbage_and_the_run_is_unchanged(tmp_
     assert sum(world.values()) == sent[KEYS.cmd(0)] + sent[KEYS.leader] + 1, world
     assert world["id mismatch"] == 1 and world["not finite"] == 4 and world["wrong version"] == 4
     robot = json.loads(up.log("robot-3").strip().splitlines()[-1])["drops"]
-    assert sum(robot.values()) == sent[KEYS.sense(3)] + sent[KEYS.leader] + 1, robot
+    assert sum(robot.values()) == sent[KEYS.sense(3)] + 1, robot
     leader = json.loads(up.log("leader").strip().splitlines()[-1])["drops"]
     assert sum(leader.values()) == sent[KEYS.state], leader
     # the recorder keeps what was on the wire; analyze says what would not decode

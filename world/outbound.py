@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from swarm.messages import Scan, Sense, WorldState, now_ns
+from swarm.messages import Leader, Scan, Sense, WorldState, now_ns
 from swarm.world.model import WorldModel
 from swarm.world.sensing import Detections
 
@@ -24,8 +24,9 @@ def state_message(world: WorldModel, alive: np.ndarray, drops: dict | None = Non
 
 
 def sense_messages(world: WorldModel, detections: Detections, ranges: np.ndarray | None,
-                   stamp_ns: int | None = None) -> list[Sense]:
-    """Every robot's sense message: its own detections (ideal), or its scan (lidar)."""
+                   stamp_ns: int | None = None, leader: Leader | None = None) -> list[Sense]:
+    """Every robot's sense message: its own detections (ideal), or its scan (lidar), and
+    γ (the leader's message the world relays; None before it has one)."""
     stamp = now_ns() if stamp_ns is None else stamp_ns
     scanner = world.scenario.sensing.scanner
     none = np.zeros((0, 2))
@@ -40,5 +41,5 @@ def sense_messages(world: WorldModel, detections: Detections, ranges: np.ndarray
             scan = Scan(start=scanner.start, increment=scanner.increment, range_min=scanner.range_min,
                         range_max=scanner.range_max, ranges=ranges[i])
         messages.append(Sense(robot=i, tick=world.tick, time=world.time, dt=world.dt, pose=pose,
-                              velocity=world.p[i], points=points, stamp_ns=stamp, scan=scan))
+                              velocity=world.p[i], points=points, stamp_ns=stamp, scan=scan, leader=leader))
     return messages

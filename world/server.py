@@ -189,6 +189,7 @@ class WorldServer:
         self.counters = Counters()
         self.lock = threading.Lock()
         self.tick_done = threading.Event()
+        self.gamma_in = threading.Event()   # lockstep: γ of the current tick is in (the senses wait for it)
         self.current_tick = -1
         self.pending: dict[int, Command] = {}   # this tick's commands, in time
         self.delayed: dict[int, Command] = {}   # realtime: the newest of an earlier tick's, late
@@ -317,6 +318,8 @@ class WorldServer:
             return
         with self.lock:
             self.leader = leader
+            if leader.tick >= self.current_tick >= 0:
+                self.gamma_in.set()
             self._signal_if_complete()
 
     def _on_robot_token(self, sample: zenoh.Sample) -> None:
@@ -415,11 +418,13 @@ class WorldServer:
         log.error("%s did not appear within %.0f s", " and ".join(missing), start_timeout)
         return False
 
-    def publish(self, snapshot: Snapshot) -> None:
-        m = self.model
-        self.state_pub.put(state_message(m, self.alive, self.drops.as_dict(), late=self.late,
+    def publish_state(self) -> None:
+        self.state_pub.put(state_message(self.model, self.alive, self.drops.as_dict(), late=self.late,
                                          losses=self.losses).pack())
-        senses = sense_messages(m, snapshot.detections, snapshot.ranges)
+
+    def publish_senses(self, snapshot: Snapshot, leader: Leader | None) -> None:
+        """Every robot's sense message, with γ relayed: a robot hears one message a tick."""
+        senses = sense_messages(self.model, snapshot.detections, snapshot.ranges, leader=leader)
         for publisher, sense in zip(self.publishers, senses, strict=False):
             publisher.put(sense.pack())
 
@@ -487,7 +492,18 @@ class WorldServer:
                 self.current_tick, self.pending, self.delayed = k, {}, {}
                 self.received = [0] * (self.n + 1)
                 self.tick_done.clear()
-            self.publish(snapshot)
+                self.gamma_in.clear()
+                if self.leader is not None and self.leader.tick >= k:   # a wall-clock leader ahead of us
+                    self.gamma_in.set()
+            # The leader answers the state with γ of its tick, which the senses carry: in lockstep
+            # they wait for it (the robots step on it, as `swarm sim` does), in realtime they take
+            # the newest the world has.
+            self.publish_state()
+            if self.mode == "lockstep":
+                self.gamma_in.wait(self.timeout)
+            with self.lock:
+                leader = self.leader
+            self.publish_senses(snapshot, leader)
             self.announce(every=ANNOUNCE_S)
             if self.mode == "lockstep":
                 self.tick_done.wait(self.timeout)

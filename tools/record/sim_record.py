@@ -41,8 +41,9 @@ class SimRecorder:
         if k == 0:
             self._put(self.keys.events, Event(kind="started", tick=0, detail={"mode": "sim"}, stamp_ns=stamp))
         self._put(self.keys.state, state_message(world, np.ones(self.n, bool), stamp_ns=stamp))
-        self._put(self.keys.leader, Leader(tick=k, time=world.time, q=q_gamma, p=p_gamma, stamp_ns=stamp))
-        for i, sense in enumerate(sense_messages(world, snapshot.detections, snapshot.ranges, stamp)):
+        leader = Leader(tick=k, time=world.time, q=q_gamma, p=p_gamma, stamp_ns=stamp)
+        self._put(self.keys.leader, leader)
+        for i, sense in enumerate(sense_messages(world, snapshot.detections, snapshot.ranges, stamp, leader)):
             self._put(self.keys.sense(i), sense)
         if command is not None:
             for i in range(self.n):

@@ -21,7 +21,7 @@ from pathlib import Path
 import numpy as np
 
 from swarm.keys import Keys
-from swarm.messages import Command, now_ns
+from swarm.messages import Command, Leader, now_ns
 from swarm.tools.progress import BEAT_S, Progress
 from swarm.tools.run.children import Children, free_port, read_pids, router_argv, started, swarm_command
 from swarm.tools.run.up import observer_args
@@ -43,7 +43,8 @@ def message_sizes(scenario: str, n: int) -> dict[str, int]:
     scaled_scenario = scaled(load_scenario(scenario), n)
     world = WorldModel(scaled_scenario)
     snapshot = world.snapshot()
-    senses = sorted(len(m.pack()) for m in sense_messages(world, snapshot.detections, snapshot.ranges))
+    gamma = Leader(tick=0, time=0.0, q=np.zeros(2), p=np.zeros(2), stamp_ns=now_ns())   # relayed in each
+    senses = sorted(len(m.pack()) for m in sense_messages(world, snapshot.detections, snapshot.ranges, leader=gamma))
     alive, zeros = np.ones(n, dtype=bool), np.zeros(n, dtype=np.uint32)
     return {"sense": senses[len(senses) // 2],
             "cmd": len(Command(robot=0, tick=0, velocity=np.zeros(2), sense_stamp_ns=now_ns(),
