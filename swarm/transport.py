@@ -318,27 +318,38 @@ class StopFlag:
 
 class SignalRelay:
     """SIGTERM and SIGINT, handed from the handler to a thread that sets the
-    target's event (one per process: a forked child makes its own)."""
+    target's event. One per process: a forked child gets its signals' default
+    back and makes its own if it makes a StopFlag (the parent's thread is not in
+    the child, and its pipe would stop the parent)."""
 
-    _mine: dict[int, SignalRelay] = {}
+    _mine: SignalRelay | None = None
 
     @classmethod
     def of_this_process(cls) -> SignalRelay:
-        pid = os.getpid()
-        if pid not in cls._mine:
-            cls._mine[pid] = cls()
-        return cls._mine[pid]
+        if cls._mine is None:
+            cls._mine = cls()
+        return cls._mine
+
+    @classmethod
+    def _forget_in_child(cls) -> None:
+        relay, cls._mine = cls._mine, None
+        if relay is not None:
+            for sig in (signal.SIGTERM, signal.SIGINT):
+                if signal.getsignal(sig) == relay._handle:
+                    signal.signal(sig, signal.SIG_DFL if sig == signal.SIGTERM else signal.default_int_handler)
+            os.close(relay.read)
+            os.close(relay.wake)
 
     def __init__(self) -> None:
         self.target: StopFlag | None = None
-        read, self.wake = os.pipe()
+        self.read, self.wake = os.pipe()
         os.set_blocking(self.wake, False)
-        threading.Thread(target=self._relay, args=(read,), name="stop-signal", daemon=True).start()
+        threading.Thread(target=self._relay, args=(self.read,), name="stop-signal", daemon=True).start()
 
     def route_to(self, flag: StopFlag) -> None:
-        self.target = flag
-        for sig in (signal.SIGTERM, signal.SIGINT):
+        for sig in (signal.SIGTERM, signal.SIGINT):   # raises off the main thread: then nothing changes
             signal.signal(sig, self._handle)
+        self.target = flag
 
     def _handle(self, *_: object) -> None:
         target = self.target
@@ -354,6 +365,9 @@ class SignalRelay:
             target = self.target
             if target is not None:
                 target.event.set()
+
+
+os.register_at_fork(after_in_child=SignalRelay._forget_in_child)
 
 
 def setup_logging(name: str) -> None:
