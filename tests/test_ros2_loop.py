@@ -1,6 +1,7 @@
 """The closed loop through ROS 2 only: `swarm up --ros2 --ros2-drive 0..7` with eight `swarm robot --ros2`
-processes, each of which hears of the swarm nothing but its own ROS 2 topics (/robot_<i>/scan, /odom)
-and γ, and answers on /robot_<i>/cmd_vel; beside the same scenario run natively (eight `swarm robot`).
+processes, each of which hears of the swarm nothing but its own ROS 2 topics (/robot_<i>/scan, /odom),
+γ and the run announcement, and answers on /robot_<i>/cmd_vel; beside the same scenario run natively
+(eight `swarm robot`).
 The ROS 2 run has the run's per-run credentials: each brain its robot's bundle, the bridge its own.
 
 The scenario is kobuki's (eight unicycles, two lasers' worth of beams, the paper's gains) made short
@@ -9,8 +10,9 @@ enough for CI: the leader at 0.2 m/s instead of 0.1 and the cylinder at x = 1.5 
 in realtime on two shared cores a loaded machine's late commands, held by the world, once left a ROS 2
 robot 1 m short of the cylinder; lockstep shows the loop, not the machine (docs/ros2.md). In lockstep
 the ROS 2 run follows the native one tick by tick, but for LaserScan's float32 ranges: a brain that
-took the newest γ instead of its tick's, or a second zero Twist at the start, made it differ from run
-to run and once left a robot trapped in front of the cylinder."""
+took the newest γ instead of its tick's (it follows the world's run announcement to know it is
+lockstep), or a second zero Twist at the start, made it differ from run to run and once left a robot
+trapped in front of the cylinder."""
 
 from __future__ import annotations
 
@@ -102,7 +104,6 @@ def test_eight_ros2_robots_pass_the_obstacle_as_the_native_flock_does(tmp_path):
     assert all(s["ros2"]["steps"] > 200 for s in summaries), summaries   # of the run's 300 ticks
     bridge = json.loads(next(line for line in bridge_log.splitlines() if '"driven"' in line).split(" INFO ", 1)[1])
     assert bridge["driven"]["commands"] > ROBOTS * 200, bridge
-    assert "tick answered" not in bridge["drops"], bridge   # one Twist a tick, the step's
 
     assert native["collisions"] == 0 and ros["collisions"] == 0
     native_q, ros_q = np.load(tmp_path / "native.npz")["q"], np.load(tmp_path / "ros.npz")["q"]

@@ -7,13 +7,15 @@ rmw_zenoh, γ from the swarm's leader key, and the unicycle's (v, ω) of eq.
 (31-32) go out as a geometry_msgs/Twist on cmd_vel (a point robot's p_i as
 linear.x, linear.y). One step per scan of the first --scan topic, with the
 odometry of its stamp (or the first that comes after it), the newest scan of
-every other topic and γ of its tick (the newest γ if the scan is not stamped
-on the world's clock).
+every other topic and the newest γ; in a lockstep run (the world's run
+announcement says so) the odometry of the scan's tick and γ of that tick,
+as `swarm robot` steps in lockstep.
 
 It says hello and holds the robot's liveliness token as `swarm robot` does
 (`swarm status` lists it). When scans, odometry or γ stop arriving for
-STALE_TICKS ticks it puts a zero Twist and says so in one line; it steps
-again once all three are back.
+STALE_TICKS ticks (in lockstep, whose ticks have no wall period, for as long
+as `swarm robot` waits for a sense message there) it puts a zero Twist and
+says so in one line; it steps again once all three are back.
 
 Every ROS 2 message is hostile, bounded by its type's row of the topic table
 (tools/ros2/topics.py, whatever topic it comes on): more than max_hz a second
@@ -45,14 +47,14 @@ import zenoh
 from swarm import presence
 from swarm.config import ConfigError, load_robot_spec, scenario_digest
 from swarm.drive import Unicycle
-from swarm.keys import Keys
+from swarm.keys import RUN_HZ, Keys
 from swarm.limits import leader_problem, within
-from swarm.messages import Leader, Scan, Sense
-from swarm.robot import Brain
+from swarm.messages import Leader, Run, Scan, Sense
+from swarm.robot import SENSE_MISSING_TICKS, Brain
 from swarm.tools.ros2 import cdr, topics
 from swarm.tools.ros2.bridge import domain_of
 from swarm.tools.ros2.graph import Graph, attached
-from swarm.transport import Drops, StopFlag, decoding_callback, open_session, setup_logging
+from swarm.transport import RATE_FACTOR, Drops, SlowLane, StopFlag, decoding_callback, open_session, setup_logging
 from swarm.world.scenario import load_scenario
 
 log = logging.getLogger("swarm")
@@ -183,6 +185,7 @@ class RosRobot:
         self.config, self.brain, self.graph, self.drops = config, brain, graph, drops
         self.lock = threading.Lock()
         self.stale_s = STALE_TICKS * config.dt
+        self.lockstep = False   # the world's announced run's mode (realtime until one is heard)
         self.node = graph.node(f"swarm_robot_{config.robot}", config.namespace)
         self.twist_pub = graph.publisher(self.node, config.cmd_vel, topics.CMD_VEL.ros_type, topics.CMD_VEL.qos)
         self.scans: dict[str, tuple[float, Scan]] = {}
@@ -246,7 +249,7 @@ class RosRobot:
                 # the pose of the scan's own instant: now if that odometry is in, else with the next
                 # one (zenoh hands two topics over on two threads, in either order)
                 self.waiting = _seconds(message)
-                if self._ready():
+                if self.pose_stamp >= self.waiting and self._gamma_in():
                     self._step()
 
     def on_odom(self, sample: zenoh.Sample) -> None:
@@ -266,7 +269,8 @@ class RosRobot:
             return
         with self.lock:
             self.pose, self.pose_stamp = (time.monotonic(), pose), _seconds(message)
-            if self._ready():
+            if self.waiting > -math.inf and (self.pose_stamp >= self.waiting or not self.lockstep) \
+                    and self._gamma_in():
                 self._step()
 
     def on_leader(self, leader: Leader, key: str) -> None:
@@ -276,20 +280,25 @@ class RosRobot:
             return
         with self.lock:
             self.leader = (time.monotonic(), leader)
-            if self._ready():
+            if self.lockstep and self.waiting > -math.inf and self.pose_stamp >= self.waiting and self._gamma_in():
                 self._step()
 
-    def _ready(self) -> bool:
-        """Under the lock: a first-topic scan waits, with the odometry of its stamp (or a later
-        one) in, and γ of its tick (or a later one) if the scan is stamped on the world's clock.
-        The bridge stamps a simulated run's scans with the world's time, so a step takes γ of
-        the scan's own tick, as `swarm robot` does in lockstep, whichever comes first (zenoh
-        hands the topics and γ over on their own threads); a robot's own clock is not the
-        world's, and there the newest γ is taken."""
-        if self.waiting == -math.inf or self.pose_stamp < self.waiting or self.leader is None:
-            return False
-        behind = self.waiting - self.leader[1].time   # s; > 0: γ of an earlier tick
-        return not (self.config.dt / 2 < behind <= self.stale_s)
+    def on_run(self, run: Run, _key: str) -> None:
+        """The world's run: in lockstep a step waits for γ of its scan's tick, and the inputs
+        are stale only after as long as `swarm robot` waits for a sense message there."""
+        with self.lock:
+            self.lockstep = run.mode == "lockstep"
+            self.stale_s = SENSE_MISSING_TICKS * run.timeout if self.lockstep else STALE_TICKS * self.config.dt
+
+    def _gamma_in(self) -> bool:
+        """Under the lock: γ for the waiting scan. In lockstep the bridge stamps a scan with its
+        tick's time, and the leader answers that tick's state: γ of that tick (or a later one),
+        whichever of scan, odometry and γ comes last (zenoh hands them over on their own
+        threads); taking the newest made a lockstep run differ from run to run. In realtime
+        whatever γ there is (its staleness is the watchdog's)."""
+        if not self.lockstep:
+            return True
+        return self.leader is not None and self.leader[1].time >= self.waiting - self.config.dt / 2
 
     def _missing(self, now: float) -> str:
         """Under the lock: what has not arrived within stale_s ('' if all has)."""
@@ -353,6 +362,7 @@ def main(config: RosRobotConfig, brain: Brain, digest: str, zenoh_args: argparse
         graph = Graph(session, config.domain)
         robot = RosRobot(config, brain, graph, drops)
         session.declare_subscriber(keys.leader, decoding_callback(Leader, drops, robot.on_leader))
+        SlowLane(session, keys.run, Run, drops, robot.on_run, RATE_FACTOR * RUN_HZ)
         graph.hold(session.liveliness().declare_token(keys.alive("robot", config.robot)))
         greet = presence.Greeter(session.declare_publisher(keys.hello(config.robot)), "robot", config.robot,
                                  digest)
