@@ -189,7 +189,7 @@ class Run(Message):
     MAX_BYTES: ClassVar[int] = 1024
     run: int = wire(Int(), "the run's id, drawn by the world at its start")
     phase: str = wire(Text(RUN_PHASES), "waiting for processes, running, or finished")
-    mode: str = wire(Text(RUN_MODES), "lockstep (robots wait for the leader of their tick) or realtime")
+    mode: str = wire(Text(RUN_MODES), "lockstep (each tick waits for its γ and every command) or realtime")
     tick: int = wire(Int(), "the world's tick at this announcement (0 before the run starts)")
     dt: float = wire(Real(unit="s", positive=True), "tick period")
     timeout: float = wire(Real(unit="s", positive=True), "lockstep: how long the world waits for a tick's commands")

@@ -92,7 +92,8 @@ def test_robot_2s_own_credentials_cannot_crash_stall_or_speed_up_the_swarm(tmp_p
 
 def test_a_1e308_leader_and_a_forged_tick_change_nothing_lasting(tmp_path):
     """Unsecured, anyone may put anything: a leader of 1e308 and a sense for robot 3 with
-    tick 2^63; robot 3 goes on commanding the world's ticks after them."""
+    tick 2^63; the world drops the leader, so no robot gets it relayed, and robot 3 goes on
+    commanding the world's ticks after the forged sense."""
     metrics = tmp_path / "metrics.json"
     with swarm_up(tmp_path, "faults", "--open", "--mode", "realtime", "--duration", "inf",
                   "--metrics", str(metrics)) as up:
@@ -116,4 +117,5 @@ def test_a_1e308_leader_and_a_forged_tick_change_nothing_lasting(tmp_path):
     ran = max(tick for _, tick, _ in rows) - forged_tick
     assert len(after) >= 0.5 * ran, f"robot 3 commanded {len(after)} of the {ran} ticks after the forgery"
     robot3 = json.loads(up.log("robot-3").strip().splitlines()[-1])["drops"]
-    assert robot3.get("tick jump") == 1 and robot3.get("out of bounds") == 1, robot3
+    # the world dropped the leader (above); a robot reads γ only as the world relays it
+    assert robot3 == {"tick jump": 1}, robot3
