@@ -13,6 +13,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
+# A tick more than this many ahead of the last one is not believed at once: a
+# forged tick of 2^63 would make every real one stale (robots: a sense message's,
+# a relayed γ's against its sense; the world: the leader's against its own).
+MAX_TICK_JUMP = 100
 # A squared speed below max_speed^2 times this is below max_speed whatever the last
 # bits of x^2 + y^2 and of hypot (each within a few 1e-16 relative).
 WELL_WITHIN = 1.0 - 1e-9

@@ -105,7 +105,7 @@ class Sense(Message):
     scan: Scan | None = wire(Nested(Scan), "the laser scan (lidar sensing), else nil; absent in recordings "
                              "older than laser sensing", default=None, absent=None)
     leader: Leader | None = wire(Nested(Leader), "γ as the world has it from the leader, relayed (in lockstep "
-                                 "γ of this tick): a robot reads no other message; nil before the leader's "
+                                 "γ of this tick): a robot reads no leader message; nil before the leader's "
                                  "first, and absent in recordings older than the relay", default=None, absent=None)
 
 
@@ -192,7 +192,8 @@ class Run(Message):
     mode: str = wire(Text(RUN_MODES), "lockstep (each tick waits for its γ and every command) or realtime")
     tick: int = wire(Int(), "the world's tick at this announcement (0 before the run starts)")
     dt: float = wire(Real(unit="s", positive=True), "tick period")
-    timeout: float = wire(Real(unit="s", positive=True), "lockstep: how long the world waits for a tick's commands")
+    timeout: float = wire(Real(unit="s", positive=True),
+                          "lockstep: how long the world waits for a tick's γ, and then for its commands")
     robots: int = wire(Int(), "robots in the run, ids 0 … robots-1")
     digest: str = wire(Label(), "digest of the scenario's robot-side tables (swarm.config.robot_digest)")
     host: str = wire(Label(), "the world's host name")

@@ -31,6 +31,7 @@ from swarm.escape import EscapeState
 from swarm.keys import RUN_HZ, Keys
 from swarm.law_scalar import SCALAR_LAWS, Pair
 from swarm.laws import LAWS, Seen
+from swarm.limits import MAX_TICK_JUMP
 from swarm.limits_scalar import leader_problem_few, sense_problem_few
 from swarm.messages import Command, Leader, Run, Sense
 from swarm.presence import world_present
@@ -55,11 +56,10 @@ log = logging.getLogger("swarm")
 LEADER_STALE_TICKS = 3
 # The robot stops itself after hearing no (acceptable) sense message for this many ticks.
 SENSE_MISSING_TICKS = 3
-# A sense message more than this many ticks ahead of the last one is not
-# believed at once (a forged tick of 2^63 would make every real one stale);
-# after RESYNC_AFTER of them in a row the robot follows them (a world that ran
-# on while this robot was cut off for longer than that).
-MAX_TICK_JUMP = 100
+# A sense message more than MAX_TICK_JUMP ticks ahead of the last one is not
+# believed at once (swarm/limits.py); after RESYNC_AFTER of them in a row the
+# robot follows them (a world that ran on while this robot was cut off for
+# longer than that).
 RESYNC_AFTER = 3
 # The main loop looks at the run (its end, a change of mode) at least this often (s).
 IDLE_CHECK_S = 0.5
@@ -263,14 +263,14 @@ class RobotNode:
                 self.drops.add("stale tick", key, f"tick {sense.tick} after {self.last_tick}")
                 return
             if sense.leader is not None:
-                self._file_leader(sense.leader, key)
+                self._file_leader(sense.leader, sense.tick, key)
             self._step(sense)
 
-    def _file_leader(self, leader: Leader, key: str) -> None:
-        """Under the lock: keep the relayed γ if it passes the checks (a bad one is counted,
-        and the last good one stays)."""
+    def _file_leader(self, leader: Leader, tick: int, key: str) -> None:
+        """Under the lock: keep the γ relayed in the sense message of `tick` if it passes the
+        checks (a bad one is counted, and the last good one stays)."""
         problem = leader_problem_few(self.brain.spec.limits, leader.q, leader.p)
-        if problem is None and self.last_tick >= 0 and leader.tick > self.last_tick + MAX_TICK_JUMP:
+        if problem is None and leader.tick > tick + MAX_TICK_JUMP:
             problem = "tick jump"
         if problem:
             self.drops.add(f"leader {problem}", key)

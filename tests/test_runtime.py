@@ -220,6 +220,27 @@ def test_when_the_leader_dies_the_robots_come_to_rest(tmp_path):
     assert np.max(speed[-1]) < 0.01                        # at rest 20 s later, not drifting on
 
 
+def test_in_lockstep_without_a_leader_the_ticks_go_on_counted_and_the_robots_come_to_rest(tmp_path):
+    """The leader SIGKILLed in lockstep: the world waits for γ at most --timeout a tick, and
+    not at all once the leader's token is gone; it counts the ticks whose senses went out
+    without their γ, and the robots brake on the stale one they have."""
+    out, metrics = tmp_path / "up.npz", tmp_path / "metrics.json"
+    with swarm_up(tmp_path, "free", "--mode", "lockstep", "--duration", "30", "--timeout", "0.5",
+                  "--out", str(out), "--metrics", str(metrics)) as up:
+        pids = up.pids()
+        with observer(up) as session:
+            watch = Watch(session)
+            watch.until_tick(50)
+            os.kill(pids["leader"], signal.SIGKILL)
+            code, _, stderr = up.wait(timeout=300)
+    assert code == 1 and "leader left before the world's finish" in stderr, stderr
+    runtime = json.loads(metrics.read_text())["runtime"]
+    assert runtime["late_gamma_ticks"] >= 1 and runtime["late_commands"] == 0, runtime
+    p = np.load(out)["p"]
+    assert len(p) == 301                                   # every tick ran
+    assert np.max(np.linalg.norm(p[-1], axis=1)) < 0.01    # at rest, not drifting on
+
+
 def test_a_hung_robot_is_reported_lost_and_no_other(tmp_path):
     """SIGSTOP robot 5: its liveliness lease runs out and the world reports it lost. How soon
     (about the 1 s lease) is a latency: the "lost after" column of `swarm faults` measures it."""

@@ -1,12 +1,14 @@
 """`swarm world SCENARIO`: the world server, owner of the truth.
 
 Each tick it senses every robot from one snapshot, publishes the world
-state and each robot's sense message, collects the robots' commands and
-moves every robot with q <- q + p dt (docs/contract.md, "Time").
+state and each robot's sense message (with γ, relayed from the leader),
+collects the robots' commands and moves every robot with q <- q + p dt
+(docs/contract.md, "Time").
 
-* lockstep: waits for tick k's command of every live robot (and for the
-  leader of tick k), up to ``--timeout``; deterministic, so it reproduces
-  `swarm sim` to the last bit.
+* lockstep: waits for the leader's γ of tick k (up to ``--timeout``, not
+  while no leader is present), sends the senses with it, then waits for
+  tick k's command of every live robot, up to ``--timeout``; deterministic,
+  so it reproduces `swarm sim` to the last bit.
 * realtime: ticks every dt on the wall clock and uses whatever arrived,
   including a delayed command for one of the last HOLD_TICKS ticks (a slow
   link then moves the robot with a lag instead of stopping it).
@@ -35,7 +37,7 @@ import zenoh
 from swarm import presence
 from swarm.config import ConfigError, parse_toml, robot_digest
 from swarm.keys import HELLO_HZ, RUN_HZ, SCENARIO_HZ, Keys
-from swarm.limits import leader_problem
+from swarm.limits import MAX_TICK_JUMP, leader_problem
 from swarm.messages import (
     MAX_RUN_TIMEOUT,
     MAX_SCENARIO_BYTES,
@@ -91,7 +93,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         default="lockstep", help="lockstep (default: every tick waits for every command; "
                                                  "deterministic) or realtime (ticks on the wall clock)")
     parser.add_argument("--timeout", type=float, default=2.0, metavar="S",
-                        help="lockstep: how long to wait for a tick's commands before marking robots late")
+                        help="lockstep: how long to wait for a tick's γ, and then for its commands before "
+                             "marking robots late")
     parser.add_argument("--start-timeout", type=float, default=120.0, metavar="S",
                         help="how long to wait for every robot and the leader to appear")
     parser.add_argument("--wait-for-recorder", action="store_true",
@@ -159,6 +162,7 @@ class Counters:
     delayed: int = 0
     stale: int = 0
     skipped: int = 0
+    late_gamma: int = 0   # lockstep ticks whose senses went out without γ of their tick (the leader late or gone)
     interrupted: bool = False   # a finite run the operator ended before its last tick
     latency: LatencyHistogram = field(default_factory=lambda: LatencyHistogram())
 
@@ -167,7 +171,8 @@ class Counters:
         return {"loop_s": self.loop_s, "ticks_per_s": self.ticks / self.loop_s if self.loop_s else 0.0,
                 "expected_commands": self.expected, "late_commands": self.late,
                 "delayed_commands": self.delayed, "stale_commands": self.stale, "skipped_ticks": self.skipped,
-                "interrupted": self.interrupted, "drops": drops, "sense_to_command": percentiles}
+                "late_gamma_ticks": self.late_gamma, "interrupted": self.interrupted, "drops": drops,
+                "sense_to_command": percentiles}
 
 
 class WorldServer:
@@ -190,6 +195,7 @@ class WorldServer:
         self.lock = threading.Lock()
         self.tick_done = threading.Event()
         self.gamma_in = threading.Event()   # lockstep: γ of the current tick is in (the senses wait for it)
+        self.sensed = False   # the current tick's senses are out: it waits for commands only
         self.current_tick = -1
         self.pending: dict[int, Command] = {}   # this tick's commands, in time
         self.delayed: dict[int, Command] = {}   # realtime: the newest of an earlier tick's, late
@@ -317,10 +323,17 @@ class WorldServer:
             self.drops.add(problem, key)
             return
         with self.lock:
-            self.leader = leader
-            if leader.tick >= self.current_tick >= 0:
-                self.gamma_in.set()
-            self._signal_if_complete()
+            now = max(self.current_tick, self.model.tick)
+            if leader.tick > now + MAX_TICK_JUMP:
+                problem = "tick jump"   # a forged tick must not stand for every tick to come
+            elif self.mode == "lockstep" and self.leader is not None and leader.tick < self.leader.tick:
+                problem = "older tick"  # γ relayed for a tick is never replaced by an earlier one
+            else:
+                self.leader = leader
+                if leader.tick >= self.current_tick >= 0:
+                    self.gamma_in.set()
+                return
+        self.drops.add(problem, key)
 
     def _on_robot_token(self, sample: zenoh.Sample) -> None:
         robot = self.keys.alive_robot(str(sample.key_expr))
@@ -351,9 +364,10 @@ class WorldServer:
         self.recorder_joined = self.recorder_joined or self.recorder_alive
 
     def _signal_if_complete(self) -> None:
-        """Under the lock: lockstep tick complete = its leader and every live robot's command are in.
-        (A realtime tick ends on the clock; the test over every robot runs only once enough are in.)"""
-        if (self.mode == "lockstep" and self.leader is not None and self.leader.tick >= self.current_tick
+        """Under the lock: lockstep tick complete = its senses are out (with γ of the tick, or
+        after waiting for it) and every live robot's command is in. (A realtime tick ends on
+        the clock; the test over every robot runs only once enough are in.)"""
+        if (self.mode == "lockstep" and self.sensed
                 and len(self.pending) >= len(self.live) and all(i in self.pending for i in self.live)):
             self.tick_done.set()
 
@@ -493,17 +507,24 @@ class WorldServer:
                 self.received = [0] * (self.n + 1)
                 self.tick_done.clear()
                 self.gamma_in.clear()
+                self.sensed = False
                 if self.leader is not None and self.leader.tick >= k:   # a wall-clock leader ahead of us
                     self.gamma_in.set()
             # The leader answers the state with γ of its tick, which the senses carry: in lockstep
-            # they wait for it (the robots step on it, as `swarm sim` does), in realtime they take
-            # the newest the world has.
+            # they wait for it (the robots step on it, as `swarm sim` does; not while no leader is
+            # present), in realtime they take the newest the world has.
             self.publish_state()
-            if self.mode == "lockstep":
+            if self.mode == "lockstep" and self.leader_alive:
                 self.gamma_in.wait(self.timeout)
             with self.lock:
-                leader = self.leader
-            self.publish_senses(snapshot, leader)
+                relayed, self.sensed = self.leader, True
+            if self.mode == "lockstep" and (relayed is None or relayed.tick < k):
+                self.counters.late_gamma += 1
+                if self.counters.late_gamma == 1:
+                    log.warning("tick %d: no γ of it from the leader within --timeout (%.1f s); the senses carry "
+                                "%s (counted as late_gamma_ticks)", k, self.timeout,
+                                "none" if relayed is None else f"γ of tick {relayed.tick}")
+            self.publish_senses(snapshot, relayed)
             self.announce(every=ANNOUNCE_S)
             if self.mode == "lockstep":
                 self.tick_done.wait(self.timeout)
@@ -519,7 +540,7 @@ class WorldServer:
             with self.lock:
                 pending, delayed, alive, leader = self.pending, self.delayed, self.alive.copy(), self.leader
                 self.current_tick = -1  # later commands for tick k are stale
-            if leader is not None:
+            if leader is not None:   # γ at the tick's end: the tick's own when the leader was late (late_gamma_ticks)
                 g_out[row] = leader.q, leader.p
             if stop:   # the operator ends the run: it finishes at this tick, as any run does at its last
                 self.counters.interrupted = not open_ended

@@ -53,7 +53,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="realtime (default: ticks on the wall clock; late commands counted) or "
                              "lockstep (every tick waits for every command)")
     parser.add_argument("--timeout", type=float, default=2.0, metavar="S",
-                        help="lockstep: how long the world waits for a tick's commands")
+                        help="lockstep: how long the world waits for a tick's γ, and then for its commands")
     parser.add_argument("--record", metavar="FILE.mcap", help="also record the run")
     parser.add_argument("--hosts", action="store_true",
                         help="each robot on its own network namespace host (needs root and iproute2)")

@@ -54,7 +54,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                              "docs/reliability.md, \"Choices\")")
     parser.add_argument("--credentials", action="store_true", help=argparse.SUPPRESS)   # the default now
     parser.add_argument("--timeout", type=float, default=2.0, metavar="S",
-                        help="lockstep: how long the world waits for a tick's commands")
+                        help="lockstep: how long the world waits for a tick's γ, and then for its commands")
     parser.add_argument("--port", type=int, default=0, help="router port on 127.0.0.1 (default: a free one)")
     parser.add_argument("--logs", metavar="DIR", help="keep each process's log here")
     parser.add_argument("--view", type=int, nargs="?", const=8765, metavar="PORT",
