@@ -19,6 +19,7 @@ import logging
 import sys
 import threading
 import time
+from collections.abc import Callable
 from typing import Protocol
 
 import numpy as np
@@ -61,7 +62,8 @@ SENSE_MISSING_TICKS = 3
 # robot follows them (a world that ran on while this robot was cut off for
 # longer than that).
 RESYNC_AFTER = 3
-# The main loop looks at the run (its end, a change of mode) at least this often (s).
+# The main loop takes the run announcements and looks at the run (its end, a change
+# of mode) at least this often (s).
 IDLE_CHECK_S = 0.5
 # Point counts whose Seen.owner a robot keeps made (a robot sees a handful of objects;
 # a hostile sender's counts must not grow the cache).
@@ -198,6 +200,8 @@ class RobotNode:
         # its end is believed only once that world is gone (it leaves on finishing).
         self.world: bool | None = None
         self.ending: int | None = None   # a run whose 'finished' came while the world was still there
+        # Takes the run announcements waiting on the run key (main's slow lane, which has no thread)
+        self.poll_run: Callable[[], None] = lambda: None
 
     def on_world_token(self, sample: zenoh.Sample) -> None:
         with self.lock:
@@ -242,6 +246,11 @@ class RobotNode:
                 self._finish()
 
     def on_sense(self, sense: Sense, key: str) -> None:
+        if self.finished or self.stopped:
+            # Between runs, or with its world gone: the first sense messages of a next run must
+            # meet a robot reset for it, so the run key is read first. A robot in a run never
+            # reads it here: the run key's traffic stays off the thread of the tick.
+            self.poll_run()
         with self.lock:
             problem = sense_problem_few(self.brain.spec.limits, sense.pose, sense.points)
             if problem:
@@ -337,14 +346,17 @@ def main(args: argparse.Namespace, brain: Brain, digest: str = "") -> int:
                     node.world = True
             node.on_run(run, key)
 
-        SlowLane(session, keys.run, Run, drops, on_run, RATE_FACTOR * RUN_HZ)
+        lane = SlowLane(session, keys.run, Run, drops, on_run, RATE_FACTOR * RUN_HZ, thread=False)
+        node.poll_run = lane.poll
         log.info("robot %d: waiting for the world to announce a run on %s", robot, keys.run)
+        lane.poll()
         while node.run is None and not stop.wait(0.05):
-            pass
+            lane.poll()
         mode, warned, ended = None, None, None
         cmd_pub: zenoh.Publisher | None = None
         greet = presence.Greeter(session.declare_publisher(keys.hello(robot)), "robot", robot, digest)
         while not stop:
+            lane.poll()
             run = node.run
             assert run is not None   # the wait above ends with a run, or with stop
             if run.mode != mode:   # the first run, or a later one in the other mode

@@ -223,7 +223,8 @@ def decoder(kind: type[M], drops: Drops, deliver: Callable[[M, str], object],
 
 
 # A slow key's messages wait in a zenoh ring this deep (zenoh drops the oldest
-# beyond it, in Rust, without Python); its own thread takes them out.
+# beyond it, in Rust, without Python); its own thread, or the process's poll(),
+# takes them out.
 SLOW_RING = 16
 # Beyond its budget that thread sleeps this long per message it drops, so a
 # flood costs the process at most 1 / SLOW_PAUSE_S wake-ups per second.
@@ -232,25 +233,32 @@ SLOW_PAUSE_S = 0.01
 
 class SlowLane(Generic[M]):
     """A subscriber for slow, non-tick traffic (hellos, run announcements): a zenoh
-    ring drained by its own thread, which decodes at most per_s messages a second
-    and counts the rest it sees as "over budget", so a flood on such a key never
-    runs Python on the thread that delivers sense messages and commands. The thread
-    ends when the session closes, or at the latest before the interpreter finalizes:
-    a daemon thread still blocked in zenoh's recv then would be unwound through Rust
-    frames by CPython and abort the process ("FATAL: exception not rethrown")."""
+    ring, which decodes at most per_s messages a second and counts the rest it sees
+    as "over budget", so a flood on such a key never runs Python on the thread that
+    delivers sense messages and commands. By default its own thread drains the ring;
+    with thread=False nothing does until the process calls poll() (a robot's main
+    loop, which wakes a few times a second anyway: zenoh-python's recv() would wake
+    a thread ten times a second). The thread ends when the session closes, or at the
+    latest before the interpreter finalizes: a daemon thread still blocked in zenoh's
+    recv then would be unwound through Rust frames by CPython and abort the process
+    ("FATAL: exception not rethrown")."""
 
     def __init__(self, session: zenoh.Session, key: str, kind: type[M], drops: Drops,
                  deliver: Callable[[M, str], None], per_s: float,
                  check: Callable[[M, str], str | None] | None = None,
-                 admit: Callable[[str], str | None] | None = None) -> None:
+                 admit: Callable[[str], str | None] | None = None, thread: bool = True) -> None:
         self.subscriber = session.declare_subscriber(key, zenoh.handlers.RingChannel(SLOW_RING))
         self.per_s = per_s
         self.drops = drops
         self._handle = decoder(kind, drops, deliver, check, admit)
-        self._thread = threading.Thread(target=self._drain, args=(self.subscriber.handler,), daemon=True,
-                                        name=f"slow {key}")
-        self._thread.start()
-        atexit.register(self.close)
+        self._second, self._taken = -1, 0
+        self._polling = threading.Lock()   # one poll at a time: announcements are taken in order
+        self._thread: threading.Thread | None = None
+        if thread:
+            self._thread = threading.Thread(target=self._drain, args=(self.subscriber.handler,), daemon=True,
+                                            name=f"slow {key}")
+            self._thread.start()
+            atexit.register(self.close)
 
     def close(self) -> None:
         """Undeclare the subscriber, which ends the thread's recv, and wait for it."""
@@ -258,25 +266,47 @@ class SlowLane(Generic[M]):
             self.subscriber.undeclare()
         except Exception:  # noqa: BLE001 - the session may be closed already; the thread then ends by itself
             pass
-        self._thread.join(timeout=2.0)
+        if self._thread is not None:
+            self._thread.join(timeout=2.0)
+
+    def poll(self) -> None:
+        """Take what the ring holds now (at most SLOW_RING messages), without waiting;
+        nothing if another thread is taking them."""
+        if not self._polling.acquire(blocking=False):
+            return
+        try:
+            for _ in range(SLOW_RING):
+                try:
+                    sample = self.subscriber.handler.try_recv()
+                except zenoh.ZError:   # the session closed
+                    return
+                if sample is None:
+                    return
+                self._take(sample)
+        finally:
+            self._polling.release()
+
+    def _take(self, sample: zenoh.Sample) -> bool:
+        """Decode and deliver one sample within the budget; False if it was over it (counted)."""
+        now = int(time.monotonic())
+        if now != self._second:
+            self._second, self._taken = now, 0
+        self._taken += 1
+        key = str(sample.key_expr)
+        if self._taken > self.per_s:
+            self.drops.add("over budget", key)
+            return False
+        self._handle(key, sample.payload)
+        return True
 
     def _drain(self, ring: zenoh.handlers.Handler[zenoh.Sample]) -> None:
-        second, taken = -1, 0
         while True:
             try:
                 sample = ring.recv()
             except zenoh.ZError:   # the session closed
                 return
-            now = int(time.monotonic())
-            if now != second:
-                second, taken = now, 0
-            taken += 1
-            key = str(sample.key_expr)
-            if taken > self.per_s:
-                self.drops.add("over budget", key)
+            if not self._take(sample):
                 time.sleep(SLOW_PAUSE_S)
-                continue
-            self._handle(key, sample.payload)
 
 
 class Latest(Generic[T]):
