@@ -196,6 +196,10 @@ class AdmissionWatch(threading.Thread):
     in a row, the process says why in one line and exits 2, as a refused start does."""
 
     LOST_S = 2.0
+    # While connected it looks this seldom (s): each look wakes a thread and asks zenoh,
+    # 0.013 ms of a robot's tick at once a second (docs/benchmarks.md); a lost router is
+    # then noticed within WATCH_S + LOST_S, and watched every RETRY_S.
+    WATCH_S = 5.0
 
     def __init__(self, session: zenoh.Session, config: zenoh.Config, tls: dict | None) -> None:
         super().__init__(name="admission-watch", daemon=True)
@@ -220,7 +224,7 @@ class AdmissionWatch(threading.Thread):
     def _watch(self) -> None:
         lost_since: float | None = None
         refused = 0
-        while not self.ended.wait(RETRY_S):
+        while not self.ended.wait(self.WATCH_S if lost_since is None else RETRY_S):
             try:
                 if self.session.is_closed():
                     return

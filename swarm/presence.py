@@ -34,6 +34,9 @@ def pid() -> int:
 
 # A process tells who it is (swarm/messages.py `Hello`) this often, s.
 HELLO_S = 1.0
+# A loop that wakes anyway may say it this much sooner rather than wake for it alone:
+# hellos stay at least 0.7 s apart, at most two in any second (the world's budget).
+HELLO_EARLY_S = 0.3 * HELLO_S
 
 
 class Greeter:
@@ -47,8 +50,9 @@ class Greeter:
         """Seconds until the next Hello is due."""
         return max(0.0, self.told + HELLO_S - now)
 
-    def __call__(self, run: Run | None, now: float) -> None:
-        if now - self.told < HELLO_S:
+    def __call__(self, run: Run | None, now: float, early: float = 0.0) -> None:
+        """Say hello if one is due, or due within early (at most HELLO_EARLY_S) s."""
+        if now - self.told < HELLO_S - min(early, HELLO_EARLY_S):
             return
         self.told = now
         self.publisher.put(Hello(robot=self.robot, run=run.run if run else 0, mode=run.mode if run else "realtime",

@@ -24,6 +24,7 @@ from typing import Protocol
 
 import numpy as np
 import zenoh
+from zenoh.handlers import RingChannel
 
 from swarm import presence
 from swarm.config import ConfigError, load_robot_spec, scenario_digest
@@ -39,11 +40,13 @@ from swarm.presence import world_present
 from swarm.step import RobotSpec, control_points, scalar_velocity, seen_in_scans, single_step
 from swarm.transport import (
     RATE_FACTOR,
+    SLOW_RING,
     Drops,
     SlowLane,
     StopFlag,
     add_zenoh_arguments,
     decoding_callback,
+    drain,
     open_session,
     qos,
     setup_logging,
@@ -334,10 +337,13 @@ def main(args: argparse.Namespace, brain: Brain, digest: str = "") -> int:
     token = None
     try:
         node = RobotNode(brain, None, False, drops, keys.cmd(robot))
-        session.liveliness().declare_subscriber(keys.alive("world", "*"), node.on_world_token)
+        # The world's token comes and goes a few times a run: its changes wait in a ring the
+        # main loop drains each time it wakes (a callback's thread would wake every second).
+        tokens = session.liveliness().declare_subscriber(keys.alive("world", "*"), RingChannel(SLOW_RING))
         present = world_present(session, keys)
-        with node.lock:   # a token change heard meanwhile is newer than the query's answer
-            node.world = present if node.world is None else node.world
+        with node.lock:
+            node.world = present
+        drain(tokens.handler, node.on_world_token)   # a change heard meanwhile is newer than the answer
 
         def on_run(run: Run, key: str) -> None:
             # an announcement heard before the token: ask the router, which knows every token, first
@@ -351,11 +357,13 @@ def main(args: argparse.Namespace, brain: Brain, digest: str = "") -> int:
         log.info("robot %d: waiting for the world to announce a run on %s", robot, keys.run)
         lane.poll()
         while node.run is None and not stop.wait(0.05):
+            drain(tokens.handler, node.on_world_token)
             lane.poll()
         mode, warned, ended = None, None, None
         cmd_pub: zenoh.Publisher | None = None
         greet = presence.Greeter(session.declare_publisher(keys.hello(robot)), "robot", robot, digest)
         while not stop:
+            drain(tokens.handler, node.on_world_token)
             lane.poll()
             run = node.run
             assert run is not None   # the wait above ends with a run, or with stop
@@ -377,14 +385,16 @@ def main(args: argparse.Namespace, brain: Brain, digest: str = "") -> int:
                 warned = run.run
                 log.warning("robot %d: this scenario's robot-side tables (digest %s) differ from the world's "
                             "(digest %s): the run will not be the one the world expects", robot, digest, run.digest)
-            greet(node.run, time.monotonic())
             if node.finished and ended != run.run:
                 ended = run.run
                 if not args.persist:
                     log.info("robot %d: the world finished run %d; exiting", robot, run.run)
                     break
                 log.info("robot %d: the world finished run %d; waiting for the next", robot, run.run)
-            stop.wait(min(node.watchdog(args.sense_timeout), greet.due(time.monotonic())))
+            wait = node.watchdog(args.sense_timeout)
+            now = time.monotonic()
+            greet(node.run, now, early=wait)   # a hello due before the next look goes now
+            stop.wait(min(wait, greet.due(now)))
         if token is not None:
             token.undeclare()
     finally:

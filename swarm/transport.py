@@ -275,14 +275,7 @@ class SlowLane(Generic[M]):
         if not self._polling.acquire(blocking=False):
             return
         try:
-            for _ in range(SLOW_RING):
-                try:
-                    sample = self.subscriber.handler.try_recv()
-                except zenoh.ZError:   # the session closed
-                    return
-                if sample is None:
-                    return
-                self._take(sample)
+            drain(self.subscriber.handler, self._take)
         finally:
             self._polling.release()
 
@@ -307,6 +300,18 @@ class SlowLane(Generic[M]):
                 return
             if not self._take(sample):
                 time.sleep(SLOW_PAUSE_S)
+
+
+def drain(ring: zenoh.handlers.Handler[zenoh.Sample], take: Callable[[zenoh.Sample], object]) -> None:
+    """Hand what a zenoh ring holds now to take, at most SLOW_RING samples, without waiting."""
+    for _ in range(SLOW_RING):
+        try:
+            sample = ring.try_recv()
+        except zenoh.ZError:   # the session closed
+            return
+        if sample is None:
+            return
+        take(sample)
 
 
 class Latest(Generic[T]):
