@@ -26,6 +26,7 @@ FLAGS = {
     "footprint": set(),
     "tick": {"--scenario", "--ticks", "--robot"},
     "threads": {"--scenario", "--robots", "--seconds", "--mode"},
+    "robots": {"--against", "--robots", "--seconds", "--repeats", "--scenario"},
 }
 
 

@@ -782,6 +782,32 @@ def run_threads(args: argparse.Namespace) -> int:
                               "" if r["wakeups_per_tick"] is None else r["wakeups_per_tick"]))
 
 
+def robots_bench_args(p: argparse.ArgumentParser) -> None:
+    from swarm.tools.studies.robots_bench import add_arguments
+    add_arguments(p)
+
+
+def run_robots(args: argparse.Namespace) -> int:
+    """This tree's robot process beside a pinned commit's, half the robots each, in one run."""
+    from swarm.tools.studies.robots_bench import bench_robots
+    if min(args.robots) < 2 or args.repeats < 1 or not 0 < args.seconds <= 3600:
+        print("swarm bench robots: every --robots must be >= 2, --repeats >= 1 and --seconds within (0, 3600]",
+              file=sys.stderr)
+        return 2
+    try:
+        tree = baseline_tree(args.against)
+    except subprocess.CalledProcessError:
+        print(f"swarm bench robots: --against {args.against!r} is not a commit of this repository", file=sys.stderr)
+        return 2
+    with progress("robots", len(args.robots) * args.repeats) as bar:
+        rows = bench_robots(args, tree, _TREE_MAIN, bar)
+    return _report(args, rows, ("robots", f"{args.against} robot CPU ms/tick", "this robot CPU ms/tick",
+                                "this / baseline", f"{args.against} runs", "this runs"), "rrrrll",
+                   lambda r: (r["robots"], r["baseline_cpu_ms_per_tick"], r["cpu_ms_per_tick"], f"{r['ratio']}x",
+                              ", ".join(f"{x:.3f}" for x in r["baseline_runs"]),
+                              ", ".join(f"{x:.3f}" for x in r["runs"])))
+
+
 def tick_bench_args(p: argparse.ArgumentParser) -> None:
     from swarm.tools.studies.tick_bench import add_arguments
     add_arguments(p)
@@ -828,4 +854,5 @@ BENCHES: dict[str, tuple[Callable[[argparse.ArgumentParser], None], Callable[[ar
     "study": (study_bench.add_arguments, study_bench.run),
     "tick": (tick_bench_args, run_tick),
     "threads": (threads_bench_args, run_threads),
+    "robots": (robots_bench_args, run_robots),
 }
