@@ -1,6 +1,11 @@
 """`swarm bench runtime`'s two sides, each a real run of processes: the bare-zenoh floor
 (tools/studies/floor.py) and `swarm up`, measured the same way."""
 
+import json
+import statistics
+import subprocess
+import sys
+
 import pytest
 
 from swarm.tools.studies.runtime_bench import median_row, message_sizes, run_floor, run_up
@@ -34,3 +39,18 @@ def test_medians_over_repeats():
     row = median_row(runs)
     assert row["late_fraction"] == 2 and row["p50_ms"] == 20 and row["robot_cpu_ms"] == 1.5
     assert row["late_fractions"] == [3, 1, 2] and row["runs"] == 3
+
+
+def test_the_robots_bench_measures_both_halves_of_one_run():
+    """`swarm bench robots --against HEAD`: this tree's robots beside HEAD's own in one run,
+    each half measured (both halves run the same code here, so neither is zero and both are
+    a robot's few tenths of a millisecond a tick, not a whole process's start-up)."""
+    done = subprocess.run([sys.executable, "-m", "swarm.cli", "bench", "robots", "--against", "HEAD", "--robots", "4",
+                           "--seconds", "2", "--repeats", "2", "--json"], capture_output=True, text=True, timeout=300)
+    assert done.returncode == 0, done.stderr[-3000:]
+    [row] = json.loads(done.stdout)
+    assert row["robots"] == 4 and row["against"] == "HEAD" and len(row["runs"]) == len(row["baseline_runs"]) == 2
+    for cpu in (*row["runs"], *row["baseline_runs"]):
+        assert 0.01 < cpu < 5, row
+    assert row["ratio"] == pytest.approx(statistics.median(t / b for t, b in zip(row["runs"], row["baseline_runs"],
+                                                                                strict=True)), abs=1e-3)

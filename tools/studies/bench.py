@@ -493,9 +493,10 @@ RUNTIME_HEAD = ("robots", "mode", "system", "ticks/s", "late commands (median)",
 def runtime_cells(r: dict) -> tuple:
     def ms(key: str) -> str:
         return "" if r.get(key) is None else f"{r[key]:.2f}"
-    return (r["robots"], r["mode"], r["system"], r["ticks_per_s"], f"{100 * r['late_fraction']:.2f}%",
-            f"{r['p50_ms']} ms", f"{r['p99_ms']} ms", ms("robot_cpu_ms"), ms("world_cpu_ms"), ms("router_cpu_ms"),
-            ms("leader_cpu_ms"), "" if r.get("robot_rss_mb") is None else f"{r['robot_rss_mb']:.1f} MB",
+    return (r["robots"], r["mode"], r["system"], f"{r['ticks_per_s']:.1f}", f"{100 * r['late_fraction']:.2f}%",
+            f"{r['p50_ms']:.2f} ms", f"{r['p99_ms']:.2f} ms", ms("robot_cpu_ms"), ms("world_cpu_ms"),
+            ms("router_cpu_ms"), ms("leader_cpu_ms"),
+            "" if r.get("robot_rss_mb") is None else f"{r['robot_rss_mb']:.1f} MB",
             ", ".join(f"{100 * x:.1f}%" for x in r["late_fractions"]))
 
 
@@ -687,8 +688,8 @@ def run_tls(args: argparse.Namespace) -> int:
     """Lockstep ticks/s and realtime late commands over mutual TLS against plain TCP, interleaved."""
     return _report(args, bench_tls(args), ("robots", "mode", "link", "ticks/s", "late commands",
                                            "sense->cmd p50", "p99", "runs"), "rllrrrrr",
-                   lambda r: (r["robots"], r["mode"], r["link"], r["ticks_per_s"],
-                              f"{100 * r['late_fraction']:.2f}%", f"{r['p50_ms']} ms", f"{r['p99_ms']} ms",
+                   lambda r: (r["robots"], r["mode"], r["link"], f"{r['ticks_per_s']:.1f}",
+                              f"{100 * r['late_fraction']:.2f}%", f"{r['p50_ms']:.2f} ms", f"{r['p99_ms']:.2f} ms",
                               r["runs"]))
 
 

@@ -104,7 +104,8 @@ def bench_robots(args: argparse.Namespace, tree: Path, tree_main: str, bar: Any)
                 base.append(round(b, 4))
                 bar.update()
             ratio = statistics.median(t / b for t, b in zip(this, base, strict=True))
-            rows.append({"robots": n, "against": args.against, "baseline_cpu_ms_per_tick": round(statistics.median(base), 3),
+            rows.append({"robots": n, "against": args.against,
+                         "baseline_cpu_ms_per_tick": round(statistics.median(base), 3),
                          "cpu_ms_per_tick": round(statistics.median(this), 3), "ratio": round(ratio, 3),
                          "baseline_runs": base, "runs": this})
     return rows
