@@ -203,14 +203,18 @@ class RobotNode:
         # its end is believed only once that world is gone (it leaves on finishing).
         self.world: bool | None = None
         self.ending: int | None = None   # a run whose 'finished' came while the world was still there
-        # Takes the run announcements waiting on the run key (main's slow lane, which has no thread)
-        self.poll_run: Callable[[], None] = lambda: None
+        self.world_left = False          # the world's token went away since this run began
+        # Takes the world token's changes, then the run announcements, waiting in their rings
+        # (main's; neither has a thread of its own)
+        self.take_slow: Callable[[], None] = lambda: None
 
     def on_world_token(self, sample: zenoh.Sample) -> None:
         with self.lock:
             self.world = sample.kind == zenoh.SampleKind.PUT
-            if not self.world and self.run is not None and self.ending == self.run.run:
-                self._finish()
+            if not self.world:
+                self.world_left = True
+                if self.run is not None and self.ending == self.run.run:
+                    self._finish()
 
     def _finish(self) -> None:
         """Under the lock: the world ended the run this robot follows."""
@@ -227,8 +231,11 @@ class RobotNode:
             if new and self.world is False:
                 self.drops.add("no world", _key, f"run {run.run} announced while no world is present")
                 return
-            if run.phase == "finished" and self.world:
-                self.ending = run.run   # believed when the world's token goes; until then nothing changes
+            if run.phase == "finished" and self.world and not self.world_left:
+                # believed when the world's token goes; until then nothing changes. A token that went
+                # and came back since the run began counts as gone: the rings are taken a few times a
+                # second, and a next world may be there before this run's end is taken out
+                self.ending = run.run
                 return
             if new and self.run is not None and self.run.phase == "running" and not (self.finished or self.stopped):
                 # A world that restarts is heard only after its predecessor's sense messages
@@ -240,7 +247,7 @@ class RobotNode:
                 if self.run is not None:
                     log.info("robot %d: the world announced a new run (%d, %s)", self.brain.robot, run.run, run.mode)
                 self.leader, self.last_tick, self.dt = None, -1, None
-                self.stopped, self.jumps, self.finished = False, 0, False
+                self.stopped, self.jumps, self.finished, self.world_left = False, 0, False, False
                 self.brain.reset()
                 self.heard = time.monotonic()
             self.run = run
@@ -249,11 +256,12 @@ class RobotNode:
                 self._finish()
 
     def on_sense(self, sense: Sense, key: str) -> None:
-        if self.finished or self.stopped:
-            # Between runs, or with its world gone: the first sense messages of a next run must
-            # meet a robot reset for it, so the run key is read first. A robot in a run never
-            # reads it here: the run key's traffic stays off the thread of the tick.
-            self.poll_run()
+        if self.finished or self.stopped or sense.tick <= self.last_tick:
+            # Between runs, with its world gone, or on a clock that went back (a next world's):
+            # the first sense messages of a next run must meet a robot reset for it, so the slow
+            # rings are read first. A robot in a run never reads them here: their traffic stays
+            # off the thread of the tick.
+            self.take_slow()
         with self.lock:
             problem = sense_problem_few(self.brain.spec.limits, sense.pose, sense.points)
             if problem:
@@ -342,8 +350,7 @@ def main(args: argparse.Namespace, brain: Brain, digest: str = "") -> int:
         tokens = session.liveliness().declare_subscriber(keys.alive("world", "*"), RingChannel(SLOW_RING))
         present = world_present(session, keys)
         with node.lock:
-            node.world = present
-        drain(tokens.handler, node.on_world_token)   # a change heard meanwhile is newer than the answer
+            node.world = present   # a change heard meanwhile is newer than the answer: take_slow takes it after
 
         def on_run(run: Run, key: str) -> None:
             # an announcement heard before the token: ask the router, which knows every token, first
@@ -353,18 +360,24 @@ def main(args: argparse.Namespace, brain: Brain, digest: str = "") -> int:
             node.on_run(run, key)
 
         lane = SlowLane(session, keys.run, Run, drops, on_run, RATE_FACTOR * RUN_HZ, thread=False)
-        node.poll_run = lane.poll
+        slow = threading.Lock()
+
+        def take_slow() -> None:
+            # one thread at a time, the token's changes first: a run's end is judged on them
+            with slow:
+                drain(tokens.handler, node.on_world_token)
+                lane.poll()
+
+        node.take_slow = take_slow
         log.info("robot %d: waiting for the world to announce a run on %s", robot, keys.run)
-        lane.poll()
+        take_slow()
         while node.run is None and not stop.wait(0.05):
-            drain(tokens.handler, node.on_world_token)
-            lane.poll()
+            take_slow()
         mode, warned, ended = None, None, None
         cmd_pub: zenoh.Publisher | None = None
         greet = presence.Greeter(session.declare_publisher(keys.hello(robot)), "robot", robot, digest)
         while not stop:
-            drain(tokens.handler, node.on_world_token)
-            lane.poll()
+            take_slow()
             run = node.run
             assert run is not None   # the wait above ends with a run, or with stop
             if run.mode != mode:   # the first run, or a later one in the other mode

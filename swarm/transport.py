@@ -252,7 +252,7 @@ class SlowLane(Generic[M]):
         self.drops = drops
         self._handle = decoder(kind, drops, deliver, check, admit)
         self._second, self._taken = -1, 0
-        self._polling = threading.Lock()   # one poll at a time: announcements are taken in order
+        self._polling = threading.Lock()   # one poll at a time
         self._thread: threading.Thread | None = None
         if thread:
             self._thread = threading.Thread(target=self._drain, args=(self.subscriber.handler,), daemon=True,
@@ -270,14 +270,10 @@ class SlowLane(Generic[M]):
             self._thread.join(timeout=2.0)
 
     def poll(self) -> None:
-        """Take what the ring holds now (at most SLOW_RING messages), without waiting;
-        nothing if another thread is taking them."""
-        if not self._polling.acquire(blocking=False):
-            return
-        try:
+        """Take what the ring holds now (at most SLOW_RING messages), without waiting for
+        more; a second caller waits for the first, so messages are delivered in order."""
+        with self._polling:
             drain(self.subscriber.handler, self._take)
-        finally:
-            self._polling.release()
 
     def _take(self, sample: zenoh.Sample) -> bool:
         """Decode and deliver one sample within the budget; False if it was over it (counted)."""

@@ -129,3 +129,59 @@ def test_the_direct_step_of_a_point_robot_is_single_steps_to_the_bit(law):
                 leader = dataclasses.replace(leader, tick=max(0, leader.tick - 10))   # stale
             a, b = direct.step(sense, leader), general.step(sense, leader)
             assert a.tobytes() == b.tobytes() and direct.p.tobytes() == general.p.tobytes(), (robot, k)
+
+
+def _token(kind):
+    from types import SimpleNamespace
+
+    import zenoh
+    return SimpleNamespace(kind=getattr(zenoh.SampleKind, kind))   # on_world_token reads only the kind
+
+
+def _node_in_run_1(out):
+    from swarm.robot import RobotNode
+    from swarm.transport import Drops
+    node = RobotNode(Brain(0, RobotSpec("sakai", LawParams())), out, False, Drops("test"), "k")
+    node.world = True
+    node.on_run(_run(1), "k")
+    for tick in range(30):
+        node.on_sense(_sense(tick, leader=Leader(tick=tick, time=0.1 * tick, q=np.array([5.0, 0.0]),
+                                                 p=np.array([0.1, 0.0]))), "k")
+    return node
+
+
+def test_a_runs_end_taken_out_after_the_next_worlds_token_still_ends_it():
+    """A robot takes its slow rings out a few times a second, the token's changes first: a
+    world that finished and left, and a next one that came, are one batch (DELETE, PUT,
+    'finished' of run 1, run 2). Run 1 ends and run 2 is followed."""
+    out = Outbox()
+    node = _node_in_run_1(out)
+    node.on_world_token(_token("DELETE"))
+    node.on_world_token(_token("PUT"))
+    node.on_run(_run(1, phase="finished"), "k")
+    assert node.finished
+    node.on_run(_run(2, phase="waiting"), "k")
+    node.on_run(_run(2), "k")
+    assert node.run is not None and node.run.run == 2 and not node.finished and node.last_tick == -1
+    assert "another run" not in node.drops.as_dict()
+
+
+def test_a_sense_on_a_clock_that_went_back_reads_the_slow_rings_first():
+    """The next world's first sense can come before the robot's main loop has taken out the
+    end of run 1 and the start of run 2: the sense callback takes them first, and steps tick 0
+    from rest (not from run 1's velocity), as `swarm sim` does."""
+    out = Outbox()
+    node = _node_in_run_1(out)
+    assert np.linalg.norm(node.brain.p) > 0
+    waiting = [lambda: node.on_world_token(_token("DELETE")), lambda: node.on_world_token(_token("PUT")),
+               lambda: node.on_run(_run(1, phase="finished"), "k"), lambda: node.on_run(_run(2), "k")]
+
+    def take_slow():
+        while waiting:
+            waiting.pop(0)()
+    node.take_slow = take_slow
+    fresh = Brain(0, RobotSpec("sakai", LawParams()))
+    first = _sense(0, leader=Leader(tick=0, time=0.0, q=np.array([5.0, 0.0]), p=np.array([0.1, 0.0])))
+    node.on_sense(first, "k")
+    assert node.run is not None and node.run.run == 2 and out.sent[-1].tick == 0
+    np.testing.assert_array_equal(out.sent[-1].velocity, fresh.step(first, first.leader))
