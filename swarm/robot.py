@@ -345,8 +345,8 @@ def main(args: argparse.Namespace, brain: Brain, digest: str = "") -> int:
     token = None
     try:
         node = RobotNode(brain, None, False, drops, keys.cmd(robot))
-        # The world's token comes and goes a few times a run: its changes wait in a ring the
-        # main loop drains each time it wakes (a callback's thread would wake every second).
+        # The world's token comes and goes a few times a run: its changes wait in a ring that
+        # take_slow (below) takes out (a callback's thread would wake every second).
         tokens = session.liveliness().declare_subscriber(keys.alive("world", "*"), RingChannel(SLOW_RING))
         present = world_present(session, keys)
         with node.lock:

@@ -235,7 +235,8 @@ class SlowLane(Generic[M]):
     """A subscriber for slow, non-tick traffic (hellos, run announcements): a zenoh
     ring, which decodes at most per_s messages a second and counts the rest it sees
     as "over budget", so a flood on such a key never runs Python on the thread that
-    delivers sense messages and commands. By default its own thread drains the ring;
+    delivers sense messages and commands during a run (a robot's sense callback reads
+    its run key's ring only between runs). By default its own thread drains the ring;
     with thread=False nothing does until the process calls poll() (a robot's main
     loop, which wakes a few times a second anyway: zenoh-python's recv() would wake
     a thread ten times a second). The thread ends when the session closes, or at the
