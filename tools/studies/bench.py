@@ -525,7 +525,8 @@ runpy.run_module('swarm.cli', run_name='__main__')
 def baseline_tree(commit: str) -> Path:
     """A git worktree of commit under /tmp (made once, reused), to run its engine beside this one's."""
     repo = Path(__file__).resolve().parents[2]
-    sha = subprocess.run(["git", "-C", str(repo), "rev-parse", "--verify", f"{commit}^{{commit}}"],
+    sha = subprocess.run(["git", "-C", str(repo), "rev-parse", "--verify", "--end-of-options",
+                          f"{commit}^{{commit}}"],
                          capture_output=True, text=True, check=True).stdout.strip()
     tree = Path(tempfile.gettempdir()) / f"swarm-bench-{sha[:12]}"
     if not (tree / "pyproject.toml").exists():
